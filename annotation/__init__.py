@@ -1,0 +1,1 @@
+"""Projects, trajectories, segments, clips, pairs, assignments, judgements and aggregation."""

@@ -1,0 +1,272 @@
+"""Django admin for annotation: projects, trajectories (with .npz upload), segments and clips."""
+
+from django import forms
+from django.contrib import admin, messages
+from django.db.models import Count, Q
+from django.utils.html import format_html
+
+from annotation.errors import ClipwiseError
+from annotation.models import (
+    Assignment,
+    Clip,
+    Invitation,
+    Judgement,
+    Membership,
+    Pair,
+    Preference,
+    Project,
+    Segment,
+    Trajectory,
+)
+
+
+@admin.register(Project)
+class ProjectAdmin(admin.ModelAdmin):
+    """Projects with their clip progress."""
+
+    list_display = ("name", "environment", "status", "segment_seconds", "votes_per_pair", "clips_ready", "created_at")
+    list_filter = ("status", "environment")
+    search_fields = ("name",)
+    fieldsets = (
+        (None, {"fields": ("name", "status", "environment", "mjcf_model", "instructions")}),
+        ("Clips", {"fields": ("segment_seconds", "fps", "render_width", "render_height")}),
+        ("Votes and overlap", {"fields": ("votes_per_pair", "max_votes_per_pair", "overlap_fraction", "overlap_votes")}),
+        (
+            "Qualification and honeypots",
+            {
+                "fields": (
+                    "qualification_size",
+                    "qualification_pass_mark",
+                    "qualification_cooldown_minutes",
+                    "qualification_max_attempts",
+                    "honeypot_rate",
+                    "honeypot_min_accuracy",
+                )
+            },
+        ),
+        (
+            "Selection, leases, agreement, cost",
+            {"fields": ("selection_strategy", "random_phase_pairs", "lease_minutes", "alpha_target", "price_per_comparison")},
+        ),
+    )
+
+    def get_queryset(self, request):
+        return super().get_queryset(request).annotate(
+            _ready=Count("segments__clip", filter=Q(segments__clip__status=Clip.Status.READY)),
+            _total=Count("segments__clip"),
+        )
+
+    @admin.display(description="clips ready")
+    def clips_ready(self, obj: Project) -> str:
+        return f"{obj._ready} / {obj._total}"
+
+    def save_model(self, request, obj, form, change):
+        if not change:
+            obj.created_by = request.user
+        super().save_model(request, obj, form, change)
+
+
+class TrajectoryUploadForm(forms.ModelForm):
+    """Add form: an .npz file validated by the upload service, not saved raw."""
+
+    upload = forms.FileField(help_text="An .npz with qpos, qvel, actions, observations (+ rewards, successes).")
+
+    class Meta:
+        model = Trajectory
+        fields = ("project", "source", "policy_name", "training_step")
+
+    def clean(self):
+        cleaned = super().clean()
+        from annotation.services.trajectories import trajectory_create_from_upload
+
+        if self.errors:
+            return cleaned
+        try:
+            self.instance = trajectory_create_from_upload(
+                project=cleaned["project"],
+                fileobj=cleaned["upload"],
+                source=cleaned["source"],
+                policy_name=cleaned.get("policy_name") or "",
+                training_step=cleaned.get("training_step"),
+                user=getattr(self, "_user", None),
+            )
+        except ClipwiseError as exc:
+            raise forms.ValidationError(exc.message) from exc
+        return cleaned
+
+
+@admin.register(Trajectory)
+class TrajectoryAdmin(admin.ModelAdmin):
+    """Trajectories; adding one uploads and validates an .npz."""
+
+    list_display = ("id", "project", "source", "policy_name", "length", "true_return", "created_at")
+    list_filter = ("project", "source")
+    search_fields = ("policy_name", "sha256")
+    readonly_fields = ("sha256", "length", "obs_dim", "act_dim", "has_rewards", "has_successes", "true_return", "data")
+
+    def get_form(self, request, obj=None, change=False, **kwargs):
+        if obj is None:
+            kwargs["form"] = TrajectoryUploadForm
+            form = super().get_form(request, obj, change, **kwargs)
+            form._user = request.user
+            return form
+        return super().get_form(request, obj, change, **kwargs)
+
+    def get_fields(self, request, obj=None):
+        if obj is None:
+            return ("project", "source", "policy_name", "training_step", "upload")
+        return super().get_fields(request, obj)
+
+    def get_readonly_fields(self, request, obj=None):
+        return () if obj is None else self.readonly_fields
+
+    def save_model(self, request, obj, form, change):
+        if change:
+            super().save_model(request, obj, form, change)
+        else:
+            messages.info(request, f"Stored {obj.length} steps in {obj.segments.count()} segments; clips are rendering.")
+
+
+@admin.register(Segment)
+class SegmentAdmin(admin.ModelAdmin):
+    """Segments of trajectories."""
+
+    list_display = ("id", "project", "trajectory", "start", "length", "true_return", "success")
+    list_filter = ("project",)
+    raw_id_fields = ("trajectory",)
+
+
+@admin.action(description="Render again")
+def rerender(modeladmin, request, queryset):
+    """Reset the chosen clips to pending and queue their renders."""
+    from annotation.tasks import clip_render
+
+    ids = list(queryset.exclude(status=Clip.Status.RENDERING).values_list("pk", flat=True))
+    Clip.objects.filter(pk__in=ids).update(status=Clip.Status.PENDING, error="")
+    for clip_id in ids:
+        clip_render.delay(clip_id)
+    messages.info(request, f"Queued {len(ids)} clips for rendering.")
+
+
+@admin.register(Clip)
+class ClipAdmin(admin.ModelAdmin):
+    """Rendered clips with a preview, their status and errors."""
+
+    list_display = ("id", "segment", "status", "attempts", "render_seconds", "preview", "updated_at")
+    list_filter = ("status", "segment__project")
+    readonly_fields = ("token", "preview_video", "error", "attempts", "render_seconds", "n_frames", "duration_s")
+    raw_id_fields = ("segment",)
+    actions = [rerender]
+
+    @admin.display(description="poster")
+    def preview(self, obj: Clip):
+        if obj.poster:
+            return format_html('<img src="{}" width="64" height="64" alt="">', obj.poster.url)
+        return "—"
+
+    @admin.display(description="video")
+    def preview_video(self, obj: Clip):
+        if obj.video:
+            return format_html('<video src="{}" controls loop muted width="256"></video>', obj.video.url)
+        return "—"
+
+
+@admin.register(Membership)
+class MembershipAdmin(admin.ModelAdmin):
+    """Who is admitted where; pause, resume or remove annotators."""
+
+    list_display = ("user", "project", "status", "status_reason", "qualified_at", "admitted_at")
+    list_filter = ("project", "status")
+    search_fields = ("user__username",)
+    actions = ["pause", "resume", "remove"]
+
+    def _set(self, request, queryset, status, reason=""):
+        from annotation.services.invitations import membership_set_status
+
+        for m in queryset:
+            membership_set_status(membership=m, status=status, reason=reason)
+        messages.info(request, f"{queryset.count()} annotators now {status}.")
+
+    @admin.action(description="Pause the chosen annotators")
+    def pause(self, request, queryset):
+        self._set(request, queryset, Membership.Status.PAUSED, f"Paused by {request.user.username}")
+
+    @admin.action(description="Resume the chosen annotators")
+    def resume(self, request, queryset):
+        self._set(request, queryset, Membership.Status.ACTIVE)
+
+    @admin.action(description="Remove the chosen annotators from the project")
+    def remove(self, request, queryset):
+        self._set(request, queryset, Membership.Status.REMOVED, f"Removed by {request.user.username}")
+
+
+@admin.register(Invitation)
+class InvitationAdmin(admin.ModelAdmin):
+    """Sign-up links; the link to send is shown on each row."""
+
+    list_display = ("project", "email", "uses", "max_uses", "expires_at", "link")
+    list_filter = ("project",)
+    readonly_fields = ("token", "uses", "link")
+    fields = ("project", "email", "max_uses", "expires_at", "token", "uses", "link")
+
+    @admin.display(description="sign-up link")
+    def link(self, obj: Invitation):
+        return f"/join/{obj.token}/" if obj.token else "—"
+
+    def save_model(self, request, obj, form, change):
+        if not obj.token:
+            import secrets
+
+            obj.token = secrets.token_urlsafe(24)
+            obj.created_by = request.user
+        super().save_model(request, obj, form, change)
+
+
+class JudgementInline(admin.TabularInline):
+    model = Judgement
+    extra = 0
+    can_delete = False
+    fields = ("annotator", "choice", "left_is_a", "decision_ms", "late", "flagged", "created_at")
+    readonly_fields = fields
+
+
+@admin.register(Pair)
+class PairAdmin(admin.ModelAdmin):
+    """Pairs with their votes and judgements."""
+
+    list_display = ("id", "project", "kind", "votes", "required_votes", "priority", "state", "created_at")
+    list_filter = ("project", "kind", "state")
+    raw_id_fields = ("segment_a", "segment_b")
+    readonly_fields = ("votes", "completed_at")
+    inlines = [JudgementInline]
+
+
+@admin.register(Judgement)
+class JudgementAdmin(admin.ModelAdmin):
+    """Every answer, in segment terms, with its screen order."""
+
+    list_display = ("id", "pair", "annotator", "choice", "left_is_a", "decision_ms", "late", "flagged", "created_at")
+    list_filter = ("pair__project", "choice", "flagged", "late")
+    search_fields = ("annotator__username",)
+    raw_id_fields = ("pair", "slot", "assignment", "annotator")
+
+    def has_add_permission(self, request):
+        return False
+
+
+@admin.register(Preference)
+class PreferenceAdmin(admin.ModelAdmin):
+    """Aggregated preferences."""
+
+    list_display = ("pair", "outcome", "mu_a", "votes_a", "votes_b", "votes_equal", "votes_cant_tell", "agreement", "method")
+    list_filter = ("pair__project", "outcome", "method")
+    raw_id_fields = ("pair",)
+
+
+@admin.register(Assignment)
+class AssignmentAdmin(admin.ModelAdmin):
+    """Leases."""
+
+    list_display = ("id", "pair", "annotator", "state", "left_is_a", "leased_at", "expires_at")
+    list_filter = ("pair__project", "state")
+    raw_id_fields = ("pair", "annotator")

@@ -1,0 +1,413 @@
+"""Domain model of annotation: projects, trajectories, segments and their rendered clips."""
+
+import uuid
+
+from django.conf import settings
+from django.db import models
+from django.db.models import Q
+
+from annotation.sim.envs import SUPPORTED_ENVS
+
+
+class Project(models.Model):
+    """A labeling project: one environment, its instructions and its quality settings."""
+
+    class Status(models.TextChoices):
+        ACTIVE = "active", "Active"
+        PAUSED = "paused", "Paused"
+        ARCHIVED = "archived", "Archived"
+
+    class Selection(models.TextChoices):
+        RANDOM = "random", "Random pairs"
+        ACTIVE = "active", "Active (ensemble disagreement)"
+
+    name = models.CharField(max_length=200, unique=True)
+    instructions = models.TextField(
+        blank=True, help_text="Markdown shown to annotators before the qualification test and one click away while labeling."
+    )
+    environment = models.CharField(
+        max_length=64,
+        choices=[(e, e) for e in SUPPORTED_ENVS],
+        default="HalfCheetah-v5",
+        help_text="Gymnasium MuJoCo environment the trajectories come from.",
+    )
+    mjcf_model = models.FileField(
+        upload_to="models/", blank=True, help_text="Optional MJCF file that replaces the environment's model for rendering."
+    )
+    segment_seconds = models.FloatField(default=1.5, help_text="Length of a segment in simulated seconds.")
+    fps = models.PositiveSmallIntegerField(default=30, help_text="Frames per second of rendered clips.")
+    render_width = models.PositiveSmallIntegerField(default=256)
+    render_height = models.PositiveSmallIntegerField(default=256)
+    votes_per_pair = models.PositiveSmallIntegerField(default=3)
+    max_votes_per_pair = models.PositiveSmallIntegerField(
+        default=5, help_text="Votes a split pair may collect before it is closed without a majority."
+    )
+    overlap_fraction = models.FloatField(default=0.15)
+    overlap_votes = models.PositiveSmallIntegerField(default=5)
+    qualification_size = models.PositiveSmallIntegerField(default=20)
+    qualification_pass_mark = models.FloatField(default=0.9, help_text="Accuracy must be strictly above this.")
+    qualification_cooldown_minutes = models.PositiveIntegerField(default=10)
+    qualification_max_attempts = models.PositiveSmallIntegerField(default=3)
+    honeypot_rate = models.FloatField(default=0.05)
+    honeypot_min_accuracy = models.FloatField(default=0.8)
+    selection_strategy = models.CharField(max_length=16, choices=Selection.choices, default=Selection.RANDOM)
+    random_phase_pairs = models.PositiveIntegerField(
+        default=300, help_text="Pairs sampled at random before active selection takes over."
+    )
+    lease_minutes = models.PositiveSmallIntegerField(default=5)
+    alpha_target = models.FloatField(default=0.7)
+    price_per_comparison = models.DecimalField(max_digits=8, decimal_places=4, default=0)
+    status = models.CharField(max_length=16, choices=Status.choices, default=Status.ACTIVE)
+    created_by = models.ForeignKey(
+        settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+"
+    )
+    created_at = models.DateTimeField(auto_now_add=True)
+
+    class Meta:
+        ordering = ["name"]
+        constraints = [
+            models.CheckConstraint(condition=Q(segment_seconds__gt=0), name="project_segment_seconds_positive"),
+            models.CheckConstraint(condition=Q(fps__gte=1) & Q(fps__lte=120), name="project_fps_range"),
+            models.CheckConstraint(condition=Q(votes_per_pair__gte=1), name="project_votes_positive"),
+            models.CheckConstraint(
+                condition=Q(max_votes_per_pair__gte=models.F("votes_per_pair")), name="project_max_votes_gte_votes"
+            ),
+            models.CheckConstraint(
+                condition=Q(overlap_fraction__gte=0) & Q(overlap_fraction__lte=1), name="project_overlap_fraction_range"
+            ),
+            models.CheckConstraint(condition=Q(honeypot_rate__gte=0) & Q(honeypot_rate__lte=1), name="project_honeypot_range"),
+            models.CheckConstraint(
+                condition=Q(render_width__gte=16) & Q(render_height__gte=16) & Q(render_width__lte=1920) & Q(render_height__lte=1920),
+                name="project_render_size_range",
+            ),
+        ]
+
+    def __str__(self) -> str:
+        return self.name
+
+
+class Trajectory(models.Model):
+    """One episode of a robot in the project's environment, with its arrays in one .npz file."""
+
+    class Source(models.TextChoices):
+        RANDOM = "random", "Uniform random policy"
+        SCRIPTED = "scripted", "Scripted gait"
+        POLICY = "policy", "Policy checkpoint"
+        TELEOP = "teleop", "Teleoperation"
+        UPLOAD = "upload", "Upload"
+
+    project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="trajectories")
+    source = models.CharField(max_length=16, choices=Source.choices)
+    data = models.FileField(upload_to="trajectories/", help_text="qpos, qvel, observations, actions (+ rewards, successes).")
+    sha256 = models.CharField(max_length=64)
+    length = models.PositiveIntegerField(help_text="Number of steps (actions).")
+    obs_dim = models.PositiveIntegerField()
+    act_dim = models.PositiveIntegerField()
+    has_rewards = models.BooleanField(default=False)
+    has_successes = models.BooleanField(default=False)
+    true_return = models.FloatField(null=True, blank=True, help_text="Sum of the environment's rewards, when known.")
+    policy_name = models.CharField(max_length=200, blank=True)
+    training_step = models.BigIntegerField(null=True, blank=True)
+    metadata = models.JSONField(default=dict, blank=True)
+    created_by = models.ForeignKey(
+        settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+"
+    )
+    created_at = models.DateTimeField(auto_now_add=True)
+
+    class Meta:
+        ordering = ["id"]
+        constraints = [
+            models.CheckConstraint(condition=Q(length__gte=1), name="trajectory_length_positive"),
+            models.UniqueConstraint(fields=["project", "sha256"], name="trajectory_unique_content_per_project"),
+        ]
+
+    def __str__(self) -> str:
+        return f"{self.project} / trajectory {self.pk} ({self.get_source_display()}, {self.length} steps)"
+
+
+class Segment(models.Model):
+    """A fixed-length window of a trajectory: the unit that is rendered and compared."""
+
+    trajectory = models.ForeignKey(Trajectory, on_delete=models.CASCADE, related_name="segments")
+    project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="segments")
+    start = models.PositiveIntegerField()
+    length = models.PositiveIntegerField()
+    true_return = models.FloatField(null=True, blank=True, help_text="Sum of true rewards over the segment, when known.")
+    success = models.BooleanField(null=True, blank=True, help_text="Whether any step of the segment succeeded, when known.")
+
+    class Meta:
+        ordering = ["trajectory_id", "start"]
+        constraints = [
+            models.CheckConstraint(condition=Q(length__gte=1), name="segment_length_positive"),
+            models.UniqueConstraint(fields=["trajectory", "start", "length"], name="segment_unique_window"),
+        ]
+
+    def __str__(self) -> str:
+        return f"segment {self.pk} (trajectory {self.trajectory_id}, steps {self.start}-{self.start + self.length})"
+
+
+class Clip(models.Model):
+    """The rendered media of a segment: browser video, poster image and a small frame array."""
+
+    class Status(models.TextChoices):
+        PENDING = "pending", "Pending"
+        RENDERING = "rendering", "Rendering"
+        READY = "ready", "Ready"
+        FAILED = "failed", "Failed"
+
+    segment = models.OneToOneField(Segment, on_delete=models.CASCADE, related_name="clip")
+    token = models.UUIDField(default=uuid.uuid4, unique=True, editable=False, help_text="Opaque id used in media URLs.")
+    status = models.CharField(max_length=16, choices=Status.choices, default=Status.PENDING, db_index=True)
+    video = models.FileField(upload_to="clips/", blank=True)
+    poster = models.FileField(upload_to="clips/", blank=True)
+    frames = models.FileField(upload_to="clips/", blank=True, help_text="uint8 (N, 96, 96, 3) frames for vision models.")
+    n_frames = models.PositiveIntegerField(null=True, blank=True)
+    duration_s = models.FloatField(null=True, blank=True)
+    width = models.PositiveSmallIntegerField(null=True, blank=True)
+    height = models.PositiveSmallIntegerField(null=True, blank=True)
+    fps = models.PositiveSmallIntegerField(null=True, blank=True)
+    render_seconds = models.FloatField(null=True, blank=True)
+    attempts = models.PositiveSmallIntegerField(default=0)
+    error = models.TextField(blank=True)
+    updated_at = models.DateTimeField(auto_now=True)
+
+    class Meta:
+        constraints = [
+            models.CheckConstraint(
+                condition=~Q(status="ready") | (~Q(video="") & ~Q(poster="") & ~Q(frames="")),
+                name="clip_ready_has_media",
+            ),
+            models.CheckConstraint(condition=~Q(status="failed") | ~Q(error=""), name="clip_failed_has_error"),
+        ]
+
+    def __str__(self) -> str:
+        return f"clip of {self.segment} ({self.status})"
+
+
+class Membership(models.Model):
+    """An annotator admitted to a project, with their standing there."""
+
+    class Status(models.TextChoices):
+        ACTIVE = "active", "Active"
+        PAUSED = "paused", "Paused"
+        REMOVED = "removed", "Removed"
+
+    project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="memberships")
+    user = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="memberships")
+    status = models.CharField(max_length=16, choices=Status.choices, default=Status.ACTIVE)
+    status_reason = models.CharField(max_length=300, blank=True)
+    qualified_at = models.DateTimeField(null=True, blank=True, help_text="When the annotator passed the qualification test.")
+    admitted_at = models.DateTimeField(auto_now_add=True)
+
+    class Meta:
+        constraints = [models.UniqueConstraint(fields=["project", "user"], name="membership_unique")]
+
+    def __str__(self) -> str:
+        return f"{self.user} in {self.project} ({self.status})"
+
+    @property
+    def may_work(self) -> bool:
+        """Qualified and active: may be given production pairs."""
+        return self.status == self.Status.ACTIVE and self.qualified_at is not None
+
+
+class Invitation(models.Model):
+    """A sign-up link for a project: for one person (max_uses 1) or for many (max_uses empty)."""
+
+    project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="invitations")
+    token = models.CharField(max_length=64, unique=True)
+    email = models.EmailField(blank=True, help_text="Who it is for, if for one person.")
+    max_uses = models.PositiveIntegerField(null=True, blank=True, help_text="Empty: unlimited (an open sign-up link).")
+    uses = models.PositiveIntegerField(default=0)
+    expires_at = models.DateTimeField(null=True, blank=True)
+    created_by = models.ForeignKey(settings.AUTH_USER_MODEL, null=True, on_delete=models.SET_NULL, related_name="+")
+    created_at = models.DateTimeField(auto_now_add=True)
+
+    class Meta:
+        constraints = [
+            models.CheckConstraint(condition=Q(max_uses__isnull=True) | Q(uses__lte=models.F("max_uses")), name="invitation_uses_within_max")
+        ]
+
+    def __str__(self) -> str:
+        return f"invitation to {self.project}" + (f" for {self.email}" if self.email else " (open link)")
+
+
+class Choice(models.TextChoices):
+    """An answer in segment terms."""
+
+    A = "a", "A better"
+    B = "b", "B better"
+    EQUAL = "equal", "About equal"
+    CANT_TELL = "cant_tell", "Can't tell"
+
+
+class Pair(models.Model):
+    """Two segments to compare. Votes are held in slots, one per required vote."""
+
+    class Kind(models.TextChoices):
+        PRODUCTION = "production", "Production"
+        OVERLAP = "overlap", "Overlap (agreement set)"
+        GOLD = "gold", "Gold (qualification)"
+        HONEYPOT = "honeypot", "Honeypot"
+
+    class State(models.TextChoices):
+        OPEN = "open", "Open"
+        COMPLETE = "complete", "Complete"
+
+    project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="pairs")
+    segment_a = models.ForeignKey(Segment, on_delete=models.CASCADE, related_name="+")
+    segment_b = models.ForeignKey(Segment, on_delete=models.CASCADE, related_name="+")
+    kind = models.CharField(max_length=16, choices=Kind.choices, default=Kind.PRODUCTION)
+    required_votes = models.PositiveSmallIntegerField()
+    votes = models.PositiveSmallIntegerField(default=0, help_text="Judgements received.")
+    priority = models.FloatField(default=0.0, help_text="Higher is served first (active selection).")
+    state = models.CharField(max_length=16, choices=State.choices, default=State.OPEN)
+    #: Serving order, kept by the database: overlap pairs first (0), then pairs closest to their votes.
+    kind_rank = models.GeneratedField(
+        expression=models.Case(models.When(kind="overlap", then=0), default=1),
+        output_field=models.SmallIntegerField(),
+        db_persist=True,
+    )
+    remaining = models.GeneratedField(
+        expression=models.F("required_votes") - models.F("votes"),
+        output_field=models.SmallIntegerField(),
+        db_persist=True,
+    )
+    created_at = models.DateTimeField(auto_now_add=True)
+    completed_at = models.DateTimeField(null=True, blank=True)
+
+    class Meta:
+        constraints = [
+            models.CheckConstraint(condition=~Q(segment_a=models.F("segment_b")), name="pair_distinct_segments"),
+            models.CheckConstraint(condition=Q(votes__lte=models.F("required_votes")), name="pair_votes_within_required"),
+            models.UniqueConstraint(fields=["project", "segment_a", "segment_b", "kind"], name="pair_unique_segments"),
+        ]
+        indexes = [
+            # The lease walks this index in order and stops at the first pair with a free slot.
+            models.Index(fields=["project", "state", "-priority", "kind_rank", "remaining", "id"], name="pair_serving_idx")
+        ]
+
+    def __str__(self) -> str:
+        return f"pair {self.pk} ({self.kind}, {self.votes}/{self.required_votes})"
+
+
+class Slot(models.Model):
+    """One vote of a pair. A slot is held by at most one live lease or one judgement.
+
+    The slots of a pair are numbered 0..required_votes-1 and exist only up to that
+    number, so the database itself bounds the votes a pair can collect.
+    """
+
+    pair = models.ForeignKey(Pair, on_delete=models.CASCADE, related_name="slots")
+    number = models.PositiveSmallIntegerField()
+    holder = models.OneToOneField(
+        "Assignment", null=True, blank=True, on_delete=models.SET_NULL, related_name="held_slot"
+    )
+    lease_expires_at = models.DateTimeField(null=True, blank=True)
+    filled = models.BooleanField(default=False)
+
+    class Meta:
+        constraints = [
+            models.UniqueConstraint(fields=["pair", "number"], name="slot_unique_number"),
+            models.CheckConstraint(condition=Q(holder__isnull=True) | Q(lease_expires_at__isnull=False), name="slot_lease_has_expiry"),
+        ]
+
+    def __str__(self) -> str:
+        return f"slot {self.number} of pair {self.pair_id}"
+
+
+class Assignment(models.Model):
+    """A pair shown to an annotator: the lease on a slot, and the screen order it was shown in."""
+
+    class State(models.TextChoices):
+        LIVE = "live", "Live"
+        SUBMITTED = "submitted", "Submitted"
+        EXPIRED = "expired", "Expired"
+
+    pair = models.ForeignKey(Pair, on_delete=models.CASCADE, related_name="assignments")
+    annotator = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="assignments")
+    token = models.UUIDField(default=uuid.uuid4, unique=True, editable=False)
+    left_is_a = models.BooleanField(help_text="Screen order: segment A was on the left.")
+    state = models.CharField(max_length=16, choices=State.choices, default=State.LIVE)
+    leased_at = models.DateTimeField()
+    expires_at = models.DateTimeField()
+
+    class Meta:
+        constraints = [models.UniqueConstraint(fields=["pair", "annotator"], name="assignment_once_per_annotator")]
+        indexes = [models.Index(fields=["annotator", "state"], name="assignment_annotator_idx")]
+
+    def __str__(self) -> str:
+        return f"{self.annotator} on pair {self.pair_id} ({self.state})"
+
+
+class Judgement(models.Model):
+    """One annotator's answer on one pair, in segment terms, with how it was shown and how long it took."""
+
+    pair = models.ForeignKey(Pair, on_delete=models.CASCADE, related_name="judgements")
+    slot = models.OneToOneField(Slot, on_delete=models.PROTECT, related_name="judgement")
+    annotator = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="judgements")
+    assignment = models.OneToOneField(Assignment, on_delete=models.PROTECT, related_name="judgement")
+    choice = models.CharField(max_length=16, choices=Choice.choices)
+    left_is_a = models.BooleanField()
+    decision_ms = models.PositiveIntegerField(null=True, blank=True)
+    client_id = models.UUIDField(help_text="Client submission id: a repeated submit is a no-op.")
+    late = models.BooleanField(default=False, help_text="Submitted after the lease expired, while a slot was free.")
+    flagged = models.BooleanField(default=False, help_text="Flagged for review (quality checks); kept, not deleted.")
+    created_at = models.DateTimeField(auto_now_add=True, db_index=True)
+
+    class Meta:
+        constraints = [
+            models.UniqueConstraint(fields=["pair", "annotator"], name="judgement_once_per_annotator"),
+            models.UniqueConstraint(fields=["annotator", "client_id"], name="judgement_client_id_once"),
+        ]
+
+    def __str__(self) -> str:
+        return f"{self.annotator} on pair {self.pair_id}: {self.choice}"
+
+
+class Preference(models.Model):
+    """The aggregate of a complete pair: mu over (A, B) as in Christiano et al. 2017."""
+
+    class Outcome(models.TextChoices):
+        A = "a", "A better"
+        B = "b", "B better"
+        EQUAL = "equal", "About equal"
+        INCOMPARABLE = "incomparable", "Incomparable (can't-tell majority)"
+        SPLIT = "split", "No majority at the vote limit"
+
+    class Method(models.TextChoices):
+        MAJORITY = "majority", "Majority vote"
+        DAWID_SKENE = "dawid_skene", "Dawid-Skene"
+
+    pair = models.OneToOneField(Pair, on_delete=models.CASCADE, related_name="preference")
+    outcome = models.CharField(max_length=16, choices=Outcome.choices)
+    mu_a = models.FloatField(null=True, blank=True, help_text="mu for A: 1, 0 or 0.5; empty when not usable for training.")
+    votes_a = models.PositiveSmallIntegerField(default=0)
+    votes_b = models.PositiveSmallIntegerField(default=0)
+    votes_equal = models.PositiveSmallIntegerField(default=0)
+    votes_cant_tell = models.PositiveSmallIntegerField(default=0)
+    agreement = models.FloatField(help_text="Share of votes for the outcome (1.0 is unanimous).")
+    method = models.CharField(max_length=16, choices=Method.choices, default=Method.MAJORITY)
+    created_at = models.DateTimeField(auto_now_add=True)
+
+    class Meta:
+        constraints = [
+            models.CheckConstraint(
+                condition=(Q(outcome="a", mu_a=1.0) | Q(outcome="b", mu_a=0.0) | Q(outcome="equal", mu_a=0.5)
+                           | Q(outcome__in=["incomparable", "split"], mu_a__isnull=True)),
+                name="preference_mu_matches_outcome",
+            )
+        ]  # fmt: skip
+
+    def __str__(self) -> str:
+        return f"pair {self.pair_id}: {self.outcome} ({self.agreement:.0%})"
+
+    @property
+    def n_votes(self) -> int:
+        """All votes cast, can't tell included."""
+        return self.votes_a + self.votes_b + self.votes_equal + self.votes_cant_tell
+
+    @property
+    def unanimous(self) -> bool:
+        """Every vote went to the outcome."""
+        return self.agreement >= 1.0

@@ -1,0 +1,1 @@
+"""Write-side domain logic of annotation, split by sub-domain."""

@@ -1,0 +1,418 @@
+"""Leasing pairs to annotators and taking their judgements: the hot path of annotation.
+
+A pair's votes live in slots (annotation.models.Slot). Leasing takes one free slot
+(not filled, and not held by a live lease) under a row lock with SKIP LOCKED, so
+concurrent annotators never wait on each other and never get the same slot. On
+PostgreSQL the pick, the lock, the re-check and the insert of the lease are one
+statement; other databases (the SQLite demo) take the portable ORM path.
+"""
+
+import secrets
+import uuid
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+
+from django.db import IntegrityError, connection, transaction
+from django.utils import timezone
+
+from annotation.errors import ClipwiseError, Conflict, NotAllowed
+from annotation.models import Assignment, Choice, Clip, Judgement, Membership, Pair, Project, Slot
+from annotation.services.aggregation import pair_aggregate
+
+#: Kinds of pair that production work serves (gold pairs are for qualification only).
+SERVED_KINDS = (Pair.Kind.PRODUCTION, Pair.Kind.OVERLAP, Pair.Kind.HONEYPOT)
+
+#: Screen answers (what the annotator pressed) -> segment terms, by screen order.
+SCREEN_CHOICES = ("left", "right", "equal", "cant_tell")
+
+
+def screen_to_segment(choice: str, *, left_is_a: bool) -> str:
+    """Map a screen answer to segment terms (A better, B better, equal, can't tell)."""
+    if choice == "left":
+        return Choice.A if left_is_a else Choice.B
+    if choice == "right":
+        return Choice.B if left_is_a else Choice.A
+    if choice in (Choice.EQUAL, Choice.CANT_TELL):
+        return choice
+    raise ClipwiseError(
+        f"choice must be one of {', '.join(SCREEN_CHOICES)}, not {choice!r}.", field="choice", code="bad_choice"
+    )
+
+
+def membership_check(*, annotator, project: Project) -> Membership:
+    """The annotator's membership, if they may do production work now; else a NotAllowed saying why."""
+    if project.status != Project.Status.ACTIVE:
+        raise NotAllowed(f"Project {project.name!r} is {project.status}; no work is being handed out.", code="project_paused")
+    membership = Membership.objects.filter(project=project, user=annotator).first()
+    if membership is None:
+        raise NotAllowed(
+            f"You are not admitted to project {project.name!r}. Ask its project manager for an invitation.",
+            code="not_admitted",
+        )
+    if membership.status == Membership.Status.REMOVED:
+        raise NotAllowed(f"You were removed from project {project.name!r}.", code="removed")
+    if membership.status == Membership.Status.PAUSED:
+        reason = f" Reason: {membership.status_reason}." if membership.status_reason else ""
+        raise NotAllowed(
+            f"Your work on {project.name!r} is paused.{reason} Your project manager can lift the pause.", code="paused"
+        )
+    if membership.qualified_at is None:
+        raise NotAllowed(
+            f"Pass the qualification test of {project.name!r} before labeling production pairs.", code="not_qualified"
+        )
+    return membership
+
+
+@dataclass(frozen=True)
+class Lease:
+    """A leased pair as the annotator's page needs it: no kind, no answer, opaque media names."""
+
+    assignment_id: int
+    token: uuid.UUID
+    pair_id: int
+    left_is_a: bool
+    expires_at: datetime
+    left_video: str
+    left_poster: str
+    right_video: str
+    right_poster: str
+    fps: int
+    duration_s: float
+    n_frames: int
+
+
+#: Pick the best free slot, lock it (PostgreSQL re-checks its conditions under the lock),
+#: expire the lease it replaces, insert the new lease, take the slot, and return the media:
+#: one round trip. The uncorrelated membership test runs once; when it fails nothing is
+#: returned and the caller finds out why on the slow path.
+_LEASE_SQL = """
+WITH pick AS (
+    SELECT s.id AS slot_id, s.pair_id, s.holder_id AS old_holder
+    FROM annotation_slot s
+    JOIN annotation_pair p ON p.id = s.pair_id
+    WHERE p.project_id = %(project)s AND p.state = 'open' AND p.kind = ANY(%(kinds)s)
+      AND NOT s.filled
+      AND (s.holder_id IS NULL OR s.lease_expires_at < now())
+      AND NOT EXISTS (SELECT 1 FROM annotation_assignment a WHERE a.pair_id = s.pair_id AND a.annotator_id = %(user)s)
+      AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_a_id AND c.status = 'ready')
+      AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_b_id AND c.status = 'ready')
+      AND EXISTS (SELECT 1 FROM annotation_membership m WHERE m.project_id = %(project)s AND m.user_id = %(user)s
+                  AND m.status = 'active' AND m.qualified_at IS NOT NULL)
+    ORDER BY p.priority DESC, p.kind_rank, p.remaining, p.id, s.number
+    LIMIT 1
+    FOR UPDATE OF s SKIP LOCKED
+), expire AS (
+    UPDATE annotation_assignment a SET state = 'expired'
+    FROM pick WHERE a.id = pick.old_holder AND a.state = 'live'
+), lease AS (
+    INSERT INTO annotation_assignment (pair_id, annotator_id, token, left_is_a, state, leased_at, expires_at)
+    SELECT pick.pair_id, %(user)s, %(token)s, %(left_is_a)s, 'live', now(), now() + %(lease)s * interval '1 minute'
+    FROM pick
+    RETURNING id, pair_id, token, left_is_a, expires_at
+), hold AS (
+    UPDATE annotation_slot s SET holder_id = lease.id, lease_expires_at = lease.expires_at
+    FROM lease, pick WHERE s.id = pick.slot_id
+)
+SELECT lease.id, lease.token, lease.pair_id, lease.left_is_a, lease.expires_at,
+       ca.video, ca.poster, cb.video, cb.poster, ca.fps, ca.duration_s, ca.n_frames
+FROM lease
+JOIN annotation_pair p ON p.id = lease.pair_id
+JOIN annotation_clip ca ON ca.segment_id = p.segment_a_id
+JOIN annotation_clip cb ON cb.segment_id = p.segment_b_id
+"""
+
+
+def pair_next_for(*, annotator, project: Project) -> Lease | None:
+    """Lease the next pair for an annotator, or None when nothing is waiting for them.
+
+    Order: highest priority first, overlap pairs first, then the pairs closest to
+    their required votes. A pair the annotator was already shown is never offered.
+
+    Raises:
+        NotAllowed: the annotator may not do production work on this project.
+    """
+    if project.status != Project.Status.ACTIVE:
+        membership_check(annotator=annotator, project=project)
+    lease_fn = _lease_postgres if connection.vendor == "postgresql" else _lease_portable
+    for _ in range(3):
+        try:
+            lease = lease_fn(annotator=annotator, project=project)
+        except IntegrityError:
+            continue  # the same annotator raced themselves onto one pair: pick again
+        if lease is None:
+            membership_check(annotator=annotator, project=project)  # raises if that was the reason
+        return lease
+    return None
+
+
+def _lease_postgres(*, annotator, project: Project) -> Lease | None:
+    with transaction.atomic(), connection.cursor() as cur:
+        cur.execute(
+            _LEASE_SQL,
+            {
+                "project": project.pk,
+                "kinds": list(SERVED_KINDS),
+                "user": annotator.pk,
+                "token": uuid.uuid4(),
+                "left_is_a": bool(secrets.randbits(1)),
+                "lease": project.lease_minutes,
+            },
+        )
+        row = cur.fetchone()
+    if row is None:
+        return None
+    aid, token, pair_id, left_is_a, expires_at, a_video, a_poster, b_video, b_poster, fps, duration, n_frames = row
+    return Lease(
+        assignment_id=aid,
+        token=token,
+        pair_id=pair_id,
+        left_is_a=left_is_a,
+        expires_at=expires_at,
+        left_video=a_video if left_is_a else b_video,
+        left_poster=a_poster if left_is_a else b_poster,
+        right_video=b_video if left_is_a else a_video,
+        right_poster=b_poster if left_is_a else a_poster,
+        fps=fps,
+        duration_s=duration,
+        n_frames=n_frames,
+    )
+
+
+def _lease_portable(*, annotator, project: Project) -> Lease | None:
+    """The same lease through the ORM, for databases without the one-statement form (SQLite)."""
+    now = timezone.now()
+    if not Membership.objects.filter(
+        project=project, user=annotator, status=Membership.Status.ACTIVE, qualified_at__isnull=False
+    ).exists():
+        return None
+    with transaction.atomic():
+        seen = Assignment.objects.filter(annotator=annotator).values("pair_id")
+        ready = Clip.objects.filter(status=Clip.Status.READY).values("segment_id")
+        slot = (
+            Slot.objects.select_for_update(skip_locked=True)
+            .filter(
+                pair__project=project,
+                pair__state=Pair.State.OPEN,
+                pair__kind__in=SERVED_KINDS,
+                filled=False,
+                pair__segment_a__in=ready,
+                pair__segment_b__in=ready,
+            )
+            .exclude(pair__in=seen)
+            .exclude(holder__isnull=False, lease_expires_at__gte=now)
+            .select_related("pair")
+            .order_by("-pair__priority", "pair__kind_rank", "pair__remaining", "pair__id", "number")
+            .first()
+        )
+        if slot is None:
+            return None
+        if slot.holder_id:
+            Assignment.objects.filter(pk=slot.holder_id, state=Assignment.State.LIVE).update(state=Assignment.State.EXPIRED)
+        assignment = Assignment.objects.create(
+            pair=slot.pair,
+            annotator=annotator,
+            left_is_a=bool(secrets.randbits(1)),
+            leased_at=now,
+            expires_at=now + timedelta(minutes=project.lease_minutes),
+        )
+        slot.holder = assignment
+        slot.lease_expires_at = assignment.expires_at
+        slot.save(update_fields=["holder", "lease_expires_at"])
+    pair = slot.pair
+    clips = {c.segment_id: c for c in Clip.objects.filter(segment_id__in=[pair.segment_a_id, pair.segment_b_id])}
+    a, b = clips[pair.segment_a_id], clips[pair.segment_b_id]
+    left, right = (a, b) if assignment.left_is_a else (b, a)
+    return Lease(
+        assignment_id=assignment.pk,
+        token=assignment.token,
+        pair_id=pair.pk,
+        left_is_a=assignment.left_is_a,
+        expires_at=assignment.expires_at,
+        left_video=left.video.name,
+        left_poster=left.poster.name,
+        right_video=right.video.name,
+        right_poster=right.poster.name,
+        fps=a.fps,
+        duration_s=a.duration_s,
+        n_frames=a.n_frames,
+    )
+
+
+@dataclass(frozen=True)
+class SubmitResult:
+    """The stored judgement's id and whether this call created it (False for a replayed submission)."""
+
+    judgement_id: int
+    created: bool
+
+    @property
+    def judgement(self) -> Judgement:
+        """The stored judgement (one query)."""
+        return Judgement.objects.get(pk=self.judgement_id)
+
+
+#: The common case in one round trip: the lease is live and still holds its slot, and the
+#: annotator may work. Fill the slot, insert the judgement (screen answer mapped to segment
+#: terms), close the lease and count the vote. Anything else returns no row and the caller
+#: takes the slow path, which knows how to explain or handle it.
+_SUBMIT_SQL = """
+WITH a AS (
+    SELECT a.id, a.pair_id, a.left_is_a, a.expires_at
+    FROM annotation_assignment a
+    JOIN annotation_pair p ON p.id = a.pair_id
+    JOIN annotation_project pr ON pr.id = p.project_id
+    WHERE a.token = %(token)s AND a.annotator_id = %(user)s AND a.state = 'live'
+      AND p.state = 'open' AND p.kind = ANY(%(kinds)s) AND pr.status = 'active'
+      AND EXISTS (SELECT 1 FROM annotation_membership m WHERE m.project_id = p.project_id AND m.user_id = %(user)s
+                  AND m.status = 'active' AND m.qualified_at IS NOT NULL)
+), slot AS (
+    UPDATE annotation_slot s SET filled = true, holder_id = NULL, lease_expires_at = NULL
+    FROM a WHERE s.holder_id = a.id AND NOT s.filled
+    RETURNING s.id, s.pair_id
+), j AS (
+    INSERT INTO annotation_judgement (pair_id, slot_id, annotator_id, assignment_id, choice, left_is_a,
+                                      decision_ms, client_id, late, flagged, created_at)
+    SELECT slot.pair_id, slot.id, %(user)s, a.id,
+           CASE %(choice)s WHEN 'left' THEN CASE WHEN a.left_is_a THEN 'a' ELSE 'b' END
+                           WHEN 'right' THEN CASE WHEN a.left_is_a THEN 'b' ELSE 'a' END
+                           ELSE %(choice)s END,
+           a.left_is_a, %(ms)s, %(client)s, a.expires_at < now(), false, now()
+    FROM slot, a
+    RETURNING id, pair_id, assignment_id
+), done AS (
+    UPDATE annotation_assignment x SET state = 'submitted' FROM j WHERE x.id = j.assignment_id
+), p AS (
+    UPDATE annotation_pair x SET votes = x.votes + 1 FROM j WHERE x.id = j.pair_id
+    RETURNING x.id, x.votes, x.required_votes
+)
+SELECT j.id, p.id, p.votes, p.required_votes FROM j, p
+"""
+
+
+def _submit_fast(*, annotator, token: uuid.UUID, choice: str, client: uuid.UUID, decision_ms: int | None) -> SubmitResult | None:
+    try:
+        with transaction.atomic(), connection.cursor() as cur:
+            cur.execute(
+                _SUBMIT_SQL,
+                {"token": token, "user": annotator.pk, "kinds": list(SERVED_KINDS), "choice": choice,
+                 "ms": decision_ms, "client": client},
+            )  # fmt: skip
+            row = cur.fetchone()
+            if row is None:
+                return None
+            judgement_id, pair_id, votes, required = row
+            if votes >= required:
+                pair_aggregate(pair=Pair.objects.select_for_update().select_related("project").get(pk=pair_id))
+    except IntegrityError:
+        return None  # a replay or a second answer: the slow path says which
+    return SubmitResult(judgement_id=judgement_id, created=True)
+
+
+def judgement_submit(
+    *, annotator, assignment_token: uuid.UUID | str, choice: str, client_id: uuid.UUID | str, decision_ms: int | None
+) -> SubmitResult:
+    """Store an annotator's answer to a leased pair, in segment terms.
+
+    ``choice`` is what they pressed, in screen terms (left, right, equal, cant_tell).
+    A repeated client_id returns the stored judgement and changes nothing. An answer
+    after the lease expired is kept if the pair still has a free slot.
+
+    Raises:
+        ClipwiseError: bad choice or ids. NotAllowed: not this annotator's lease, or
+        they may no longer work here. Conflict: already answered, or no slot left.
+    """
+    try:
+        token = uuid.UUID(str(assignment_token))
+        client = uuid.UUID(str(client_id))
+    except ValueError as exc:
+        raise ClipwiseError("assignment and client_id must be UUIDs.", field="assignment", code="bad_id") from exc
+    if choice not in SCREEN_CHOICES:
+        screen_to_segment(choice, left_is_a=True)  # raises with the message
+    if decision_ms is not None and not (0 <= int(decision_ms) <= 24 * 3600 * 1000):
+        raise ClipwiseError("decision_ms must be between 0 and one day.", field="decision_ms")
+    if connection.vendor == "postgresql":
+        fast = _submit_fast(annotator=annotator, token=token, choice=choice, client=client, decision_ms=decision_ms)
+        if fast is not None:
+            return fast
+    return _submit_slow(annotator=annotator, token=token, choice=choice, client=client, decision_ms=decision_ms)
+
+
+def _submit_slow(*, annotator, token: uuid.UUID, choice: str, client: uuid.UUID, decision_ms: int | None) -> SubmitResult:
+    """Every case through the ORM: replays, refusals with their reasons, late answers."""
+    replay = Judgement.objects.filter(annotator=annotator, client_id=client).values_list("pk", flat=True).first()
+    if replay is not None:
+        return SubmitResult(judgement_id=replay, created=False)
+
+    assignment = Assignment.objects.select_related("pair__project").filter(token=token).first()
+    if assignment is None or assignment.annotator_id != annotator.pk:
+        raise NotAllowed("This pair is not leased to you. Ask for a new pair and answer that one.", code="not_leased")
+    pair = assignment.pair
+    if pair.kind not in SERVED_KINDS:
+        raise NotAllowed("This pair is not production work.", code="not_leased")
+    membership_check(annotator=annotator, project=pair.project)
+    segment_choice = screen_to_segment(choice, left_is_a=assignment.left_is_a)
+
+    try:
+        with transaction.atomic():
+            pair = Pair.objects.select_for_update().get(pk=pair.pk)
+            if Judgement.objects.filter(assignment=assignment).exists():
+                raise Conflict("You already answered this pair.", code="already_answered")
+            now = timezone.now()
+            slot = Slot.objects.select_for_update().filter(holder=assignment, filled=False).first()
+            late = assignment.expires_at < now
+            if slot is None:
+                slot = (
+                    Slot.objects.select_for_update(skip_locked=True)
+                    .filter(pair=pair, filled=False)
+                    .exclude(holder__isnull=False, lease_expires_at__gte=now)
+                    .order_by("number")
+                    .first()
+                )
+            if slot is None or pair.state != Pair.State.OPEN:
+                raise Conflict(
+                    "Your lease on this pair expired and it has all its votes now; your answer was not needed. "
+                    "Carry on with the next pair.",
+                    code="lease_expired",
+                )
+            judgement = Judgement.objects.create(
+                pair=pair,
+                slot=slot,
+                annotator=annotator,
+                assignment=assignment,
+                choice=segment_choice,
+                left_is_a=assignment.left_is_a,
+                decision_ms=decision_ms,
+                client_id=client,
+                late=late,
+            )
+            if slot.holder_id and slot.holder_id != assignment.pk:
+                Assignment.objects.filter(pk=slot.holder_id, state=Assignment.State.LIVE).update(
+                    state=Assignment.State.EXPIRED
+                )
+            Slot.objects.filter(pk=slot.pk).update(filled=True, holder=None, lease_expires_at=None)
+            Slot.objects.filter(holder=assignment).update(holder=None, lease_expires_at=None)
+            Assignment.objects.filter(pk=assignment.pk).update(state=Assignment.State.SUBMITTED)
+            pair.votes += 1
+            Pair.objects.filter(pk=pair.pk).update(votes=pair.votes)
+            if pair.votes >= pair.required_votes:
+                pair_aggregate(pair=pair)
+    except IntegrityError as exc:
+        replay = Judgement.objects.filter(annotator=annotator, client_id=client).values_list("pk", flat=True).first()
+        if replay is not None:
+            return SubmitResult(judgement_id=replay, created=False)
+        raise Conflict("You already answered this pair.", code="already_answered") from exc
+    return SubmitResult(judgement_id=judgement.pk, created=True)
+
+
+def leases_expire() -> int:
+    """Free the slots of leases that ran out and mark those leases expired; returns how many."""
+    now = timezone.now()
+    with transaction.atomic():
+        slots = Slot.objects.select_for_update(skip_locked=True).filter(holder__isnull=False, lease_expires_at__lt=now)
+        holder_ids = list(slots.values_list("holder_id", flat=True))
+        Slot.objects.filter(holder_id__in=holder_ids).update(holder=None, lease_expires_at=None)
+        Assignment.objects.filter(pk__in=holder_ids, state=Assignment.State.LIVE).update(state=Assignment.State.EXPIRED)
+    Assignment.objects.filter(state=Assignment.State.LIVE, expires_at__lt=now, held_slot__isnull=True).update(
+        state=Assignment.State.EXPIRED
+    )
+    return len(holder_ids)

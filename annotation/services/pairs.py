@@ -1,0 +1,64 @@
+"""Sampling pairs of ready segments to compare, with the overlap share and their vote slots."""
+
+import numpy as np
+from django.db import transaction
+
+from annotation.models import Clip, Pair, Project, Segment, Slot
+
+
+def pair_create(
+    *, project: Project, segment_a: Segment, segment_b: Segment, kind: str = Pair.Kind.PRODUCTION, priority: float = 0.0
+) -> Pair:
+    """Create one pair with the votes its kind needs, and a slot per vote."""
+    votes = {
+        Pair.Kind.PRODUCTION: project.votes_per_pair,
+        Pair.Kind.OVERLAP: project.overlap_votes,
+        Pair.Kind.GOLD: 0,
+        Pair.Kind.HONEYPOT: project.votes_per_pair,
+    }[kind]
+    with transaction.atomic():
+        pair = Pair.objects.create(
+            project=project, segment_a=segment_a, segment_b=segment_b, kind=kind, required_votes=votes, priority=priority
+        )
+        Slot.objects.bulk_create([Slot(pair=pair, number=i) for i in range(votes)])
+    return pair
+
+
+def pairs_sample(*, project: Project, n: int, rng: np.random.Generator, priority: float = 0.0) -> list[Pair]:
+    """Sample n new random pairs of ready segments from different trajectories.
+
+    round(n * overlap_fraction) of them are overlap pairs, which collect the
+    project's overlap_votes. Pairs that exist already are not repeated.
+    """
+    segs = list(
+        Segment.objects.filter(project=project, clip__status=Clip.Status.READY).values_list("pk", "trajectory_id")
+    )
+    if len(segs) < 2:
+        return []
+    ids = np.array([s[0] for s in segs])
+    trajs = np.array([s[1] for s in segs])
+    existing = {
+        tuple(sorted(p))
+        for p in Pair.objects.filter(project=project).exclude(kind=Pair.Kind.GOLD).values_list("segment_a", "segment_b")
+    }
+    chosen: list[tuple[int, int]] = []
+    attempts = 0
+    while len(chosen) < n and attempts < 20 * n + 100:
+        attempts += 1
+        i, j = rng.choice(len(ids), size=2, replace=False)
+        if trajs[i] == trajs[j] and len(set(trajs)) > 1:
+            continue
+        key = tuple(sorted((int(ids[i]), int(ids[j]))))
+        if key in existing:
+            continue
+        existing.add(key)
+        chosen.append((int(ids[i]), int(ids[j])))
+    n_overlap = round(len(chosen) * project.overlap_fraction)
+    overlap_idx = set(rng.choice(len(chosen), size=n_overlap, replace=False).tolist()) if n_overlap else set()
+    segments = Segment.objects.in_bulk([s for pair in chosen for s in pair])
+    pairs = []
+    with transaction.atomic():
+        for k, (a, b) in enumerate(chosen):
+            kind = Pair.Kind.OVERLAP if k in overlap_idx else Pair.Kind.PRODUCTION
+            pairs.append(pair_create(project=project, segment_a=segments[a], segment_b=segments[b], kind=kind, priority=priority))
+    return pairs

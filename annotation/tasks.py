@@ -1,0 +1,54 @@
+"""Celery tasks of annotation: thin wrappers that take ids and call one service."""
+
+from celery import shared_task
+from django.conf import settings
+
+from annotation.models import Project
+
+
+@shared_task(
+    bind=True,
+    acks_late=True,
+    reject_on_worker_lost=True,
+    soft_time_limit=120,
+    time_limit=180,
+    max_retries=None,
+)
+def clip_render(self, clip_id: int) -> str:
+    """Render one clip (render queue); idempotent, retried with backoff after a failure."""
+    from annotation.services.clips import clip_render as render
+
+    try:
+        return render(clip_id=clip_id)
+    except Exception as exc:
+        if self.request.retries + 1 >= settings.CLIPWISE_RENDER_MAX_ATTEMPTS:
+            raise
+        raise self.retry(exc=exc, countdown=min(60, 2 ** (self.request.retries + 1)))
+
+
+@shared_task(acks_late=True, reject_on_worker_lost=True, soft_time_limit=600, time_limit=660)
+def trajectory_rollout(project_id: int, policy: str, steps: int, seed: int, policy_path: str | None = None) -> int:
+    """Roll out a policy in the project's environment and store the trajectory (default queue).
+
+    Idempotent: the same project, policy and seed give the same content, which is stored once.
+    """
+    from annotation.errors import ClipwiseError
+    from annotation.models import Trajectory
+    from annotation.services.trajectories import trajectory_rollout as do_rollout
+
+    project = Project.objects.get(pk=project_id)
+    try:
+        return do_rollout(project=project, policy=policy, steps=steps, seed=seed, policy_path=policy_path).pk
+    except ClipwiseError as exc:
+        if exc.code == "duplicate":
+            existing = Trajectory.objects.filter(project=project, metadata__seed=seed, policy_name=policy).first()
+            return existing.pk if existing else 0
+        raise
+
+
+@shared_task(acks_late=True, soft_time_limit=60, time_limit=90)
+def leases_expire() -> int:
+    """Free the slots of expired leases (beat, every minute); idempotent."""
+    from annotation.services.assignment import leases_expire as expire
+
+    return expire()

@@ -1,0 +1,247 @@
+"""Load benchmark of the annotation cycle (lease the next pair, submit a judgement) on gunicorn + PostgreSQL.
+
+Simulated annotators loop next-pair -> judgement over keep-alive HTTP connections at
+1, 5, 20 and 50 at once, each level for a bounded time. Prints cycles/s and p50/p95/p99
+per endpoint, the load client's own CPU use, then checks the invariants in the database.
+
+    .venv/bin/python bench/annotate_load.py [--seconds 15] [--levels 1,5,20,50] [--workers 3]
+
+It creates (and at the end drops) the database clipwise_bench on 127.0.0.1:5432.
+Only 127.0.0.1 is contacted.
+"""
+
+import argparse
+import http.client
+import json
+import os
+import resource
+import secrets
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+DB_NAME = "clipwise_bench"
+PORT = int(os.environ.get("BENCH_PORT", "18765"))
+RESULTS_LOCK = threading.Lock()
+
+
+def pct(values: list[float], q: float) -> float:
+    """The q-quantile (0..1) of values, in milliseconds."""
+    if not values:
+        return float("nan")
+    values = sorted(values)
+    return values[min(len(values) - 1, int(q * len(values)))] * 1000
+
+
+def setup_database(n_pairs: int, n_users: int) -> tuple[int, list[tuple[str, str]]]:
+    """Fresh database with one project, ready clips, n_pairs pairs and qualified annotators with sessions."""
+    subprocess.run(["dropdb", "-h", "127.0.0.1", "-U", "postgres", "--if-exists", DB_NAME], check=True)
+    subprocess.run(["createdb", "-h", "127.0.0.1", "-U", "postgres", DB_NAME], check=True)
+    import django
+
+    django.setup()
+    from django.contrib.auth import get_user_model
+    from django.contrib.sessions.backends.db import SessionStore
+    from django.core.management import call_command
+    from django.db import transaction
+    from django.utils import timezone
+
+    call_command("migrate", verbosity=0)
+    import numpy as np
+
+    from annotation.models import Clip, Membership, Pair, Project, Segment, Slot, Trajectory
+
+    project = Project.objects.create(name="Load test", environment="HalfCheetah-v5")
+    traj = Trajectory.objects.create(
+        project=project, source="upload", data="bench/none.npz", sha256="0" * 64, length=30 * 200, obs_dim=17, act_dim=6
+    )
+    segs = Segment.objects.bulk_create(
+        [Segment(trajectory=traj, project=project, start=30 * i, length=30) for i in range(200)]
+    )
+    Clip.objects.bulk_create(
+        [
+            Clip(segment=s, status="ready", video=f"clips/{i}.mp4", poster=f"clips/{i}.jpg", frames=f"clips/{i}.npy",
+                 fps=30, duration_s=1.5, n_frames=45, width=256, height=256)
+            for i, s in enumerate(segs)
+        ]
+    )  # fmt: skip
+    rng = np.random.default_rng(0)
+    with transaction.atomic():
+        pairs = []
+        seen = set()
+        while len(pairs) < n_pairs:
+            i, j = (int(x) for x in rng.choice(200, size=2, replace=False))
+            if (i, j) in seen:
+                continue
+            seen.add((i, j))
+            pairs.append(Pair(project=project, segment_a=segs[i], segment_b=segs[j], required_votes=3))
+        pairs = Pair.objects.bulk_create(pairs, batch_size=2000)
+        Slot.objects.bulk_create([Slot(pair=p, number=k) for p in pairs for k in range(3)], batch_size=5000)
+    from django.db import connection
+
+    with connection.cursor() as cur:
+        cur.execute("ANALYZE")
+    User = get_user_model()
+    creds = []
+    for i in range(n_users):
+        user = User.objects.create_user(username=f"bench{i}", password=None)
+        Membership.objects.create(project=project, user=user, qualified_at=timezone.now())
+        store = SessionStore()
+        store["_auth_user_id"] = str(user.pk)
+        store["_auth_user_backend"] = "django.contrib.auth.backends.ModelBackend"
+        store["_auth_user_hash"] = user.get_session_auth_hash()
+        store.create()
+        creds.append((store.session_key, secrets.token_hex(16)))
+    return project.pk, creds
+
+
+class Annotator(threading.Thread):
+    """One simulated annotator: next-pair, then judgement, over one keep-alive connection."""
+
+    def __init__(self, project_id: int, session: str, csrf: str, stop_at: float, results: dict) -> None:
+        super().__init__(daemon=True)
+        self.project_id, self.stop_at, self.results = project_id, stop_at, results
+        self.headers = {
+            "Cookie": f"sessionid={session}; csrftoken={csrf}",
+            "X-CSRFToken": csrf,
+            "Content-Type": "application/json",
+            "Accept": "application/json",
+            "Host": "127.0.0.1",
+        }
+
+    def _post(self, conn, path: str, body: bytes) -> tuple[int, bytes, float]:
+        t0 = time.perf_counter()
+        conn.request("POST", path, body=body, headers=self.headers)
+        resp = conn.getresponse()
+        data = resp.read()
+        return resp.status, data, time.perf_counter() - t0
+
+    def run(self) -> None:
+        conn = http.client.HTTPConnection("127.0.0.1", PORT, timeout=30)
+        nxt, sub, errors = [], [], 0
+        cycles = 0
+        while time.perf_counter() < self.stop_at:
+            status, data, dt = self._post(conn, f"/api/v1/projects/{self.project_id}/next-pair", b"")
+            nxt.append(dt)
+            if status == 204:
+                break
+            if status != 200:
+                errors += 1
+                continue
+            body = json.dumps(
+                {"assignment": json.loads(data)["assignment"], "choice": "left", "client_id": str(uuid.uuid4()), "decision_ms": 800}
+            ).encode()
+            status, _, dt = self._post(conn, "/api/v1/judgements", body)
+            sub.append(dt)
+            if status == 201:
+                cycles += 1
+            else:
+                errors += 1
+        conn.close()
+        with RESULTS_LOCK:
+            self.results["next"].extend(nxt)
+            self.results["submit"].extend(sub)
+            self.results["cycles"] += cycles
+            self.results["errors"] += errors
+
+
+def run_level(project_id: int, creds, n: int, seconds: float) -> dict:
+    """n annotators for `seconds`; returns throughput, latencies and client CPU."""
+    results = {"next": [], "submit": [], "cycles": 0, "errors": 0}
+    cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+    t0 = time.perf_counter()
+    threads = [Annotator(project_id, s, c, t0 + seconds, results) for s, c in creds[:n]]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    wall = time.perf_counter() - t0
+    cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+    client_cpu = (cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime) / wall
+    return {"n": n, "wall": wall, "cycles_per_s": results["cycles"] / wall, "errors": results["errors"],
+            "client_cores": client_cpu, **{k: results[k] for k in ("next", "submit")}}  # fmt: skip
+
+
+def check_invariants() -> list[str]:
+    """The invariants the load must not break; returns the broken ones."""
+    from django.db import connection
+
+    checks = {
+        "pair over its required votes": "SELECT count(*) FROM annotation_pair WHERE votes > required_votes",
+        "votes disagree with judgements": "SELECT count(*) FROM annotation_pair p WHERE votes <> (SELECT count(*) FROM annotation_judgement j WHERE j.pair_id = p.id)",
+        "annotator twice on a pair": "SELECT count(*) FROM (SELECT 1 FROM annotation_judgement GROUP BY pair_id, annotator_id HAVING count(*) > 1) t",
+        "slot with two judgements": "SELECT count(*) FROM (SELECT 1 FROM annotation_judgement GROUP BY slot_id HAVING count(*) > 1) t",
+        "filled slot still held": "SELECT count(*) FROM annotation_slot WHERE filled AND holder_id IS NOT NULL",
+    }
+    broken = []
+    with connection.cursor() as cur:
+        for name, sql in checks.items():
+            cur.execute(sql)
+            n = cur.fetchone()[0]
+            if n:
+                broken.append(f"{name}: {n}")
+    return broken
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=15.0)
+    parser.add_argument("--levels", default="1,5,20,50")
+    parser.add_argument("--workers", type=int, default=3, help="gunicorn sync workers")
+    parser.add_argument("--pairs", type=int, default=20000)
+    parser.add_argument("--keep-db", action="store_true")
+    args = parser.parse_args()
+    levels = [int(x) for x in args.levels.split(",")]
+    env = {
+        **os.environ,
+        "DJANGO_SETTINGS_MODULE": "config.settings.dev",
+        "DATABASE_URL": f"postgres://postgres@127.0.0.1:5432/{DB_NAME}",
+        "DB_CONN_MAX_AGE": "600",
+        "DEBUG": "0",
+        "LOG_LEVEL": "WARNING",
+        "CELERY_BROKER_URL": "redis://127.0.0.1:6379/14",
+    }
+    os.environ.update(env)
+    print(f"Setting up {args.pairs} pairs and {max(levels)} annotators ...", flush=True)
+    project_id, creds = setup_database(args.pairs, max(levels))
+    server = subprocess.Popen(
+        [sys.executable, "-m", "gunicorn", "config.wsgi", "-c", str(ROOT / "deploy/gunicorn.conf.py"),
+         "--bind", f"127.0.0.1:{PORT}", "--workers", str(args.workers), "--access-logfile", "/dev/null"],
+        cwd=ROOT, env=env, start_new_session=True,
+    )  # fmt: skip
+    try:
+        for _ in range(100):
+            try:
+                http.client.HTTPConnection("127.0.0.1", PORT, timeout=1).request("GET", "/accounts/login/")
+                break
+            except OSError:
+                time.sleep(0.2)
+        run_level(project_id, creds, 2, 2.0)  # warm up every worker's connections
+        print(f"\ngunicorn sync x{args.workers}, PostgreSQL, {args.seconds:.0f} s per level, keep-alive http.client threads")
+        print(f"{'annotators':>10} {'cycles/s':>9} {'next p50/p95/p99 ms':>22} {'submit p50/p95/p99 ms':>24} {'errors':>7} {'client cores':>13}")
+        for n in levels:
+            r = run_level(project_id, creds, n, args.seconds)
+            fmt = lambda xs: f"{pct(xs, .5):5.1f}/{pct(xs, .95):5.1f}/{pct(xs, .99):6.1f}"  # noqa: E731
+            print(f"{n:>10} {r['cycles_per_s']:>9.1f} {fmt(r['next']):>22} {fmt(r['submit']):>24} {r['errors']:>7} {r['client_cores']:>13.2f}", flush=True)
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(timeout=30)
+    broken = check_invariants()
+    print("\ninvariants:", "all hold" if not broken else "BROKEN: " + "; ".join(broken))
+    from django.db import connection
+
+    connection.close()
+    if not args.keep_db:
+        subprocess.run(["dropdb", "-h", "127.0.0.1", "-U", "postgres", "--if-exists", DB_NAME], check=False)
+    if broken:
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()

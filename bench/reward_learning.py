@@ -1,0 +1,394 @@
+"""Reward-learning benchmark: label efficiency (random vs active) and training speed on HalfCheetah-v5.
+
+Setup (Christiano et al. 2017 style, synthetic labels):
+- Trajectories of HalfCheetah-v5 from a mix of uniform-random and scripted sinusoidal gait
+  policies (gait with several action-noise levels, so returns span falling, flipping and
+  running), cut into non-overlapping 50-step segments. True per-step reward = the
+  environment's reward (forward velocity - 0.1 * control cost).
+- Training labels come from the B-Pref mistake teacher (10% flipped answers); every
+  candidate pair is judged once up front, so random and active selection see the same
+  answer for the same pair.
+- Held out: 2,000 pairs over segments of separate trajectories, judged by the oracle.
+  Reported: accuracy on those pairs and Pearson of predicted vs true segment return.
+- Label curve at 100, 300, 700, 1400, 3000 labels: random pairs (nested sets), and active
+  selection (100 random, then each next checkpoint's labels acquired in one round by
+  ensemble disagreement, variance of P(A > B), with the near-duplicate filter).
+- Speed on 3,000 mistake pairs, 3-member MLP 256-256: equal work (100 epochs, batch 64,
+  no early stopping) with achieved GFLOP/s beside a measured float32 matmul peak; and the
+  product default (early stopping) with its time to reach held-out accuracy thresholds.
+
+Run:  python bench/reward_learning.py            (full, several minutes on 2 cores)
+      python bench/reward_learning.py --quick    (100/300 labels, short speed check, ~1 min)
+Flags: --labels 100,300  --skip-active  --skip-speed  --threads 2  --seed 0  --json out.json
+No Django; uses annotation.sim when importable, else Gymnasium directly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from reward_models.ml.active import disagreement_scores, segment_features, select_queries  # noqa: E402
+from reward_models.ml.data import PreferenceData  # noqa: E402
+from reward_models.ml.evaluate import segment_returns  # noqa: E402
+from reward_models.ml.teachers import choice_to_mu, mistake, oracle  # noqa: E402
+from reward_models.ml.train import TrainConfig, TrainResult, train_reward_model  # noqa: E402
+
+ENV_ID = "HalfCheetah-v5"
+SEG_LEN = 50
+# (policy kind, gait action-noise std): random flails, clean gait runs, noisy gaits stumble / flip
+POLICY_MIX: tuple[tuple[str, float], ...] = (
+    ("random", 0.0),
+    ("gait", 0.0),
+    ("gait", 0.1),
+    ("gait", 0.3),
+    ("gait", 0.6),
+    ("random", 0.0),
+    ("gait", 1.0),
+    ("gait", 0.2),
+)
+IMITATION_RECORDED_S = 899.0  # PERFORMANCE-NOTES.md: imitation 1.0.1, same task, 95.5% held-out
+IMITATION_RECORDED_ACC = 0.955
+PLAIN_LOOP_RECORDED_S = 242.0  # PERFORMANCE-NOTES.md: plain vectorized PyTorch loop, 94.3%
+PLAIN_LOOP_RECORDED_ACC = 0.943
+
+
+@dataclass
+class Segments:
+    """S segments of SEG_LEN steps."""
+
+    obs: np.ndarray  # (S, L, 17) float32
+    act: np.ndarray  # (S, L, 6) float32
+    rewards: np.ndarray  # (S, L) float64 true per-step reward
+
+    @property
+    def returns(self) -> np.ndarray:
+        return self.rewards.sum(axis=1)
+
+
+def _rollout_fn():
+    """annotation.sim's rollout when it imports, else a Gymnasium fallback with the same outputs."""
+    try:
+        from annotation.sim.policies import make_policy
+        from annotation.sim.rollout import rollout
+
+        def run(kind: str, noise: float, steps: int, rng: np.random.Generator):
+            policy = make_policy(kind, ENV_ID, noise_std=noise) if kind == "gait" else make_policy(kind, ENV_ID)
+            tr = rollout(ENV_ID, policy, steps=steps, rng=rng)
+            return tr.observations, tr.actions, tr.rewards
+
+        return run, "annotation.sim"
+    except Exception:  # noqa: BLE001 - the other engineer's module may not be there yet
+        import gymnasium as gym
+
+        def run(kind: str, noise: float, steps: int, rng: np.random.Generator):
+            env = gym.make(ENV_ID, max_episode_steps=steps)
+            obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            phase0 = rng.uniform(0, 2 * math.pi)
+            dt = env.unwrapped.dt  # type: ignore[attr-defined]
+            o, a, r = [], [], []
+            for t in range(steps):
+                if kind == "random":
+                    action = rng.uniform(-1, 1, 6)
+                else:  # sinusoidal gait, one phase per actuator
+                    phase = np.array([1.4, 2.8, -1.0, -1.9, -1.6, -3.7])
+                    action = -0.25 + 0.7 * np.sin(2 * math.pi * 2.1 * t * dt + phase + phase0)
+                    action = action + rng.normal(0, noise, 6)
+                action = np.clip(action, -1, 1).astype(np.float32)
+                o.append(obs)
+                a.append(action)
+                obs, rew, *_ = env.step(action)
+                r.append(rew)
+            env.close()
+            return np.asarray(o, np.float32), np.asarray(a, np.float32), np.asarray(r)
+
+        return run, "gymnasium (fallback)"
+
+
+def collect(n_traj: int, steps: int, rng: np.random.Generator) -> Segments:
+    """n_traj trajectories cycling through POLICY_MIX, cut into 50-step segments."""
+    run, _ = _rollout_fn()
+    obs, act, rew = [], [], []
+    for i in range(n_traj):
+        kind, noise = POLICY_MIX[i % len(POLICY_MIX)]
+        o, a, r = run(kind, noise, steps, rng)
+        n = (len(r) // SEG_LEN) * SEG_LEN
+        obs.append(o[:n].reshape(-1, SEG_LEN, o.shape[-1]))
+        act.append(a[:n].reshape(-1, SEG_LEN, a.shape[-1]))
+        rew.append(np.asarray(r[:n], np.float64).reshape(-1, SEG_LEN))
+    return Segments(np.concatenate(obs), np.concatenate(act), np.concatenate(rew))
+
+
+def random_pairs(n: int, n_segments: int, rng: np.random.Generator) -> np.ndarray:
+    """n distinct unordered pairs of distinct segments, as (n, 2)."""
+    seen: set[tuple[int, int]] = set()
+    out = []
+    while len(out) < n:
+        a, b = (int(x) for x in rng.integers(0, n_segments, 2))
+        key = (min(a, b), max(a, b))
+        if a != b and key not in seen:
+            seen.add(key)
+            out.append((a, b))
+    return np.asarray(out, np.int64)
+
+
+def make_data(seg: Segments, pairs: np.ndarray, choices: np.ndarray) -> PreferenceData:
+    """PreferenceData over all segments for the given labeled pairs (can't-tell dropped)."""
+    mu = [choice_to_mu(c) for c in choices]
+    keep = np.array([m is not None for m in mu])
+    return PreferenceData(
+        idx_a=torch.as_tensor(pairs[keep, 0]),
+        idx_b=torch.as_tensor(pairs[keep, 1]),
+        mu_a=torch.as_tensor(np.array([m for m in mu if m is not None], np.float32)),
+        segments_obs=torch.as_tensor(seg.obs),
+        segments_act=torch.as_tensor(seg.act),
+        true_returns=torch.as_tensor(seg.returns, dtype=torch.float32),
+        n_dropped=int((~keep).sum()),
+    )
+
+
+class HeldOut:
+    """Oracle-labeled pairs over held-out segments; scores a model on them."""
+
+    def __init__(self, seg: Segments, n_pairs: int, rng: np.random.Generator) -> None:
+        self.seg = seg
+        self.pairs = random_pairs(n_pairs, len(seg.returns), rng)
+        ret = seg.returns
+        d = ret[self.pairs[:, 0]] - ret[self.pairs[:, 1]]
+        self.decisive = d != 0
+        self.a_better = d > 0
+        self.inputs = (torch.as_tensor(seg.obs), torch.as_tensor(seg.act))
+        assert (
+            oracle().judge_pairs(seg.rewards, self.pairs, rng)[self.decisive]
+            == np.where(self.a_better, "a", "b")[self.decisive]
+        ).all()
+
+    def score(self, model: torch.nn.Module) -> dict[str, float]:
+        pred = segment_returns(model, self.inputs, batch_size=512).mean(axis=0)
+        pd = pred[self.pairs[:, 0]] - pred[self.pairs[:, 1]]
+        acc = float(((pd > 0) == self.a_better)[self.decisive].mean())
+        return {"accuracy": acc, "pearson": float(np.corrcoef(pred, self.seg.returns)[0, 1])}
+
+
+def train(data: PreferenceData, cfg: TrainConfig, **kw: Any) -> TrainResult:
+    return train_reward_model(cfg, data, **kw)
+
+
+def label_curve(
+    train_seg: Segments,
+    held: HeldOut,
+    cand_pairs: np.ndarray,
+    cand_choices: np.ndarray,
+    labels: list[int],
+    *,
+    active: bool,
+    cfg: TrainConfig,
+    log,
+    first: TrainResult | None = None,
+) -> tuple[list[dict[str, Any]], TrainResult]:
+    """Train at each label count; random = nested prefixes of the shuffled candidates,
+    active = the same first labels(0) pairs, then each checkpoint's new labels chosen in one
+    round by the previous model's disagreement. Returns the rows and the first model."""
+    rows = []
+    feats = segment_features(train_seg.obs, train_seg.act)
+    inputs = (torch.as_tensor(train_seg.obs), torch.as_tensor(train_seg.act))
+    chosen = np.arange(labels[0])
+    result: TrainResult | None = None
+    first_result: TrainResult | None = None
+    for i, n in enumerate(labels):
+        select_s = 0.0
+        if i > 0 and active:
+            assert result is not None
+            t0 = time.perf_counter()
+            scores = disagreement_scores(result.model, inputs, cand_pairs)
+            scores[chosen] = -np.inf
+            exclude = [(int(a), int(b)) for a, b in cand_pairs[chosen]]
+            new = select_queries(scores, cand_pairs, n - len(chosen), features=feats, min_distance=0.5, exclude=exclude)
+            chosen = np.concatenate([chosen, new])
+            select_s = time.perf_counter() - t0
+        elif i > 0:
+            chosen = np.arange(n)
+        if i == 0 and first is not None:
+            result = first
+        else:
+            result = train(make_data(train_seg, cand_pairs[chosen], cand_choices[chosen]), cfg)
+        if i == 0:
+            first_result = result
+        s = held.score(result.model)
+        row = {
+            "strategy": "active" if active else "random",
+            "labels": int(len(chosen)),
+            "heldout_accuracy": s["accuracy"],
+            "pearson": s["pearson"],
+            "epochs": len(result.history),
+            "stopped": result.stopped_reason,
+            "train_s": result.elapsed_s,
+            "select_s": select_s,
+            "val_accuracy": result.best_metrics.get("val/accuracy"),
+        }
+        rows.append(row)
+        log(
+            f"  {row['strategy']:6s} {row['labels']:5d} labels: held-out acc {row['heldout_accuracy']:.3f}  "
+            f"pearson {row['pearson']:.3f}  ({row['epochs']} epochs, {row['stopped']}, {row['train_s']:.1f} s)"
+        )
+    assert first_result is not None
+    return rows, first_result
+
+
+def matmul_peak(threads: int, n: int = 2048, reps: int = 10) -> float:
+    """Measured float32 GFLOP/s of an n x n matmul (best of 3 timings of reps products)."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    for _ in range(3):
+        a @ b
+    best = math.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            a @ b
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n**3 * reps / best / 1e9
+
+
+def mlp_flops_per_step(obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> int:
+    """Forward FLOPs of one step (one row) through the MLP (2 per multiply-add)."""
+    widths = [obs_dim + act_dim, *hidden, 1]
+    return sum(2 * i * o for i, o in zip(widths[:-1], widths[1:], strict=True))
+
+
+def speed(
+    train_seg: Segments, held: HeldOut, data: PreferenceData, cfg: TrainConfig, *, epochs: int, log
+) -> dict[str, Any]:
+    """Equal-work timing and time-to-accuracy with early stopping on 3,000 mistake pairs."""
+    out: dict[str, Any] = {}
+    threads = torch.get_num_threads()
+    out["matmul_peak_gflops"] = matmul_peak(threads)
+    log(f"  matmul peak (2048^2 float32, {threads} threads): {out['matmul_peak_gflops']:.0f} GFLOP/s")
+
+    fwd = mlp_flops_per_step(data.obs_dim, data.act_dim, cfg.model.hidden_sizes)
+    eq_cfg = TrainConfig(**{**cfg.__dict__, "max_epochs": epochs, "patience": 10**9})
+    res = train(data, eq_cfg)
+    k = eq_cfg.ensemble_size
+    flops = (res.counters["train_segment_steps"] * 3 + res.counters["eval_segment_steps"]) * k * fwd
+    s = held.score(res.model)
+    out["equal_work"] = {
+        "epochs": len(res.history),
+        "wall_s": res.elapsed_s,
+        "gflop": flops / 1e9,
+        "gflops_per_s": flops / res.elapsed_s / 1e9,
+        "heldout_accuracy": s["accuracy"],
+        "pearson": s["pearson"],
+        "train_segment_steps": res.counters["train_segment_steps"],
+    }
+    log(
+        f"  equal work ({epochs} epochs): {res.elapsed_s:.1f} s, {flops / 1e9:.0f} GFLOP, "
+        f"{out['equal_work']['gflops_per_s']:.0f} GFLOP/s, held-out acc {s['accuracy']:.3f}"
+    )
+
+    # product default: early stopping; held-out accuracy per epoch (its time is excluded)
+    res2 = train(data, cfg, epoch_eval=lambda model: {"heldout/accuracy": held.score(model)["accuracy"]})
+    curve = [(h["time/elapsed_s"], h["heldout/accuracy"]) for h in res2.history]
+    wall = res2.elapsed_s
+    s2 = held.score(res2.model)
+    out["early_stopping"] = {
+        "epochs": len(res2.history),
+        "stopped": res2.stopped_reason,
+        "wall_s": wall,
+        "heldout_accuracy": s2["accuracy"],
+        "pearson": s2["pearson"],
+        "curve": curve,
+    }
+    for thr in (PLAIN_LOOP_RECORDED_ACC, IMITATION_RECORDED_ACC, 0.95, 0.96):
+        hit = next((t for t, a in curve if a >= thr), None)
+        out["early_stopping"][f"time_to_{thr:.3f}"] = hit
+    log(
+        f"  early stopping: {wall:.1f} s, {len(res2.history)} epochs ({res2.stopped_reason}), "
+        f"held-out acc {s2['accuracy']:.3f}, pearson {s2['pearson']:.3f}"
+    )
+    return out
+
+
+def machine() -> str:
+    try:
+        model = next(
+            line.split(":", 1)[1].strip()
+            for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()
+            if line.startswith("Model name")
+        )
+    except Exception:  # noqa: BLE001
+        model = platform.processor() or "unknown CPU"
+    return f"{os.cpu_count()} cores, {model}, torch {torch.__version__}, Python {platform.python_version()}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="100/300 labels, fewer trajectories, 5-epoch speed check")
+    ap.add_argument("--labels", default=None, help="comma-separated label counts (default 100,300,700,1400,3000)")
+    ap.add_argument("--skip-active", action="store_true")
+    ap.add_argument("--skip-speed", action="store_true")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", default=None, help="write all figures to this file")
+    args = ap.parse_args(argv)
+
+    torch.set_num_threads(args.threads)
+    labels = [int(x) for x in (args.labels or ("100,300" if args.quick else "100,300,700,1400,3000")).split(",")]
+    n_train_traj, n_held_traj, steps = (16, 8, 1000) if args.quick else (48, 16, 1000)
+    rng = np.random.default_rng(args.seed)
+
+    def log(msg: str) -> None:
+        print(msg, flush=True)
+
+    t0 = time.perf_counter()
+    _, source = _rollout_fn()
+    train_seg = collect(n_train_traj, steps, rng)
+    held_seg = collect(n_held_traj, steps, rng)
+    log(
+        f"data ({source}): {len(train_seg.returns)} train segments, {len(held_seg.returns)} held-out segments "
+        f"of {SEG_LEN} steps; true segment return range {train_seg.returns.min():.0f} .. {train_seg.returns.max():.0f}; "
+        f"{time.perf_counter() - t0:.1f} s"
+    )
+    held = HeldOut(held_seg, 2000, rng)
+    n_cand = max(20000, 4 * max(labels))
+    cand_pairs = random_pairs(n_cand, len(train_seg.returns), rng)
+    cand_choices = mistake(0.1).judge_pairs(train_seg.rewards, cand_pairs, rng)
+    cfg = TrainConfig(seed=args.seed)  # product defaults: lr 1e-4, batch 64, <=100 epochs, patience 10, K=3
+
+    results: dict[str, Any] = {"machine": machine(), "labels": labels, "source": source}
+    log("label curve (product defaults):")
+    rows, first = label_curve(train_seg, held, cand_pairs, cand_choices, labels, active=False, cfg=cfg, log=log)
+    if not args.skip_active:
+        rows += label_curve(
+            train_seg, held, cand_pairs, cand_choices, labels, active=True, cfg=cfg, log=log, first=first
+        )[0]
+    results["curve"] = rows
+
+    if not args.skip_speed:
+        n_speed = 300 if args.quick else 3000
+        log(f"speed ({n_speed} mistake pairs, 3-member MLP 256-256, batch 64):")
+        data = make_data(train_seg, cand_pairs[:n_speed], cand_choices[:n_speed])
+        results["speed"] = speed(train_seg, held, data, cfg, epochs=5 if args.quick else 100, log=log)
+        results["speed"]["pairs"] = n_speed
+
+    results["total_s"] = time.perf_counter() - t0
+    log(f"total {results['total_s']:.0f} s")
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Server-rendered pages: annotator pages and the project manager's views."""

@@ -1,0 +1,323 @@
+// The comparison page: lease a pair, play it in lockstep, take the answer from a key or a button,
+// send it in the background (retried with the same client id) and show the next pair at once:
+// one lease ahead is always fetched and its clips preloaded while the current pair is on screen.
+import { PairPlayer, bindPairKeys, csrfToken, instructionsToggle, preloadPair, toast, uuid4 } from "./pair_player.js";
+
+/** Retry delays (ms) for an answer that did not reach the server. */
+const RETRY_MS = [500, 1000, 2000, 4000, 8000, 10000, 10000, 15000, 15000, 30000];
+/** A prefetched lease with less than this left is dropped and leased again. */
+const LEASE_MARGIN_MS = 15_000;
+
+/** What to tell an annotator who is refused work, by the server's code. */
+const REFUSALS = {
+  not_qualified: {
+    title: "Qualification needed",
+    next: "The test is a short set of comparisons with clear answers, on this same player. You see your score as soon as you submit it.",
+    link: "qualification",
+    linkText: "Take the qualification test",
+  },
+  paused: {
+    title: "Your work here is paused",
+    next: "The project manager has paused your work on this project. They will tell you when you can go on.",
+    link: "home",
+    linkText: "Back to the project page",
+  },
+  not_admitted: {
+    title: "Not a member of this project",
+    next: "Ask the project manager for a sign-up link to this project.",
+    link: "site",
+    linkText: "Back to your projects",
+  },
+  project_paused: {
+    title: "This project is paused",
+    next: "No work is being handed out on this project right now. Check back later.",
+    link: "home",
+    linkText: "Back to the project page",
+  },
+  removed: {
+    title: "Removed from this project",
+    next: "You can no longer work on this project. Ask the project manager if you think this is a mistake.",
+    link: "site",
+    linkText: "Back to your projects",
+  },
+};
+
+class LabelPage {
+  constructor(root) {
+    this.root = root;
+    this.urls = {
+      next: root.dataset.nextUrl,
+      submit: root.dataset.submitUrl,
+      home: root.dataset.homeUrl,
+      site: root.dataset.siteUrl || "/",
+      qualification: root.dataset.qualificationUrl,
+    };
+    this.playerRoot = root.querySelector("[data-pair-player]");
+    this.notice = root.querySelector("[data-notice]");
+    this.status = root.querySelector("[data-stage-status]");
+    this.counter = root.querySelector("[data-answer-count]");
+    this.toasts = root.querySelector("[data-toasts]");
+    this.dialog = root.querySelector("[data-instructions]");
+    this.answerButtons = [...root.querySelectorAll("[data-answer]")];
+    this.player = new PairPlayer(this.playerRoot, { autoplay: true });
+    this.current = null; // the lease on screen
+    this.next = null; // Promise of the one lease ahead
+    this.count = 0;
+    this.sending = 0;
+    this.state = null;
+    this.bind();
+  }
+
+  bind() {
+    for (const b of this.answerButtons) b.addEventListener("click", () => this.answer(b.dataset.answer));
+    this.root.querySelector("[data-action=play]")?.addEventListener("click", () => this.player.toggle());
+    this.root.querySelector("[data-action=slow]")?.addEventListener("click", () => this.player.toggleSlow());
+    for (const b of this.root.querySelectorAll("[data-action=instructions]")) {
+      b.addEventListener("click", () => instructionsToggle(this.dialog));
+    }
+    bindPairKeys((action) => {
+      if (action === "instructions") return instructionsToggle(this.dialog);
+      if (this.dialog?.open) return false;
+      if (action === "play") return this.player.toggle();
+      if (action === "slow") return this.player.toggleSlow();
+      this.answer(action);
+    });
+    window.addEventListener("beforeunload", (e) => {
+      if (this.sending > 0) e.preventDefault();
+    });
+  }
+
+  setState(state, message = "") {
+    this.state = state;
+    this.playerRoot.dataset.state = state;
+    const answering = state === "ready";
+    for (const b of this.answerButtons) b.disabled = !answering;
+    if (this.status) this.status.textContent = message;
+  }
+
+  async start() {
+    this.setState("loading", "Loading clips…");
+    this.show(await this.lease());
+  }
+
+  /** Ask the server for a pair; preload its clips when there is one. */
+  async lease() {
+    let res;
+    try {
+      res = await fetch(this.urls.next, {
+        method: "POST",
+        credentials: "same-origin",
+        headers: { Accept: "application/json", "X-CSRFToken": csrfToken() },
+      });
+    } catch {
+      return { kind: "error", message: "The server could not be reached. Check your connection and try again." };
+    }
+    if (res.status === 204) return { kind: "empty" };
+    const data = await res.json().catch(() => ({}));
+    if (res.ok && data.assignment) {
+      const ttl = Date.parse(data.expires_at) - Date.parse(res.headers.get("Date") || new Date().toUTCString());
+      return {
+        kind: "work",
+        lease: data,
+        preload: preloadPair(data),
+        expiresAt: performance.now() + (Number.isFinite(ttl) ? ttl : 5 * 60_000),
+      };
+    }
+    if (res.status === 403 || res.status === 401) {
+      return { kind: "refused", code: data.code || "not_allowed", detail: data.detail || "You may not work on this project." };
+    }
+    return { kind: "error", message: data.detail || `The server answered ${res.status}. Try again in a moment.` };
+  }
+
+  /** Put a lease on screen (or say why there is none) and fetch the one after it. */
+  show(outcome) {
+    if (outcome.kind !== "work") {
+      this.current = null;
+      this.player.destroy();
+      this.showNotice(outcome);
+      return;
+    }
+    const { lease, preload } = outcome;
+    this.current = lease;
+    this.notice.hidden = true;
+    this.playerRoot.dataset.assignment = lease.assignment;
+    this.setState("loading", "Loading clips…");
+    this.player.load(lease, preload).then(
+      (shown) => {
+        if (shown && this.current === lease) this.setState("ready");
+      },
+      () => {
+        if (this.current !== lease) return;
+        toast(this.toasts, "This pair's clips could not be loaded, so it was skipped.", { kind: "error" });
+        this.advance();
+      },
+    );
+    if (!this.next) this.prefetch();
+  }
+
+  /** Lease the pair after this one and preload its clips; data-next on the player says how far it got. */
+  prefetch() {
+    const pending = this.lease();
+    this.next = pending;
+    const mark = (value) => {
+      if (this.next === pending) this.playerRoot.dataset.next = value;
+    };
+    mark("loading");
+    pending.then((outcome) => {
+      if (outcome.kind !== "work") return mark(outcome.kind);
+      outcome.preload.ready.then(
+        () => mark("ready"),
+        () => mark("error"),
+      );
+    });
+  }
+
+  /** Take an answer for the pair on screen and move on without waiting for the network. */
+  answer(choice) {
+    if (this.state !== "ready" || !this.current) return;
+    const decision_ms = Math.max(0, Math.round(performance.now() - this.player.readyAt));
+    const body = { assignment: this.current.assignment, choice, client_id: uuid4(), decision_ms };
+    this.count += 1;
+    this.counter.textContent = String(this.count);
+    this.setState("submitting", "Loading the next pair…");
+    this.send(body);
+    this.advance();
+  }
+
+  async advance() {
+    this.current = null;
+    let outcome = await (this.next || this.lease());
+    this.next = null;
+    this.playerRoot.dataset.next = "none";
+    if (outcome.kind === "work" && performance.now() > outcome.expiresAt - LEASE_MARGIN_MS) {
+      outcome.preload.discard(); // its lease ran out while the previous pair was on screen
+      outcome = await this.lease();
+    } else if (outcome.kind === "empty" || outcome.kind === "error") {
+      outcome = await this.lease(); // there may be work again since we last asked, or the network is back
+    }
+    this.show(outcome);
+  }
+
+  /** Send one answer; retry network failures and server errors with the same client id. */
+  async send(body) {
+    this.sending += 1;
+    try {
+      for (let attempt = 0; ; attempt++) {
+        let res = null;
+        try {
+          res = await fetch(this.urls.submit, {
+            method: "POST",
+            credentials: "same-origin",
+            headers: { "Content-Type": "application/json", Accept: "application/json", "X-CSRFToken": csrfToken() },
+            body: JSON.stringify(body),
+          });
+        } catch {
+          res = null;
+        }
+        if (res && res.ok) return;
+        if (res && res.status < 500 && res.status !== 429) {
+          const data = await res.json().catch(() => ({}));
+          this.count -= 1;
+          this.counter.textContent = String(this.count);
+          toast(this.toasts, `Answer not saved: ${data.detail || `the server answered ${res.status}.`}`, { kind: "error" });
+          return;
+        }
+        if (attempt >= RETRY_MS.length) {
+          toast(this.toasts, "An answer could not be sent: the server is unreachable. Reload the page when you are back online.", {
+            kind: "error",
+            ms: 15000,
+          });
+          return;
+        }
+        if (attempt === 2) toast(this.toasts, "Connection trouble: still trying to save your answer…", { kind: "warn" });
+        await new Promise((r) => setTimeout(r, RETRY_MS[attempt]));
+      }
+    } finally {
+      this.sending -= 1;
+    }
+  }
+
+  showNotice(outcome) {
+    const n = this.notice;
+    n.replaceChildren();
+    const h = document.createElement("h2");
+    const p = document.createElement("p");
+    const actions = document.createElement("p");
+    actions.className = "notice-actions";
+    const link = (href, text, primary) => {
+      const a = document.createElement("a");
+      a.href = href;
+      a.textContent = text;
+      a.className = primary ? "button primary" : "button";
+      actions.append(a);
+      return a;
+    };
+    let focus = null;
+    if (outcome.kind === "empty") {
+      this.setState("empty");
+      p.className = "notice-empty";
+      p.textContent = "All caught up — no pairs are waiting. Check back later.";
+      n.append(p, actions);
+      n.hidden = false;
+      link(this.urls.home, "Back to the project page", true).focus();
+      return;
+    } else if (outcome.kind === "refused") {
+      this.setState("error");
+      n.dataset.code = outcome.code;
+      const what = REFUSALS[outcome.code] || { title: "You cannot work here right now", next: "", link: "site", linkText: "Back to your projects" };
+      h.textContent = what.title;
+      p.textContent = outcome.detail;
+      p.className = "notice-detail";
+      const nextStep = document.createElement("p");
+      nextStep.className = "muted";
+      nextStep.textContent = what.next;
+      n.append(h, p, nextStep, actions);
+      if (what.link === "qualification" && this.urls.qualification) {
+        // Starting (or resuming) a test is a POST: a small form, so Enter on its button works.
+        const form = document.createElement("form");
+        form.method = "post";
+        form.action = this.urls.qualification;
+        form.className = "inline";
+        const token = document.createElement("input");
+        token.type = "hidden";
+        token.name = "csrfmiddlewaretoken";
+        token.value = csrfToken();
+        focus = document.createElement("button");
+        focus.type = "submit";
+        focus.className = "primary";
+        focus.textContent = what.linkText;
+        form.append(token, focus);
+        actions.append(form);
+        link(this.urls.home, "Back to the project page", false);
+      } else {
+        focus = link(this.urls[what.link], what.linkText, true);
+      }
+      n.hidden = false;
+      focus.focus();
+      return;
+    } else {
+      this.setState("error");
+      h.textContent = "Something went wrong";
+      p.textContent = outcome.message;
+      const retry = document.createElement("button");
+      retry.type = "button";
+      retry.className = "primary";
+      retry.textContent = "Try again";
+      retry.addEventListener("click", () => {
+        n.hidden = true;
+        this.start();
+      });
+      actions.append(retry);
+      focus = retry;
+    }
+    n.append(h, p, actions);
+    n.hidden = false;
+    focus?.focus();
+  }
+}
+
+const root = document.querySelector("[data-label-page]");
+if (root) {
+  const page = new LabelPage(root);
+  page.start();
+}

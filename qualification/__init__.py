@@ -1,0 +1,1 @@
+"""Gold pairs, qualification tests and attempts, honeypots during work."""

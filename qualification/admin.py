@@ -1,0 +1,33 @@
+"""Django admin for gold pairs and qualification attempts (PMs see every attempt)."""
+
+from django.contrib import admin
+
+from qualification.models import GoldPair, QualificationAttempt, QualificationItem
+
+
+@admin.register(GoldPair)
+class GoldPairAdmin(admin.ModelAdmin):
+    """Pairs with a known answer."""
+
+    list_display = ("id", "pair", "correct", "explanation", "active", "created_at")
+    list_filter = ("pair__project", "active", "correct")
+    raw_id_fields = ("pair",)
+
+
+class ItemInline(admin.TabularInline):
+    model = QualificationItem
+    extra = 0
+    can_delete = False
+    fields = ("position", "gold", "left_is_a", "choice", "correct", "decision_ms", "answered_at")
+    readonly_fields = fields
+
+
+@admin.register(QualificationAttempt)
+class QualificationAttemptAdmin(admin.ModelAdmin):
+    """Every attempt with its items and score."""
+
+    list_display = ("annotator", "project", "number", "correct_count", "total", "passed", "started_at", "submitted_at")
+    list_filter = ("project", "passed")
+    search_fields = ("annotator__username",)
+    inlines = [ItemInline]
+    readonly_fields = ("project", "annotator", "number", "correct_count", "total", "accuracy", "passed", "started_at", "submitted_at")

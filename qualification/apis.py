@@ -1,0 +1,43 @@
+"""REST endpoint of the qualification test: answer one item (scoring happens on submit, server-side)."""
+
+from drf_spectacular.utils import OpenApiResponse, extend_schema
+from rest_framework import serializers
+from rest_framework.permissions import IsAuthenticated
+from rest_framework.response import Response
+from rest_framework.views import APIView
+
+from annotation.apis import ERROR
+from annotation.services.assignment import SCREEN_CHOICES
+from qualification.services import item_answer
+
+
+class ItemAnswerApi(APIView):
+    """Record the answer to one test item, in screen terms; it can change until the attempt is submitted."""
+
+    permission_classes = [IsAuthenticated]
+
+    class InputSerializer(serializers.Serializer):
+        choice = serializers.ChoiceField(choices=SCREEN_CHOICES)
+        decision_ms = serializers.IntegerField(min_value=0, required=False, allow_null=True)
+
+    class OutputSerializer(serializers.Serializer):
+        answered = serializers.IntegerField()
+        total = serializers.IntegerField()
+
+    @extend_schema(
+        request=InputSerializer,
+        responses={200: OutputSerializer, 403: OpenApiResponse(ERROR), 409: OpenApiResponse(ERROR)},
+        tags=["qualification"],
+    )
+    def post(self, request, token):
+        data = self.InputSerializer(data=request.data)
+        data.is_valid(raise_exception=True)
+        item = item_answer(
+            annotator=request.user,
+            item_token=token,
+            choice=data.validated_data["choice"],
+            decision_ms=data.validated_data.get("decision_ms"),
+        )
+        attempt = item.attempt
+        answered = attempt.items.exclude(choice="").count()
+        return Response({"answered": answered, "total": attempt.total})

@@ -1,0 +1,1 @@
+"""Reward-model training runs, evaluation, export bundles and active selection."""

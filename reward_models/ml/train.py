@@ -1,0 +1,474 @@
+"""Train a Bradley-Terry reward-model ensemble on preference pairs.
+
+Reads top to bottom like a CleanRL script: seed, data (split + bootstrap), model, loop,
+evaluate, restore best. What makes it cheap (PERFORMANCE-NOTES: equal work is FLOP-bound):
+
+- every step computes each unique segment of the minibatch once, for all members at once
+  (bootstrap resamples become per-member pair weights, so members share minibatches);
+- validation computes each unique validation segment once per epoch;
+- a frozen base model's segment returns are computed once before training;
+- head-only fine-tuning precomputes the frozen trunk's features once;
+- early stopping on validation accuracy (patience), restoring each member's best epoch.
+
+Example::
+
+    from reward_models.ml.train import TrainConfig, train_reward_model
+    result = train_reward_model(TrainConfig(seed=1), data)
+    result.model            # Ensemble, best states restored, eval mode
+    result.best_metrics     # {"val/accuracy": ..., "val/loss": ..., ...}
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from reward_models.ml.data import PreferenceData, bootstrap_weights, split_pairs
+from reward_models.ml.loss import preference_accuracy, preference_loss, preference_nll, preference_probability
+from reward_models.ml.models import (
+    Ensemble,
+    ModelConfig,
+    VisionHead,
+    VisionReward,
+    build_member,
+    model_input_kind,
+    per_step_reward,
+)
+
+StoppedReason = Literal["early_stopping", "max_epochs", "cancelled"]
+
+#: Head-only training precomputes the trunk features of every segment when they fit in this
+#: many bytes (K * S * L * hidden * 4); above it, features are recomputed per step without grad.
+FEATURE_CACHE_BYTES = 256 * 2**20
+
+
+@dataclass
+class TrainConfig:
+    """Hyperparameters of one reward-model training run (defaults follow the paper)."""
+
+    lr: float = 1e-4
+    """Adam learning rate."""
+    batch_size: int = 64
+    """Pairs per gradient step."""
+    max_epochs: int = 100
+    """Upper bound on passes over the training pairs."""
+    val_fraction: float = 0.2
+    """Fraction of pairs held out (seeded, by pair) for validation and early stopping."""
+    patience: int = 10
+    """Stop when validation has not improved for this many epochs (see select, stop_metric)."""
+    min_delta: float = 0.0
+    """Validation accuracy must rise by more than this to count as an improvement."""
+    select: Literal["ensemble", "member"] = "ensemble"
+    """Early stopping and best-epoch choice on the ensemble's validation metrics (all members
+    restored to one epoch), or per member on its own (members may stop at different epochs)."""
+    stop_metric: Literal["accuracy", "loss"] = "accuracy"
+    """Early-stopping / best-epoch criterion per member: "accuracy" (validation accuracy on
+    decisive pairs, ties broken by lower validation loss) or "loss" (validation loss alone)."""
+    ensemble_size: int = 3
+    """Number of ensemble members K (ignored when init_from is an Ensemble: its size is kept)."""
+    noise: float = 0.1
+    """Random-answer probability of the preference model: P = noise/2 + (1-noise) sigmoid(dR)."""
+    weight_decay: float = 0.0
+    """Adam L2 weight decay."""
+    seed: int = 0
+    """Seeds the split, the bootstrap, the batch order and the initial weights."""
+    bootstrap: bool = True
+    """Give each member its own bootstrap resample of the training pairs (as pair weights)."""
+    head_only: bool = False
+    """Train only each member's head (final layer / vision MLP head); everything else is frozen."""
+    threads: int | None = None
+    """torch intra-op threads for this run (None: leave the process setting); restored after."""
+    device: str = "cpu"
+    """torch device, e.g. "cpu" or "cuda"."""
+    eval_batch_segments: int = 256
+    """Segments per forward pass when evaluating without gradients."""
+    model: ModelConfig = field(default_factory=ModelConfig)
+    """Architecture of fresh members (unused when init_from is given)."""
+
+    @classmethod
+    def finetune(cls, **overrides: Any) -> TrainConfig:
+        """Defaults for head-only fine-tuning of a finished model: lr 1e-5, 20 epochs."""
+        values: dict[str, Any] = {"head_only": True, "lr": 1e-5, "max_epochs": 20}
+        values.update(overrides)
+        return cls(**values)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form, for bundles and run records."""
+        d = asdict(self)
+        d["model"] = self.model.to_dict()
+        return d
+
+
+@dataclass
+class TrainResult:
+    """What a training run produced."""
+
+    model: Ensemble
+    """The trained ensemble, each member restored to its best epoch, in eval mode; its
+    ``base`` is the frozen base model when one was used (so model(...) is r_new + r_base)."""
+    history: list[dict[str, Any]]
+    """Per-epoch metrics: epoch, train/loss, train/accuracy, val/accuracy, val/loss,
+    val/member_accuracy, val/member_loss, time/epoch_s, time/elapsed_s."""
+    best_states: list[dict[str, Tensor]]
+    """Per-member state_dict at its best validation epoch."""
+    best_epochs: list[int]
+    """Per-member epoch (1-based) whose state was restored; 0 means the initial weights."""
+    best_metrics: dict[str, Any]
+    """Validation metrics of the restored model (val/... keys; empty without validation)."""
+    stopped_reason: StoppedReason
+    """Why training ended: early_stopping, max_epochs or cancelled (should_stop returned True)."""
+    train_idx: np.ndarray
+    """Pair indices (into the input data) used for training."""
+    val_idx: np.ndarray
+    """Pair indices held out for validation."""
+    elapsed_s: float
+    """Wall time of the run (without time spent in epoch_eval)."""
+    counters: dict[str, int] = field(default_factory=dict)
+    """Work done: train_segment_steps / eval_segment_steps (per member, forward passes)."""
+
+
+def train_reward_model(
+    config: TrainConfig,
+    data: PreferenceData,
+    *,
+    base_model: nn.Module | None = None,
+    init_from: nn.Module | None = None,
+    on_epoch: Callable[[int, dict[str, Any]], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+    epoch_eval: Callable[[Ensemble], dict[str, Any]] | None = None,
+) -> TrainResult:
+    """Train an ensemble of reward models on preference pairs; see the module docstring.
+
+    Args:
+        config: hyperparameters; ``TrainConfig.finetune()`` for head-only fine-tuning.
+        data: labeled pairs over unique segments (can't-tell already dropped).
+        base_model: a finished model (Ensemble or member) used as a frozen additive bias:
+            r_total = r_new + r_base. Its parameters get requires_grad False and never change.
+        init_from: a finished model to start from (deep-copied, never modified). With an
+            Ensemble its members are copied and its base is kept unless base_model is given;
+            a single member is replicated K times.
+        on_epoch: called after each epoch with (epoch, metrics), e.g. to report progress.
+        should_stop: polled before every step; returning True cancels the run (best states
+            so far are still restored, stopped_reason "cancelled").
+        epoch_eval: optional extra evaluation after each epoch, called with the live
+            (not yet restored) ensemble, base included; its metrics join that epoch's
+            history entry. Its time is excluded from time/elapsed_s and elapsed_s and
+            reported as time/epoch_eval_s.
+
+    Returns:
+        TrainResult with the restored ensemble, history and best states.
+    """
+    previous_threads = torch.get_num_threads()
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    try:
+        return _train(
+            config,
+            data,
+            base_model=base_model,
+            init_from=init_from,
+            on_epoch=on_epoch,
+            should_stop=should_stop,
+            epoch_eval=epoch_eval,
+        )
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _train(
+    config: TrainConfig,
+    data: PreferenceData,
+    *,
+    base_model: nn.Module | None,
+    init_from: nn.Module | None,
+    on_epoch: Callable[[int, dict[str, Any]], None] | None,
+    should_stop: Callable[[], bool] | None,
+    epoch_eval: Callable[[Ensemble], dict[str, Any]] | None,
+) -> TrainResult:
+    t_start = time.perf_counter()
+    excluded_s = 0.0  # time spent in epoch_eval
+    if data.num_pairs == 0:
+        raise ValueError("no training pairs")
+    device = torch.device(config.device)
+
+    # --- seed -------------------------------------------------------------------------
+    rng = np.random.default_rng(config.seed)
+
+    # --- data: split by pair, bootstrap weights per member ------------------------------
+    if base_model is None and isinstance(init_from, Ensemble):
+        base_model = init_from.base
+    members = _initial_members(config, data, init_from)
+    k = len(members)
+    train_idx, val_idx = split_pairs(data.num_pairs, config.val_fraction, rng)
+    n_train = len(train_idx)
+    boot = bootstrap_weights(n_train, k, rng) if config.bootstrap else np.ones((k, n_train), np.float32)
+    data = data.to(device)
+    tr_a, tr_b, tr_mu = data.idx_a[train_idx], data.idx_b[train_idx], data.mu_a[train_idx]
+    va_a, va_b, va_mu = data.idx_a[val_idx], data.idx_b[val_idx], data.mu_a[val_idx]
+    boot_w = torch.as_tensor(boot, device=device)
+    seg_len = data.segment_length
+    counters = {"train_segment_steps": 0, "eval_segment_steps": 0}
+
+    # --- model ------------------------------------------------------------------------
+    ensemble = Ensemble(members).to(device)
+    for kind_model in [members[0]] + ([base_model] if base_model is not None else []):
+        if model_input_kind(kind_model) != data.kind:
+            raise ValueError(
+                f"{type(kind_model).__name__} reads {model_input_kind(kind_model)}, data holds {data.kind}"
+            )
+    base_returns = torch.zeros(data.num_segments, device=device)
+    if base_model is not None:
+        base_model.requires_grad_(False)
+        base_model.to(device).eval()
+        base_returns = _chunked_returns(
+            lambda seg: per_step_reward(base_model, *data.segment_inputs(seg)).sum(-1).unsqueeze(0),
+            torch.arange(data.num_segments, device=device),
+            config.eval_batch_segments,
+        )[0]
+        counters["eval_segment_steps"] += data.num_segments * seg_len
+
+    head_only = config.head_only or _encoder_frozen(members[0])
+    if isinstance(members[0], VisionHead):
+        head_only = False  # a VisionHead is all head: train it whole on the embeddings
+    if head_only:
+        for m in members:
+            m.requires_grad_(False)
+            m.head.requires_grad_(True)
+        segment_returns = _head_only_scorer(members, data, config, counters)
+    else:
+
+        def segment_returns(seg: Tensor) -> Tensor:
+            return ensemble.member_rewards(*data.segment_inputs(seg)).sum(-1)
+
+    params = [p for p in ensemble.parameters() if p.requires_grad]
+    if not params:
+        raise ValueError("nothing to train: every parameter is frozen")
+    optimizer = torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
+
+    def validate() -> dict[str, Any]:
+        if len(val_idx) == 0:
+            return {}
+        ensemble.eval()
+        ra, rb = _pair_returns(segment_returns, base_returns, va_a, va_b, config.eval_batch_segments, counters, seg_len)
+        return _pair_metrics(ra, rb, va_mu, noise=config.noise, prefix="val")
+
+    # --- loop -------------------------------------------------------------------------
+    history: list[dict[str, Any]] = []
+    best_key = [(-math.inf, -math.inf)] * k
+    best_epochs = [0] * k
+    best_states = [_clone_state(m) for m in members]
+    since_best = [0] * k
+    stopped: StoppedReason = "max_epochs"
+    for epoch in range(1, config.max_epochs + 1):
+        t_epoch = time.perf_counter()
+        ensemble.train()
+        perm = torch.as_tensor(rng.permutation(n_train), device=device)
+        sums = {"train/loss": 0.0, "train/accuracy": 0.0}
+        seen = decisive_seen = 0
+        for start in range(0, n_train, config.batch_size):
+            if should_stop is not None and should_stop():
+                stopped = "cancelled"
+                break
+            b = perm[start : start + config.batch_size]
+            nb = b.shape[0]
+            seg, inverse = torch.unique(torch.cat([tr_a[b], tr_b[b]]), return_inverse=True)
+            returns = segment_returns(seg) + base_returns[seg]  # (K, U): each unique segment once
+            counters["train_segment_steps"] += int(seg.shape[0]) * seg_len
+            ra, rb = returns[:, inverse[:nb]], returns[:, inverse[nb:]]
+            loss, m = preference_loss(ra, rb, tr_mu[b], noise=config.noise, weights=boot_w[:, b])
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            sums["train/loss"] += m["train/loss"] * nb
+            seen += nb
+            if m["train/decisive_pairs"]:
+                sums["train/accuracy"] += m["train/accuracy"] * m["train/decisive_pairs"]
+                decisive_seen += int(m["train/decisive_pairs"])
+        if stopped == "cancelled":
+            break
+
+        metrics: dict[str, Any] = {
+            "epoch": epoch,
+            "train/loss": sums["train/loss"] / max(seen, 1),
+            "train/accuracy": sums["train/accuracy"] / decisive_seen if decisive_seen else float("nan"),
+        }
+        val = validate()
+        metrics.update(val)
+        if val:
+            if config.select == "ensemble":  # one decision for all members, on the ensemble's metrics
+                keys = [(val["val/accuracy"], -val["val/loss"])] * k
+            else:
+                keys = [(a, -v) for a, v in zip(val["val/member_accuracy"], val["val/member_loss"], strict=True)]
+            for i, key in enumerate(keys):
+                if _improved(config, key, best_key[i]):
+                    best_key[i], best_epochs[i], since_best[i] = key, epoch, 0
+                    best_states[i] = _clone_state(members[i])
+                else:
+                    since_best[i] += 1
+        else:  # no validation pairs: keep the last epoch
+            best_epochs = [epoch] * k
+            best_states = [_clone_state(mm) for mm in members]
+        metrics["time/epoch_s"] = time.perf_counter() - t_epoch
+        if epoch_eval is not None:
+            t_eval = time.perf_counter()
+            metrics.update(epoch_eval(Ensemble(members, base=base_model)))
+            ensemble.train()
+            metrics["time/epoch_eval_s"] = time.perf_counter() - t_eval
+            excluded_s += metrics["time/epoch_eval_s"]
+        metrics["time/elapsed_s"] = time.perf_counter() - t_start - excluded_s
+        history.append(metrics)
+        if on_epoch is not None:
+            on_epoch(epoch, metrics)
+        if val and all(s >= config.patience for s in since_best):
+            stopped = "early_stopping"
+            break
+
+    # --- restore best and evaluate --------------------------------------------------------
+    for m, state in zip(members, best_states, strict=True):
+        m.load_state_dict(state)
+        m.requires_grad_(True)
+        if _encoder_frozen(m):
+            m.encoder.requires_grad_(False)  # type: ignore[union-attr]
+    best_metrics = validate()
+    if best_metrics:
+        best_metrics["val/best_epochs"] = list(best_epochs)
+    final = Ensemble(members, base=base_model).eval()
+    return TrainResult(
+        model=final,
+        history=history,
+        best_states=best_states,
+        best_epochs=best_epochs,
+        best_metrics=best_metrics,
+        stopped_reason=stopped,
+        train_idx=train_idx,
+        val_idx=val_idx,
+        elapsed_s=time.perf_counter() - t_start - excluded_s,
+        counters=counters,
+    )
+
+
+def _initial_members(config: TrainConfig, data: PreferenceData, init_from: nn.Module | None) -> list[nn.Module]:
+    """Fresh members seeded from config.seed, or deep copies of init_from's members."""
+    if init_from is None:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(config.seed)
+            members = [
+                build_member(config.model, obs_dim=data.obs_dim, act_dim=data.act_dim, kind=data.kind)
+                for _ in range(config.ensemble_size)
+            ]
+        if config.model.normalize_inputs and data.kind == "state":
+            for m in members:
+                m.fit_input_normalization(*data.segment_inputs())  # type: ignore[operator]
+        return members
+    source = list(init_from.members) if isinstance(init_from, Ensemble) else [init_from]
+    if len(source) == 1:
+        return [copy.deepcopy(source[0]) for _ in range(config.ensemble_size)]
+    return [copy.deepcopy(m) for m in source]
+
+
+def _improved(config: TrainConfig, key: tuple[float, float], best: tuple[float, float]) -> bool:
+    """Whether (accuracy, -loss) beats the best so far under config.stop_metric."""
+    acc, neg_loss = key
+    best_acc, best_neg_loss = best
+    if config.stop_metric == "loss":
+        return neg_loss > best_neg_loss
+    if math.isnan(acc):  # no decisive validation pairs: fall back to the loss
+        return neg_loss > best_neg_loss
+    if acc > best_acc + config.min_delta:
+        return True
+    return acc >= best_acc and neg_loss > best_neg_loss
+
+
+def _encoder_frozen(member: nn.Module) -> bool:
+    return isinstance(member, VisionReward) and member.encoder_mode == "frozen"
+
+
+def _clone_state(module: nn.Module) -> dict[str, Tensor]:
+    return {name: t.detach().clone() for name, t in module.state_dict().items()}
+
+
+def _head_only_scorer(
+    members: list[nn.Module], data: PreferenceData, config: TrainConfig, counters: dict[str, int]
+) -> Callable[[Tensor], Tensor]:
+    """Segment returns through trainable heads on frozen features (cached when they fit)."""
+    s, length = data.num_segments, data.segment_length
+    all_seg = torch.arange(s, device=data.idx_a.device)
+
+    @torch.no_grad()
+    def features(member: nn.Module, seg: Tensor) -> Tensor:
+        member.eval()
+        return member.features(*data.segment_inputs(seg))  # type: ignore[operator]
+
+    probe = features(members[0], all_seg[:1])
+    width = int(probe.shape[-1])
+    cache_bytes = len(members) * s * length * width * 4
+    if cache_bytes <= FEATURE_CACHE_BYTES:
+        cached = [
+            torch.cat(
+                [
+                    features(m, all_seg[i : i + config.eval_batch_segments])
+                    for i in range(0, s, config.eval_batch_segments)
+                ]
+            )
+            for m in members
+        ]
+        counters["eval_segment_steps"] += s * length
+
+        def from_cache(seg: Tensor) -> Tensor:
+            return torch.stack([m.head_forward(f[seg]).sum(-1) for m, f in zip(members, cached, strict=True)])  # type: ignore[operator]
+
+        return from_cache
+
+    def recompute(seg: Tensor) -> Tensor:
+        return torch.stack([m.head_forward(features(m, seg)).sum(-1) for m in members])  # type: ignore[operator]
+
+    return recompute
+
+
+@torch.no_grad()
+def _chunked_returns(fn: Callable[[Tensor], Tensor], seg: Tensor, chunk: int) -> Tensor:
+    """Concatenate fn(seg[i:i+chunk]) (each (K, chunk)) along the segment axis."""
+    return torch.cat([fn(seg[i : i + chunk]) for i in range(0, seg.shape[0], chunk)], dim=-1)
+
+
+def _pair_returns(
+    segment_returns: Callable[[Tensor], Tensor],
+    base_returns: Tensor,
+    idx_a: Tensor,
+    idx_b: Tensor,
+    chunk: int,
+    counters: dict[str, int],
+    seg_len: int,
+) -> tuple[Tensor, Tensor]:
+    """(K, N) returns of both sides of each pair, computing each unique segment once."""
+    n = idx_a.shape[0]
+    seg, inverse = torch.unique(torch.cat([idx_a, idx_b]), return_inverse=True)
+    returns = _chunked_returns(segment_returns, seg, chunk) + base_returns[seg]
+    counters["eval_segment_steps"] += int(seg.shape[0]) * seg_len
+    return returns[:, inverse[:n]], returns[:, inverse[n:]]
+
+
+def _pair_metrics(ra: Tensor, rb: Tensor, mu: Tensor, *, noise: float, prefix: str) -> dict[str, Any]:
+    """Ensemble and per-member accuracy / loss for (K, N) returns."""
+    member_acc, n_decisive = preference_accuracy(ra, rb, mu)
+    member_loss = preference_nll(ra, rb, mu, noise=noise).mean(dim=-1)
+    p = preference_probability(ra, rb, noise=noise).mean(dim=0)  # ensemble P(A > B), (N,)
+    decisive = mu != 0.5
+    ens_acc = float(((p[decisive] > 0.5) == (mu[decisive] > 0.5)).float().mean()) if n_decisive else float("nan")
+    log_loss = -(mu * torch.log(p) + (1 - mu) * torch.log1p(-p)).mean()
+    return {
+        f"{prefix}/accuracy": ens_acc,
+        f"{prefix}/loss": float(log_loss),
+        f"{prefix}/member_accuracy": [float(a) for a in member_acc],
+        f"{prefix}/member_loss": [float(v) for v in member_loss],
+        f"{prefix}/pairs": int(mu.shape[0]),
+        f"{prefix}/decisive_pairs": int(n_decisive),
+    }

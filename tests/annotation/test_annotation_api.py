@@ -1,0 +1,77 @@
+"""The annotation endpoints over HTTP: status codes and messages a client can show."""
+
+import uuid
+
+import pytest
+from django.test import Client
+
+from annotation.models import Judgement
+from annotation.roles import ANNOTATOR
+from annotation.services.pairs import pair_create
+
+from factories import make_project, make_qualified, make_ready_segments, make_user
+
+pytestmark = pytest.mark.django_db
+
+
+@pytest.fixture
+def setup():
+    project = make_project()
+    segs = make_ready_segments(project, 4)
+    pair_create(project=project, segment_a=segs[0], segment_b=segs[1])
+    user = make_user("alice", role=ANNOTATOR)
+    make_qualified(user, project)
+    client = Client()
+    client.force_login(user)
+    return project, client
+
+
+def test_lease_and_submit_round_trip(setup):
+    project, client = setup
+    r = client.post(f"/api/v1/projects/{project.pk}/next-pair")
+    assert r.status_code == 200
+    body = r.json()
+    assert set(body) == {"assignment", "expires_at", "left", "right", "fps", "duration_s", "n_frames"}
+    assert body["left"]["video"].startswith("/media/")
+    s = client.post("/api/v1/judgements", {"assignment": body["assignment"], "choice": "equal", "client_id": str(uuid.uuid4()), "decision_ms": 700}, content_type="application/json")
+    assert s.status_code == 201 and s.json() == {"status": "stored"}
+    assert Judgement.objects.get().choice == "equal"
+
+
+def test_no_work_is_204(setup):
+    project, client = setup
+    client.post(f"/api/v1/projects/{project.pk}/next-pair")
+    assert client.post(f"/api/v1/projects/{project.pk}/next-pair").status_code == 204
+
+
+def test_replay_is_200_duplicate(setup):
+    project, client = setup
+    a = client.post(f"/api/v1/projects/{project.pk}/next-pair").json()["assignment"]
+    body = {"assignment": a, "choice": "left", "client_id": str(uuid.uuid4()), "decision_ms": 5}
+    assert client.post("/api/v1/judgements", body, content_type="application/json").status_code == 201
+    again = client.post("/api/v1/judgements", body, content_type="application/json")
+    assert again.status_code == 200 and again.json() == {"status": "duplicate"}
+    assert Judgement.objects.count() == 1
+
+
+def test_bad_choice_is_400_naming_the_field(setup):
+    project, client = setup
+    a = client.post(f"/api/v1/projects/{project.pk}/next-pair").json()["assignment"]
+    r = client.post("/api/v1/judgements", {"assignment": a, "choice": "up", "client_id": str(uuid.uuid4())}, content_type="application/json")
+    assert r.status_code == 400 and "choice" in r.json()
+
+
+def test_someone_elses_lease_is_403(setup):
+    project, client = setup
+    a = client.post(f"/api/v1/projects/{project.pk}/next-pair").json()["assignment"]
+    bob = make_user("bob", role=ANNOTATOR)
+    make_qualified(bob, project)
+    other = Client()
+    other.force_login(bob)
+    r = other.post("/api/v1/judgements", {"assignment": a, "choice": "left", "client_id": str(uuid.uuid4())}, content_type="application/json")
+    assert r.status_code == 403 and r.json()["code"] == "not_leased"
+
+
+def test_anonymous_is_refused(setup):
+    project, _ = setup
+    assert Client().post(f"/api/v1/projects/{project.pk}/next-pair").status_code == 403

@@ -1,0 +1,95 @@
+"""Shared test set-up: a check that PostgreSQL and Redis are reachable, and a real Celery worker."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import pytest
+
+from config.native_libs import preload
+
+preload()  # the suite renders with EGL and trains with PyTorch in one process
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _reachable(host: str, port: int) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=2):
+            return True
+    except OSError:
+        return False
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Stop at once, saying which service is missing, when the suite runs on the real services."""
+    if not session.config.pluginmanager.hasplugin("django"):
+        return
+    if os.environ.get("DJANGO_SETTINGS_MODULE", "config.settings.test") != "config.settings.test":
+        return
+    for name, var, default, hint in (
+        ("PostgreSQL", "DATABASE_URL", "postgres://postgres@127.0.0.1:5432/clipwise", "pg_ctlcluster 15 main start"),
+        ("Redis", "CELERY_BROKER_URL", "redis://127.0.0.1:6379/15", "redis-server --daemonize yes"),
+    ):
+        url = urlsplit(os.environ.get(var, default))
+        host, port = url.hostname or "127.0.0.1", url.port or (5432 if name == "PostgreSQL" else 6379)
+        if not _reachable(host, port):
+            pytest.exit(
+                f"{name} is not reachable at {host}:{port} ({var}={url.geturl()}). "
+                f"Start it (for example `{hint}`) or point {var} at a running one.",
+                returncode=3,
+            )
+
+
+@pytest.fixture(scope="session")
+def celery_worker(django_db_setup, django_db_blocker):
+    """A real Celery worker process on every queue, connected to the test database.
+
+    Tests that use it must be transactional (``django_db(transaction=True)``) so the
+    worker sees their rows.
+    """
+    from django.conf import settings
+
+    from config.celery import app
+
+    db = settings.DATABASES["default"]
+    url = f"postgres://{db['USER']}@{db['HOST'] or '127.0.0.1'}:{db['PORT'] or 5432}/{db['NAME']}"
+    env = {
+        **os.environ,
+        "DJANGO_SETTINGS_MODULE": "config.settings.test",
+        "DATABASE_URL": url,
+        "CELERY_BROKER_URL": settings.CELERY_BROKER_URL,
+        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+        "CLIPWISE_RENDER_MAX_ATTEMPTS": str(settings.CLIPWISE_RENDER_MAX_ATTEMPTS),
+    }
+    app.control.purge()
+    log_path = ROOT / "var" / "test-worker.log"
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    log = open(log_path, "wb")  # noqa: SIM115
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "celery", "-A", "config", "worker", "-Q", "default,render,train",
+         "-c", "2", "--loglevel", "INFO", "-n", f"test-{os.getpid()}@%h", "--without-mingle", "--without-gossip"],
+        cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"The Celery worker exited at start; see {log_path}:\n{log_path.read_text()[-3000:]}")
+        if app.control.ping(timeout=0.5, destination=[f"test-{os.getpid()}@{socket.gethostname()}"]):
+            break
+    else:
+        proc.kill()
+        raise RuntimeError(f"The Celery worker did not answer within 60 s; see {log_path}")
+    yield proc
+    os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+    log.close()
+
