@@ -196,13 +196,23 @@ def qualification_submit(request, pk: int, attempt_id: int):
     return redirect("qualification-result", pk=pk, attempt_id=attempt.pk)
 
 
+def _screen_label(choice: str, *, left_is_a: bool) -> str:
+    """A segment-terms answer as the annotator saw it on screen."""
+    if choice in ("a", "b"):
+        return "left clip better" if (choice == "a") == left_is_a else "right clip better"
+    return {"equal": "about equal", "cant_tell": "can't tell"}.get(choice, choice)
+
+
 @login_required
 def qualification_result(request, pk: int, attempt_id: int):
     """The score, and which items were wrong with their explanations."""
     attempt = _attempt_for(request, pk, attempt_id)
     if not attempt.submitted_at:
         return redirect("qualification-take", pk=pk, attempt_id=attempt.pk)
-    wrong = list(attempt.items.filter(correct=False).select_related("gold__pair__segment_a__clip", "gold__pair__segment_b__clip"))
+    wrong = list(attempt.items.filter(correct=False).select_related("gold"))
+    for item in wrong:  # the annotator saw left and right, not A and B
+        item.answered_label = _screen_label(item.choice, left_is_a=item.left_is_a)
+        item.correct_label = _screen_label(item.gold.correct, left_is_a=item.left_is_a)
     status = qualification_status(annotator=request.user, project=attempt.project)
     needed = int(attempt.project.qualification_pass_mark * attempt.total) + 1
     return render(

@@ -43,3 +43,21 @@ def page(browser):
     yield page
     context.close()
 
+
+@pytest.fixture(autouse=True)
+def media_with_ranges(monkeypatch):
+    """Serve media from the live server with HTTP Range support, as nginx and frontend.media do.
+
+    Django's live server answers /media/ itself with django.views.static.serve, which ignores
+    Range, so Chromium treats the clips as unseekable streams and no player could seek them.
+    """
+    from django.conf import settings
+    from django.test import testcases
+
+    from frontend.media import serve_media
+
+    monkeypatch.setattr(
+        testcases._MediaFilesHandler,
+        "serve",
+        lambda self, request: serve_media(request, request.path[len(settings.MEDIA_URL) :]),
+    )

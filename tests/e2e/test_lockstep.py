@@ -19,24 +19,6 @@ pytestmark = [pytest.mark.django_db(transaction=True), pytest.mark.browser, pyte
 ARTIFACTS = Path(os.environ.get("TEST_ARTIFACTS", Path(__file__).resolve().parents[2] / "test-artifacts"))
 
 
-@pytest.fixture(autouse=True)
-def media_with_ranges(monkeypatch):
-    """Serve media from the live server with HTTP Range support, as nginx and frontend.media do.
-
-    Django's live server answers /media/ itself with django.views.static.serve, which ignores
-    Range, so Chromium treats the clips as unseekable streams and no player could seek them.
-    """
-    from django.conf import settings
-    from django.test import testcases
-
-    from frontend.media import serve_media
-
-    monkeypatch.setattr(
-        testcases._MediaFilesHandler,
-        "serve",
-        lambda self, request: serve_media(request, request.path[len(settings.MEDIA_URL) :]),
-    )
-
 
 #: Samples both videos' clock every `ms` milliseconds inside the page, `n` times.
 SAMPLE_JS = """async ([ms, n]) => {

@@ -1,0 +1,67 @@
+"""`make demo`'s main job on embedded defaults: SQLite, the file-system broker, a real worker."""
+
+import json
+import os
+import sqlite3
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+pytestmark = pytest.mark.slow
+
+
+def _demo_env(var_dir: Path) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k not in {"DATABASE_URL", "CELERY_BROKER_URL", "CELERY_RESULT_BACKEND"}}
+    env.update(DJANGO_SETTINGS_MODULE="config.settings.dev", CLIPWISE_VAR_DIR=str(var_dir), MUJOCO_GL="egl")
+    return env
+
+
+def test_demo_builds_renders_and_serves_on_embedded_defaults(tmp_path):
+    env = _demo_env(tmp_path)
+    first = subprocess.run(
+        [sys.executable, "manage.py", "demo", "--no-serve"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900
+    )
+    assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
+    db = sqlite3.connect(tmp_path / "clipwise.sqlite3")
+    ready = db.execute("SELECT count(*) FROM annotation_clip WHERE status = 'ready'").fetchone()[0]
+    assert ready >= 40
+    assert db.execute("SELECT count(*) FROM qualification_goldpair").fetchone()[0] >= 20
+    assert db.execute("SELECT count(*) FROM annotation_pair WHERE kind IN ('production', 'overlap')").fetchone()[0] >= 100
+    video = db.execute("SELECT video FROM annotation_clip WHERE status = 'ready' LIMIT 1").fetchone()[0]
+    assert (tmp_path / "media" / video).stat().st_size > 5_000
+    creds = json.loads((tmp_path / "demo-credentials.json").read_text())
+    assert creds["username"] == "pm" and len(creds["password"]) >= 8
+
+    again = subprocess.run(
+        [sys.executable, "manage.py", "demo", "--no-serve"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "Reusing project" in again.stdout and "rolled out" not in again.stdout
+    assert db.execute("SELECT count(*) FROM annotation_trajectory").fetchone()[0] == 6
+
+    # The dev server serves the login page and the clip with byte ranges (browsers seek and loop).
+    server = subprocess.Popen(
+        [sys.executable, "manage.py", "runserver", "127.0.0.1:8799", "--noreload"], cwd=ROOT, env=env,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        for _ in range(100):
+            try:
+                page = urllib.request.urlopen("http://127.0.0.1:8799/accounts/login/", timeout=2).read().decode()
+                break
+            except OSError:
+                time.sleep(0.2)
+        assert "Log in" in page
+        req = urllib.request.Request(f"http://127.0.0.1:8799/media/{video}", headers={"Range": "bytes=0-99"})
+        with urllib.request.urlopen(req, timeout=5) as resp:
+            assert resp.status == 206 and resp.headers["Content-Range"].startswith("bytes 0-99/")
+            assert len(resp.read()) == 100
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
