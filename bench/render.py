@@ -10,6 +10,8 @@ Pins itself to one CPU, never imports torch, and prints, per configuration:
       - "distinct": 60 steps at 30 steps/s, every frame a new state (60 renders);
   * the raw render rate (set state + render + read pixels, no encoding) for the same
     60 distinct states, in frames/s and as clips/s.
+Each rate is given per wall-clock second and per CPU-second of this process (the
+latter is robust to other work on a shared machine).
 """
 
 from __future__ import annotations
@@ -67,6 +69,7 @@ def bench_config(name: str, config: RenderConfig, qpos: np.ndarray, qvel: np.nda
                 render_s = encode_s = 0.0
                 size = 0
                 start = time.perf_counter()
+                cpu = time.process_time()
                 for k in range(clips):
                     w = slice(k * steps, (k + 1) * steps)
                     res = renderer.render_segment(qpos[w], qvel[w], src_dt=src_dt, out_dir=out)
@@ -75,18 +78,24 @@ def bench_config(name: str, config: RenderConfig, qpos: np.ndarray, qvel: np.nda
                     encode_s += res.encode_seconds
                     size += res.video_path.stat().st_size
                 wall = time.perf_counter() - start
+                cpu = time.process_time() - cpu
                 print(
-                    f"{name:<34} {label:<13} {clips:>5} {clips / wall:>8.2f} "
+                    f"{name:<34} {label:<13} {clips:>5} {clips / wall:>8.2f} {clips / cpu:>9.2f} "
                     f"{1000 * render_s / clips:>9.0f} {1000 * encode_s / clips:>9.0f} {size / clips / 1000:>7.1f}"
                 )
             # Raw render: the same 60 distinct states, no encoding.
             n = clips * FRAMES
             renderer.render_state(qpos[0], qvel[0])
             start = time.perf_counter()
+            cpu = time.process_time()
             for t in range(n):
                 renderer.render_state(qpos[t], qvel[t])
             wall = time.perf_counter() - start
-            print(f"{name:<34} {'raw render':<13} {clips:>5} {n / wall / FRAMES:>8.2f}   ({n / wall:.0f} frames/s)")
+            cpu = time.process_time() - cpu
+            print(
+                f"{name:<34} {'raw render':<13} {clips:>5} {n / wall / FRAMES:>8.2f} {n / cpu / FRAMES:>9.2f}"
+                f"   ({n / wall:.0f} frames/s wall, {n / cpu:.0f} per CPU-second)"
+            )
     finally:
         renderer.close()
 
@@ -101,7 +110,8 @@ def main() -> None:
 
     cpu = args.cpu if args.cpu is not None else min(os.sched_getaffinity(0))
     os.sched_setaffinity(0, {cpu})
-    print(f"machine: {cpu_model()}, {os.cpu_count()} CPUs, pinned to CPU {cpu}; load average {os.getloadavg()}")
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"machine: {cpu_model()}, {os.cpu_count()} CPUs, pinned to CPU {cpu}; load average {load}")
     print(f"python {platform.python_version()}, mujoco {mujoco.__version__}, MUJOCO_GL={os.environ['MUJOCO_GL']}")
 
     n = max(args.clips, args.slow_clips) * FRAMES + FRAMES
@@ -109,7 +119,7 @@ def main() -> None:
     assert len(traj) == n
     print(f"{ENV} gait trajectory of {n} steps; clips are consecutive windows of it\n")
     print(
-        f"{'config':<34} {'workload':<13} {'clips':>5} {'clips/s':>8} {'render ms':>9} {'encode ms':>9} {'kB/clip':>7}"
+        f"{'config':<34} {'workload':<13} {'clips':>5} {'clips/s':>8} {'per CPU-s':>9} {'render ms':>9} {'encode ms':>9} {'kB/clip':>7}"
     )
 
     default = RenderConfig()
@@ -117,7 +127,7 @@ def main() -> None:
     bench_config("shadowsize 4096", RenderConfig(shadowsize=4096), traj.qpos, traj.qvel, args.slow_clips)
     mujoco_defaults = RenderConfig(shadowsize=4096, offsamples=4, reflections=True)
     bench_config("MuJoCo look (4096, 4x MSAA, refl.)", mujoco_defaults, traj.qpos, traj.qvel, args.slow_clips)
-    print(f"\ntorch imported: {'torch' in sys.modules}")
+    print(f"\ntorch imported: {'torch' in sys.modules}; load average at the end {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -30,7 +30,8 @@ def demo_project_build(*, log: Callable[[str], object] = print) -> Project:
     """Create the demo project and its trajectories, reusing whatever already exists."""
     project, created = Project.objects.get_or_create(
         name=DEMO_PROJECT_NAME,
-        defaults={"environment": "HalfCheetah-v5", "instructions": DEMO_INSTRUCTIONS},
+        # HalfCheetah steps at 20 Hz: 20 fps shows every state once, with no repeated frames.
+        defaults={"environment": "HalfCheetah-v5", "instructions": DEMO_INSTRUCTIONS, "fps": 20},
     )
     log(("Created" if created else "Reusing") + f" project {project.name!r}.")
     for policy, seed in DEMO_ROLLOUTS:
@@ -58,7 +59,7 @@ def demo_work_build(*, project: Project, log: Callable[[str], object] = print) -
 
     from annotation.models import Clip, Invitation, Pair, Segment
     from annotation.services.invitations import invitation_create
-    from annotation.services.pairs import pairs_sample
+    from qualification.honeypots import pairs_sample_with_honeypots
     from qualification.models import GoldPair
     from qualification.services import gold_pair_create
 
@@ -90,8 +91,11 @@ def demo_work_build(*, project: Project, log: Callable[[str], object] = print) -
         log(f"Made {made} gold pairs (gait against random) for the qualification test.")
     production = Pair.objects.filter(project=project).exclude(kind=Pair.Kind.GOLD).count()
     if production < DEMO_PRODUCTION_PAIRS:
-        made = pairs_sample(project=project, n=DEMO_PRODUCTION_PAIRS - production, rng=rng)
-        log(f"Sampled {len(made)} pairs to label ({sum(p.kind == Pair.Kind.OVERLAP for p in made)} in the overlap set).")
+        made = pairs_sample_with_honeypots(project=project, n=DEMO_PRODUCTION_PAIRS - production, rng=rng)
+        log(
+            f"Sampled {len(made)} pairs to label ({sum(p.kind == Pair.Kind.OVERLAP for p in made)} in the overlap set, "
+            f"{sum(p.kind == Pair.Kind.HONEYPOT for p in made)} honeypots)."
+        )
     invitation = Invitation.objects.filter(project=project, max_uses__isnull=True).first()
     if invitation is None:
         invitation = invitation_create(project=project)
