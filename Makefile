@@ -12,7 +12,7 @@ DEB_TEST := chromium fonts-dejavu-core
 PYTEST_ARGS ?=
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test lint format venv system-deps test-deps lock clean-demo
+.PHONY: demo test lint format schema venv system-deps test-deps lock clean-demo
 
 demo: venv system-deps  ## Build the demo project, render its clips, serve http://127.0.0.1:8000
 	DJANGO_SETTINGS_MODULE=config.settings.dev $(BIN)/python manage.py demo
@@ -23,6 +23,9 @@ test: venv system-deps test-deps  ## The whole suite on PostgreSQL and Redis, wi
 lint:
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+
+schema:  ## Regenerate docs/openapi.yaml from the code (a test checks it is current)
+	DJANGO_SETTINGS_MODULE=config.settings.dev $(BIN)/python manage.py spectacular --validate --fail-on-warn --file docs/openapi.yaml
 
 format:
 	$(BIN)/ruff format .

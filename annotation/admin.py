@@ -7,8 +7,10 @@ from django.utils.html import format_html
 
 from annotation.errors import ClipwiseError
 from annotation.models import (
+    ApiToken,
     Assignment,
     Clip,
+    DatasetExport,
     Invitation,
     Judgement,
     Membership,
@@ -41,12 +43,22 @@ class ProjectAdmin(admin.ModelAdmin):
                     "qualification_max_attempts",
                     "honeypot_rate",
                     "honeypot_min_accuracy",
+                    "honeypot_min_count",
                 )
             },
         ),
         (
             "Selection, leases, agreement, cost",
-            {"fields": ("selection_strategy", "random_phase_pairs", "lease_minutes", "alpha_target", "price_per_comparison")},
+            {
+                "fields": (
+                    "selection_strategy",
+                    "random_phase_pairs",
+                    "lease_minutes",
+                    "alpha_target",
+                    "price_per_comparison",
+                    "aggregation_method",
+                )
+            },
         ),
     )
 
@@ -249,9 +261,15 @@ class JudgementAdmin(admin.ModelAdmin):
     list_filter = ("pair__project", "choice", "flagged", "late")
     search_fields = ("annotator__username",)
     raw_id_fields = ("pair", "slot", "assignment", "annotator")
+    actions = ["clear_flag"]
 
     def has_add_permission(self, request):
         return False
+
+    @admin.action(description="Mark the chosen judgements reviewed (clear the flag)")
+    def clear_flag(self, request, queryset):
+        n = queryset.filter(flagged=True).update(flagged=False)
+        messages.info(request, f"{n} judgements marked reviewed.")
 
 
 @admin.register(Preference)
@@ -270,3 +288,84 @@ class AssignmentAdmin(admin.ModelAdmin):
     list_display = ("id", "pair", "annotator", "state", "left_is_a", "leased_at", "expires_at")
     list_filter = ("pair__project", "state")
     raw_id_fields = ("pair", "annotator")
+
+
+class ApiTokenAddForm(forms.ModelForm):
+    """Add form: the token is made by the token service, which refuses users outside the PM/ML roles."""
+
+    class Meta:
+        model = ApiToken
+        fields = ("user", "name", "can_read", "can_write", "expires_at")
+
+    def clean(self):
+        cleaned = super().clean()
+        from annotation.services.tokens import token_create
+
+        if self.errors:
+            return cleaned
+        try:
+            self.instance, self.secret = token_create(
+                user=cleaned["user"],
+                name=cleaned["name"],
+                can_read=cleaned.get("can_read", False),
+                can_write=cleaned.get("can_write", False),
+                expires_at=cleaned.get("expires_at"),
+            )
+        except ClipwiseError as exc:
+            raise forms.ValidationError(exc.message) from exc
+        return cleaned
+
+
+@admin.action(description="Revoke the chosen tokens")
+def revoke_tokens(modeladmin, request, queryset):
+    """Revoke tokens; revoked ones stay listed."""
+    from annotation.services.tokens import token_revoke
+
+    for token in queryset:
+        token_revoke(token=token, by=request.user)
+    messages.info(request, f"Revoked {queryset.count()} tokens.")
+
+
+@admin.register(ApiToken)
+class ApiTokenAdmin(admin.ModelAdmin):
+    """REST API tokens of PMs and ML engineers: only a hash is stored; the secret is shown once, on creation."""
+
+    list_display = ("prefix", "name", "user", "can_read", "can_write", "created_at", "last_used_at", "expires_at", "revoked_at")
+    list_filter = ("can_write", "revoked_at")
+    search_fields = ("name", "prefix", "user__username")
+    readonly_fields = ("user", "prefix", "key_hash", "can_read", "can_write", "created_at", "last_used_at", "expires_at", "revoked_at")
+    actions = [revoke_tokens]
+
+    def get_form(self, request, obj=None, change=False, **kwargs):
+        if obj is None:
+            kwargs["form"] = ApiTokenAddForm
+        return super().get_form(request, obj, change, **kwargs)
+
+    def get_readonly_fields(self, request, obj=None):
+        return () if obj is None else self.readonly_fields
+
+    def get_fields(self, request, obj=None):
+        if obj is None:
+            return ("user", "name", "can_read", "can_write", "expires_at")
+        return ("name", *self.readonly_fields)
+
+    def save_model(self, request, obj, form, change):
+        if change:
+            super().save_model(request, obj, form, change)
+        else:
+            messages.warning(request, f"Token created. Copy the secret now, it is not shown again: {form.secret}")
+
+
+@admin.register(DatasetExport)
+class DatasetExportAdmin(admin.ModelAdmin):
+    """Dataset exports: immutable snapshots, built by a worker."""
+
+    list_display = ("project", "version", "format", "status", "progress", "size_bytes", "created_by", "created_at")
+    list_filter = ("project", "status", "format")
+    readonly_fields = [f.name for f in DatasetExport._meta.fields]
+
+    def has_add_permission(self, request):
+        return False
+
+    def has_change_permission(self, request, obj=None):
+        return False

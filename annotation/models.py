@@ -9,6 +9,13 @@ from django.db.models import Q
 from annotation.sim.envs import SUPPORTED_ENVS
 
 
+class AggregationMethod(models.TextChoices):
+    """How a project's votes become preferences."""
+
+    MAJORITY = "majority", "Majority vote"
+    DAWID_SKENE = "dawid_skene", "Dawid-Skene (annotator confusion matrices)"
+
+
 class Project(models.Model):
     """A labeling project: one environment, its instructions and its quality settings."""
 
@@ -50,6 +57,9 @@ class Project(models.Model):
     qualification_max_attempts = models.PositiveSmallIntegerField(default=3)
     honeypot_rate = models.FloatField(default=0.05)
     honeypot_min_accuracy = models.FloatField(default=0.8)
+    honeypot_min_count = models.PositiveSmallIntegerField(
+        default=5, help_text="Honeypots an annotator answers before their honeypot accuracy can pause them."
+    )
     selection_strategy = models.CharField(max_length=16, choices=Selection.choices, default=Selection.RANDOM)
     random_phase_pairs = models.PositiveIntegerField(
         default=300, help_text="Pairs sampled at random before active selection takes over."
@@ -57,6 +67,12 @@ class Project(models.Model):
     lease_minutes = models.PositiveSmallIntegerField(default=5)
     alpha_target = models.FloatField(default=0.7)
     price_per_comparison = models.DecimalField(max_digits=8, decimal_places=4, default=0)
+    aggregation_method = models.CharField(
+        max_length=16,
+        choices=AggregationMethod.choices,
+        default=AggregationMethod.MAJORITY,
+        help_text="Majority vote per pair, or Dawid-Skene over all complete pairs (refitted after new votes).",
+    )
     status = models.CharField(max_length=16, choices=Status.choices, default=Status.ACTIVE)
     created_by = models.ForeignKey(
         settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+"
@@ -280,7 +296,10 @@ class Pair(models.Model):
         constraints = [
             models.CheckConstraint(condition=~Q(segment_a=models.F("segment_b")), name="pair_distinct_segments"),
             models.CheckConstraint(condition=Q(votes__lte=models.F("required_votes")), name="pair_votes_within_required"),
-            models.UniqueConstraint(fields=["project", "segment_a", "segment_b", "kind"], name="pair_unique_segments"),
+            # Honeypots repeat their gold pair's segments, once per batch they are mixed into.
+            models.UniqueConstraint(
+                fields=["project", "segment_a", "segment_b", "kind"], condition=~Q(kind="honeypot"), name="pair_unique_segments"
+            ),
         ]
         indexes = [
             # The lease walks this index in order and stops at the first pair with a free slot.
@@ -360,6 +379,10 @@ class Judgement(models.Model):
             models.UniqueConstraint(fields=["pair", "annotator"], name="judgement_once_per_annotator"),
             models.UniqueConstraint(fields=["annotator", "client_id"], name="judgement_client_id_once"),
         ]
+        indexes = [
+            # The few judgements waiting for review, found without reading the others.
+            models.Index(fields=["annotator"], condition=Q(flagged=True), name="judgement_flagged_idx"),
+        ]
 
     def __str__(self) -> str:
         return f"{self.annotator} on pair {self.pair_id}: {self.choice}"
@@ -411,3 +434,101 @@ class Preference(models.Model):
     def unanimous(self) -> bool:
         """Every vote went to the outcome."""
         return self.agreement >= 1.0
+
+
+class ApiToken(models.Model):
+    """A REST API credential of a project manager or ML engineer; only its sha256 is stored."""
+
+    class Scope(models.TextChoices):
+        READ = "read", "Read (projects, segments, pairs, judgements, preferences, exports, runs, bundles)"
+        WRITE = "write", "Write (upload trajectories, start and cancel training)"
+
+    user = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="api_tokens")
+    name = models.CharField(max_length=100, help_text="What the token is for, e.g. 'PPO cluster run 7'.")
+    prefix = models.CharField(max_length=16, db_index=True, help_text="The first characters of the secret, for display.")
+    key_hash = models.CharField(max_length=64, unique=True, help_text="sha256 (hex) of the secret.")
+    can_read = models.BooleanField(default=True)
+    can_write = models.BooleanField(default=False)
+    created_at = models.DateTimeField(auto_now_add=True)
+    last_used_at = models.DateTimeField(null=True, blank=True)
+    expires_at = models.DateTimeField(null=True, blank=True)
+    revoked_at = models.DateTimeField(null=True, blank=True)
+
+    class Meta:
+        ordering = ["-created_at"]
+        constraints = [models.CheckConstraint(condition=Q(can_read=True) | Q(can_write=True), name="api_token_has_scope")]
+
+    def __str__(self) -> str:
+        return f"{self.prefix}… ({self.name}, {self.user})"
+
+    @property
+    def scopes(self) -> list[str]:
+        """The scopes granted, as strings."""
+        return [s for s, granted in ((self.Scope.READ, self.can_read), (self.Scope.WRITE, self.can_write)) if granted]
+
+    @property
+    def is_revoked(self) -> bool:
+        """Revoked tokens are refused."""
+        return self.revoked_at is not None
+
+
+class DatasetExport(models.Model):
+    """A versioned, immutable snapshot of a project's preferences, built by a worker into one file."""
+
+    class Format(models.TextChoices):
+        JSONL = "jsonl", "JSONL + per-segment .npz, zipped"
+        PARQUET = "parquet", "Parquet tables, zipped"
+
+    class Status(models.TextChoices):
+        PENDING = "pending", "Pending"
+        RUNNING = "running", "Running"
+        READY = "ready", "Ready"
+        FAILED = "failed", "Failed"
+
+    project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="dataset_exports")
+    version = models.PositiveIntegerField(help_text="1, 2, 3 … per project.")
+    format = models.CharField(max_length=16, choices=Format.choices, default=Format.JSONL)
+    filters = models.JSONField(default=dict, help_text="The normalized filters the snapshot was taken with.")
+    snapshot_at = models.DateTimeField(help_text="Only preferences created up to this instant are included.")
+    status = models.CharField(max_length=16, choices=Status.choices, default=Status.PENDING)
+    progress = models.FloatField(default=0.0)
+    counts = models.JSONField(default=dict, blank=True)
+    sha256 = models.CharField(max_length=64, blank=True)
+    file = models.FileField(upload_to="exports/", blank=True)
+    size_bytes = models.BigIntegerField(null=True, blank=True)
+    error = models.TextField(blank=True)
+    created_by = models.ForeignKey(settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+")
+    created_at = models.DateTimeField(auto_now_add=True)
+    started_at = models.DateTimeField(null=True, blank=True)
+    finished_at = models.DateTimeField(null=True, blank=True)
+
+    class Meta:
+        ordering = ["project_id", "-version"]
+        constraints = [
+            models.UniqueConstraint(fields=["project", "version"], name="dataset_export_unique_version"),
+            models.CheckConstraint(condition=Q(progress__gte=0) & Q(progress__lte=1), name="dataset_export_progress_range"),
+            models.CheckConstraint(
+                condition=~Q(status="ready") | (~Q(file="") & ~Q(sha256="")), name="dataset_export_ready_has_file"
+            ),
+        ]
+
+    def __str__(self) -> str:
+        return f"{self.project} dataset v{self.version} ({self.status})"
+
+
+class QualitySnapshot(models.Model):
+    """A project's quality figures (agreement, annotator figures, throughput), computed together and reused.
+
+    Refreshed by the default-queue task after new votes and read by the PM dashboard; it is
+    current while ``judgement_count`` and ``last_judgement_id`` match the project's judgements.
+    """
+
+    project = models.OneToOneField(Project, on_delete=models.CASCADE, related_name="quality_snapshot")
+    judgement_count = models.PositiveIntegerField()
+    last_judgement_id = models.BigIntegerField(null=True, blank=True)
+    data = models.JSONField(default=dict)
+    compute_ms = models.PositiveIntegerField(default=0)
+    computed_at = models.DateTimeField()
+
+    def __str__(self) -> str:
+        return f"quality of {self.project} at {self.judgement_count} judgements"

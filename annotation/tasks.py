@@ -52,3 +52,22 @@ def leases_expire() -> int:
     from annotation.services.assignment import leases_expire as expire
 
     return expire()
+
+
+@shared_task(acks_late=True, reject_on_worker_lost=True, soft_time_limit=1800, time_limit=1900)
+def dataset_export_build(export_id: int) -> str:
+    """Build one dataset export's file (default queue); idempotent: a ready export is left as it is."""
+    from annotation.services.exports import export_build
+
+    return export_build(export_id=export_id)
+
+
+@shared_task(acks_late=True, reject_on_worker_lost=True, soft_time_limit=120, time_limit=180)
+def project_quality_refresh(project_id: int) -> int:
+    """Recompute a project's quality figures (default queue); idempotent: returns early when they are current."""
+    from annotation.services.quality import quality_snapshot_refresh
+
+    project = Project.objects.filter(pk=project_id).first()
+    if project is None:
+        return 0
+    return quality_snapshot_refresh(project=project).judgement_count

@@ -177,6 +177,15 @@ class HeldOut:
             == np.where(self.a_better, "a", "b")[self.decisive]
         ).all()
 
+    def noisy_truth_accuracy(self, pearson: float, rng: np.random.Generator) -> float:
+        """Accuracy of true returns plus Gaussian noise scaled to the given Pearson: how hard
+        the held-out pairs are (many near-ties between similar segments)."""
+        ret = self.seg.returns
+        sd = ret.std() * math.sqrt(1 / pearson**2 - 1)
+        pred = ret + rng.normal(0, sd, ret.shape)
+        pd = pred[self.pairs[:, 0]] - pred[self.pairs[:, 1]]
+        return float(((pd > 0) == self.a_better)[self.decisive].mean())
+
     def score(self, model: torch.nn.Module) -> dict[str, float]:
         pred = segment_returns(model, self.inputs, batch_size=512).mean(axis=0)
         pd = pred[self.pairs[:, 0]] - pred[self.pairs[:, 1]]
@@ -185,7 +194,11 @@ class HeldOut:
 
 
 def train(data: PreferenceData, cfg: TrainConfig, **kw: Any) -> TrainResult:
-    return train_reward_model(cfg, data, **kw)
+    """train_reward_model, recording this process's CPU seconds as result.counters["cpu_s"]."""
+    c0 = time.process_time()
+    result = train_reward_model(cfg, data, **kw)
+    result.counters["cpu_s"] = time.process_time() - c0  # type: ignore[assignment]
+    return result
 
 
 def label_curve(
@@ -237,6 +250,7 @@ def label_curve(
             "epochs": len(result.history),
             "stopped": result.stopped_reason,
             "train_s": result.elapsed_s,
+            "train_cpu_s": result.counters["cpu_s"],
             "select_s": select_s,
             "val_accuracy": result.best_metrics.get("val/accuracy"),
         }
@@ -249,18 +263,20 @@ def label_curve(
     return rows, first_result
 
 
-def matmul_peak(threads: int, n: int = 2048, reps: int = 10) -> float:
-    """Measured float32 GFLOP/s of an n x n matmul (best of 3 timings of reps products)."""
+def matmul_peak(n: int = 2048, reps: int = 10) -> tuple[float, float]:
+    """Measured float32 GFLOP/s of an n x n matmul: (per wall second, per CPU second), best of 3."""
     a, b = torch.randn(n, n), torch.randn(n, n)
     for _ in range(3):
         a @ b
-    best = math.inf
+    best_wall = best_cpu = math.inf
     for _ in range(3):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(reps):
             a @ b
-        best = min(best, time.perf_counter() - t0)
-    return 2 * n**3 * reps / best / 1e9
+        best_wall = min(best_wall, time.perf_counter() - t0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
+    flop = 2 * n**3 * reps
+    return flop / best_wall / 1e9, flop / best_cpu / 1e9
 
 
 def mlp_flops_per_step(obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> int:
@@ -275,8 +291,11 @@ def speed(
     """Equal-work timing and time-to-accuracy with early stopping on 3,000 mistake pairs."""
     out: dict[str, Any] = {}
     threads = torch.get_num_threads()
-    out["matmul_peak_gflops"] = matmul_peak(threads)
-    log(f"  matmul peak (2048^2 float32, {threads} threads): {out['matmul_peak_gflops']:.0f} GFLOP/s")
+    out["matmul_peak_gflops"], out["matmul_peak_gflops_per_cpu_s"] = matmul_peak()
+    log(
+        f"  matmul peak (2048^2 float32, {threads} threads): {out['matmul_peak_gflops']:.0f} GFLOP/s wall, "
+        f"{out['matmul_peak_gflops_per_cpu_s']:.0f} per CPU second"
+    )
 
     fwd = mlp_flops_per_step(data.obs_dim, data.act_dim, cfg.model.hidden_sizes)
     eq_cfg = TrainConfig(**{**cfg.__dict__, "max_epochs": epochs, "patience": 10**9})
@@ -287,6 +306,8 @@ def speed(
     out["equal_work"] = {
         "epochs": len(res.history),
         "wall_s": res.elapsed_s,
+        "cpu_s": res.counters["cpu_s"],
+        "gflops_per_cpu_s": flops / res.counters["cpu_s"] / 1e9,
         "gflop": flops / 1e9,
         "gflops_per_s": flops / res.elapsed_s / 1e9,
         "heldout_accuracy": s["accuracy"],
@@ -294,31 +315,83 @@ def speed(
         "train_segment_steps": res.counters["train_segment_steps"],
     }
     log(
-        f"  equal work ({epochs} epochs): {res.elapsed_s:.1f} s, {flops / 1e9:.0f} GFLOP, "
-        f"{out['equal_work']['gflops_per_s']:.0f} GFLOP/s, held-out acc {s['accuracy']:.3f}"
+        f"  equal work ({epochs} epochs): {res.elapsed_s:.1f} s wall, {res.counters['cpu_s']:.1f} CPU s, "
+        f"{flops / 1e9:.0f} GFLOP, {out['equal_work']['gflops_per_s']:.0f} GFLOP/s wall, "
+        f"{out['equal_work']['gflops_per_cpu_s']:.0f} per CPU s, held-out acc {s['accuracy']:.3f}"
     )
 
     # product default: early stopping; held-out accuracy per epoch (its time is excluded)
-    res2 = train(data, cfg, epoch_eval=lambda model: {"heldout/accuracy": held.score(model)["accuracy"]})
+    eval_cpu = [0.0]
+
+    def heldout_eval(model: torch.nn.Module) -> dict[str, float]:
+        c0 = time.process_time()
+        acc = held.score(model)["accuracy"]
+        eval_cpu[0] += time.process_time() - c0
+        return {"heldout/accuracy": acc, "heldout/cpu_s": eval_cpu[0]}
+
+    res2 = train(data, cfg, epoch_eval=heldout_eval)
     curve = [(h["time/elapsed_s"], h["heldout/accuracy"]) for h in res2.history]
     wall = res2.elapsed_s
+    cpu = res2.counters["cpu_s"] - eval_cpu[0]
     s2 = held.score(res2.model)
     out["early_stopping"] = {
         "epochs": len(res2.history),
         "stopped": res2.stopped_reason,
         "wall_s": wall,
+        "cpu_s": cpu,
         "heldout_accuracy": s2["accuracy"],
         "pearson": s2["pearson"],
         "curve": curve,
     }
-    for thr in (PLAIN_LOOP_RECORDED_ACC, IMITATION_RECORDED_ACC, 0.95, 0.96):
-        hit = next((t for t, a in curve if a >= thr), None)
-        out["early_stopping"][f"time_to_{thr:.3f}"] = hit
+    target = out["equal_work"]["heldout_accuracy"] - 0.005
+    out["early_stopping"]["time_to_equal_work_minus_0.5pt"] = next((t for t, a in curve if a >= target), None)
+    for thr in (0.90, 0.93, PLAIN_LOOP_RECORDED_ACC, IMITATION_RECORDED_ACC):
+        out["early_stopping"][f"time_to_{thr:.3f}"] = next((t for t, a in curve if a >= thr), None)
     log(
-        f"  early stopping: {wall:.1f} s, {len(res2.history)} epochs ({res2.stopped_reason}), "
+        f"  early stopping: {wall:.1f} s wall, {cpu:.1f} CPU s, {len(res2.history)} epochs ({res2.stopped_reason}), "
         f"held-out acc {s2['accuracy']:.3f}, pearson {s2['pearson']:.3f}"
     )
     return out
+
+
+def _s(v: float | None) -> str:
+    return "not reached" if v is None else f"{v:.1f} s"
+
+
+def markdown_tables(results: dict[str, Any]) -> str:
+    """The figures as the markdown tables recorded in bench/RESULTS.md."""
+    lines = [
+        "| labels | random: held-out acc | random: Pearson | active: held-out acc | active: Pearson |",
+        "|---:|---:|---:|---:|---:|",
+    ]
+    by = {(r["strategy"], r["labels"]): r for r in results["curve"]}
+    for n in results["labels"]:
+        cells = []
+        for strategy in ("random", "active"):
+            r = by.get((strategy, n))
+            cells += [f"{r['heldout_accuracy']:.3f}", f"{r['pearson']:.3f}"] if r else ["-", "-"]
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    if "speed" in results:
+        sp = results["speed"]
+        eq, es = sp["equal_work"], sp["early_stopping"]
+        lines += [
+            "",
+            f"| training {sp['pairs']} mistake pairs, 3-member MLP 256-256 | wall time | CPU time | held-out acc | notes |",
+            "|---|---:|---:|---:|---|",
+            f"| Clipwise, equal work ({eq['epochs']} epochs, batch 64) | {eq['wall_s']:.1f} s | {eq['cpu_s']:.1f} s | "
+            f"{eq['heldout_accuracy']:.3f} | {eq['gflop']:.0f} GFLOP: {eq['gflops_per_s']:.0f} GFLOP/s wall, "
+            f"{eq['gflops_per_cpu_s']:.0f} per CPU s; matmul peak {sp['matmul_peak_gflops']:.0f} wall, "
+            f"{sp['matmul_peak_gflops_per_cpu_s']:.0f} per CPU s |",
+            f"| Clipwise, product default (early stopping, {es['epochs']} epochs) | {es['wall_s']:.1f} s | "
+            f"{es['cpu_s']:.1f} s | {es['heldout_accuracy']:.3f} | within 0.5 pt of equal work after "
+            f"{_s(es['time_to_equal_work_minus_0.5pt'])}; 90% after {_s(es['time_to_0.900'])}, "
+            f"93% after {_s(es['time_to_0.930'])} (wall) |",
+            f"| imitation 1.0.1 (recorded figure, PERFORMANCE-NOTES, 2 threads) | {IMITATION_RECORDED_S:.0f} s | | "
+            f"{IMITATION_RECORDED_ACC:.3f} | not re-run here; its own held-out set |",
+            f"| plain vectorized PyTorch loop (recorded figure, 2 threads) | {PLAIN_LOOP_RECORDED_S:.0f} s | | "
+            f"{PLAIN_LOOP_RECORDED_ACC:.3f} | not re-run here |",
+        ]
+    return "\n".join(lines)
 
 
 def machine() -> str:
@@ -362,12 +435,24 @@ def main(argv: list[str] | None = None) -> int:
         f"{time.perf_counter() - t0:.1f} s"
     )
     held = HeldOut(held_seg, 2000, rng)
+    ref = {p: held.noisy_truth_accuracy(p, np.random.default_rng(1)) for p in (0.97, 0.99, 0.995)}
+    log(
+        "held-out difficulty: true return + noise at Pearson "
+        + ", ".join(f"{p} -> acc {a:.3f}" for p, a in ref.items())
+    )
     n_cand = max(20000, 4 * max(labels))
     cand_pairs = random_pairs(n_cand, len(train_seg.returns), rng)
     cand_choices = mistake(0.1).judge_pairs(train_seg.rewards, cand_pairs, rng)
     cfg = TrainConfig(seed=args.seed)  # product defaults: lr 1e-4, batch 64, <=100 epochs, patience 10, K=3
 
-    results: dict[str, Any] = {"machine": machine(), "labels": labels, "source": source}
+    results: dict[str, Any] = {
+        "machine": machine(),
+        "threads": args.threads,
+        "loadavg_start": os.getloadavg(),
+        "labels": labels,
+        "source": source,
+        "difficulty": ref,
+    }
     log("label curve (product defaults):")
     rows, first = label_curve(train_seg, held, cand_pairs, cand_choices, labels, active=False, cfg=cfg, log=log)
     if not args.skip_active:
@@ -384,7 +469,13 @@ def main(argv: list[str] | None = None) -> int:
         results["speed"]["pairs"] = n_speed
 
     results["total_s"] = time.perf_counter() - t0
-    log(f"total {results['total_s']:.0f} s")
+    results["loadavg_end"] = os.getloadavg()
+    log(
+        f"total {results['total_s']:.0f} s; {args.threads} torch threads; load average at start "
+        f"{results['loadavg_start'][0]:.2f}, at end {results['loadavg_end'][0]:.2f}; {results['machine']}"
+    )
+    log("")
+    log(markdown_tables(results))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2, default=float))
     return 0

@@ -1,14 +1,42 @@
-"""REST API v1: annotation work, qualification, and the OpenAPI schema."""
+"""REST API v1: annotation work, qualification, the ML engineers' endpoints, and the OpenAPI schema and docs."""
 
 from django.urls import path
-from drf_spectacular.views import SpectacularAPIView
+from drf_spectacular.views import SpectacularAPIView, SpectacularRedocView, SpectacularSwaggerView
 
+from annotation import ml_apis
 from annotation.apis import JudgementSubmitApi, PairNextApi
 from qualification.apis import ItemAnswerApi
+from reward_models import apis as run_apis
 
 urlpatterns = [
     path("projects/<int:project_id>/next-pair", PairNextApi.as_view(), name="api-pair-next"),
     path("judgements", JudgementSubmitApi.as_view(), name="api-judgement-submit"),
     path("qualification/items/<uuid:token>/answer", ItemAnswerApi.as_view(), name="api-qualification-answer"),
     path("schema", SpectacularAPIView.as_view(), name="api-schema"),
+    path("docs", SpectacularSwaggerView.as_view(url_name="api-schema"), name="api-docs"),
+    path("redoc", SpectacularRedocView.as_view(url_name="api-schema"), name="api-redoc"),
+]
+
+# ML engineers and project managers (token or session): see annotation/ml_apis.py and docs/API.md.
+urlpatterns += [
+    path("projects", ml_apis.ProjectListApi.as_view(), name="api-project-list"),
+    path("projects/<int:project_id>", ml_apis.ProjectDetailApi.as_view(), name="api-project-detail"),
+    path("projects/<int:project_id>/trajectories", ml_apis.TrajectoryUploadApi.as_view(), name="api-trajectory-upload"),
+    path("trajectories/<int:trajectory_id>", ml_apis.TrajectoryDetailApi.as_view(), name="api-trajectory-detail"),
+    path("projects/<int:project_id>/segments", ml_apis.SegmentListApi.as_view(), name="api-segment-list"),
+    path("segments/<int:segment_id>", ml_apis.SegmentDetailApi.as_view(), name="api-segment-detail"),
+    path("clips/<int:clip_id>", ml_apis.ClipDetailApi.as_view(), name="api-clip-detail"),
+    path("projects/<int:project_id>/pairs", ml_apis.PairListApi.as_view(), name="api-pair-list"),
+    path("projects/<int:project_id>/queries/next", ml_apis.QueryNextApi.as_view(), name="api-query-next"),
+    path("projects/<int:project_id>/judgements", ml_apis.JudgementListApi.as_view(), name="api-judgement-list"),
+    path("projects/<int:project_id>/preferences", ml_apis.PreferenceListApi.as_view(), name="api-preference-list"),
+    path("projects/<int:project_id>/exports", ml_apis.ExportListApi.as_view(), name="api-export-list"),
+    path("projects/<int:project_id>/exports/start", ml_apis.ExportStartApi.as_view(), name="api-export-start"),
+    path("exports/<int:export_id>", ml_apis.ExportDetailApi.as_view(), name="api-export-detail"),
+    path("exports/<int:export_id>/download", ml_apis.ExportDownloadApi.as_view(), name="api-export-download"),
+    path("projects/<int:project_id>/runs", run_apis.RunListApi.as_view(), name="api-run-list"),
+    path("projects/<int:project_id>/runs/start", run_apis.RunStartApi.as_view(), name="api-run-start"),
+    path("runs/<int:run_id>", run_apis.RunDetailApi.as_view(), name="api-run-detail"),
+    path("runs/<int:run_id>/cancel", run_apis.RunCancelApi.as_view(), name="api-run-cancel"),
+    path("runs/<int:run_id>/bundle", run_apis.RunBundleApi.as_view(), name="api-run-bundle"),
 ]

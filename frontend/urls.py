@@ -2,7 +2,7 @@
 
 from django.urls import path
 
-from frontend import views
+from frontend import tokens, views
 
 urlpatterns = [
     path("", views.home, name="home"),
@@ -15,4 +15,27 @@ urlpatterns = [
     path("projects/<int:pk>/qualification/<int:attempt_id>/", views.qualification_take, name="qualification-take"),
     path("projects/<int:pk>/qualification/<int:attempt_id>/submit", views.qualification_submit, name="qualification-submit"),
     path("projects/<int:pk>/qualification/<int:attempt_id>/result", views.qualification_result, name="qualification-result"),
+    path("account/api-tokens/", tokens.api_tokens, name="api-tokens"),
+    path("account/api-tokens/<int:pk>/revoke", tokens.api_token_revoke, name="api-token-revoke"),
+]
+
+# PM dashboard (frontend/dashboard.py)
+from frontend import dashboard  # noqa: E402
+
+urlpatterns += [
+    path("projects/<int:pk>/dashboard/", dashboard.project_dashboard, name="dashboard"),
+    path("projects/<int:pk>/dashboard/settings", dashboard.dashboard_settings, name="dashboard-settings"),
+    path("projects/<int:pk>/dashboard/refresh", dashboard.dashboard_refresh, name="dashboard-refresh"),
+    path(
+        "projects/<int:pk>/dashboard/members/<int:membership_id>", dashboard.dashboard_membership, name="dashboard-membership"
+    ),
+]
+
+from frontend import runs  # noqa: E402
+
+urlpatterns += [
+    path("projects/<int:pk>/runs/", runs.project_runs, name="project-runs"),
+    path("runs/<int:pk>/", runs.run_detail, name="run-detail"),
+    path("runs/<int:pk>/cancel", runs.run_cancel_view, name="run-cancel"),
+    path("runs/<int:pk>/bundle.zip", runs.run_bundle, name="run-bundle"),
 ]

@@ -2,7 +2,7 @@
 
 from django.contrib import admin
 
-from qualification.models import GoldPair, QualificationAttempt, QualificationItem
+from qualification.models import GoldPair, Honeypot, HoneypotAnswer, QualificationAttempt, QualificationItem
 
 
 @admin.register(GoldPair)
@@ -31,3 +31,26 @@ class QualificationAttemptAdmin(admin.ModelAdmin):
     search_fields = ("annotator__username",)
     inlines = [ItemInline]
     readonly_fields = ("project", "annotator", "number", "correct_count", "total", "accuracy", "passed", "started_at", "submitted_at")
+
+
+@admin.register(Honeypot)
+class HoneypotAdmin(admin.ModelAdmin):
+    """Gold pairs served as production work."""
+
+    list_display = ("id", "pair", "gold")
+    list_filter = ("pair__project",)
+    raw_id_fields = ("pair", "gold")
+
+
+@admin.register(HoneypotAnswer)
+class HoneypotAnswerAdmin(admin.ModelAdmin):
+    """Every honeypot answer, right or wrong."""
+
+    list_display = ("annotator", "project", "honeypot", "correct", "created_at")
+    list_filter = ("project", "correct")
+    search_fields = ("annotator__username",)
+    raw_id_fields = ("judgement", "honeypot", "annotator")
+    readonly_fields = ("judgement", "honeypot", "project", "annotator", "correct", "created_at")
+
+    def has_add_permission(self, request):
+        return False

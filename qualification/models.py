@@ -1,4 +1,4 @@
-"""Gold pairs with known answers, and qualification attempts scored only on the server."""
+"""Gold pairs with known answers, qualification attempts scored only on the server, and honeypots during work."""
 
 import uuid
 
@@ -6,7 +6,7 @@ from django.conf import settings
 from django.db import models
 from django.db.models import Q
 
-from annotation.models import Choice, Pair, Project
+from annotation.models import Choice, Judgement, Pair, Project
 
 
 class GoldPair(models.Model):
@@ -72,3 +72,50 @@ class QualificationItem(models.Model):
 
     def __str__(self) -> str:
         return f"item {self.position} of {self.attempt}"
+
+
+class Honeypot(models.Model):
+    """A gold pair served as production work: a Pair of kind honeypot on the gold pair's segments, in its order."""
+
+    pair = models.OneToOneField(Pair, on_delete=models.CASCADE, related_name="honeypot")
+    gold = models.ForeignKey(GoldPair, on_delete=models.CASCADE, related_name="honeypots")
+
+    def __str__(self) -> str:
+        return f"honeypot pair {self.pair_id} (gold pair {self.gold_id})"
+
+
+class HoneypotAnswer(models.Model):
+    """One judgement on a honeypot, scored against its gold answer when it was submitted."""
+
+    judgement = models.OneToOneField(Judgement, on_delete=models.CASCADE, related_name="honeypot_answer")
+    honeypot = models.ForeignKey(Honeypot, on_delete=models.CASCADE, related_name="answers")
+    project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="+")
+    annotator = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="honeypot_answers")
+    correct = models.BooleanField()
+    created_at = models.DateTimeField(help_text="When the judgement was submitted.")
+
+    class Meta:
+        indexes = [models.Index(fields=["project", "annotator", "judgement"], name="honeypot_answer_recent_idx")]
+
+    def __str__(self) -> str:
+        return f"{self.annotator} on {self.honeypot}: {'right' if self.correct else 'wrong'}"
+
+
+class HoneypotStanding(models.Model):
+    """Which of an annotator's honeypot answers count towards the next check on a project.
+
+    When a PM lifts a honeypot pause, the count starts over from the annotator's next answer.
+    """
+
+    project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="+")
+    annotator = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="+")
+    counted_from = models.BigIntegerField(
+        null=True, blank=True, help_text="Answers to judgements with a smaller id do not count (a pause was lifted)."
+    )
+    paused_at = models.DateTimeField(null=True, blank=True, help_text="When the honeypot check last paused them.")
+
+    class Meta:
+        constraints = [models.UniqueConstraint(fields=["project", "annotator"], name="honeypot_standing_unique")]
+
+    def __str__(self) -> str:
+        return f"{self.annotator} on {self.project} honeypots"

@@ -1,1 +1,106 @@
-"""Reward-model run models."""
+"""Reward-model training runs, their bundles, and the synthetic annotators that label before people do."""
+
+from django.conf import settings
+from django.db import models
+from django.db.models import Q
+
+from annotation.models import Project
+
+
+class RewardModelRun(models.Model):
+    """One Bradley-Terry training run on a project's preferences, and what it produced."""
+
+    class Architecture(models.TextChoices):
+        MLP = "mlp", "MLP 256-256-1 on observation and action"
+        RESNET18 = "resnet18", "ResNet-18 encoder + MLP head on frames"
+
+    class EncoderMode(models.TextChoices):
+        FROZEN = "frozen", "Frozen (embeddings computed once per clip)"
+        FINETUNE = "finetune", "Fine-tuned"
+
+    class Status(models.TextChoices):
+        QUEUED = "queued", "Queued"
+        RUNNING = "running", "Running"
+        SUCCEEDED = "succeeded", "Succeeded"
+        FAILED = "failed", "Failed"
+        CANCELLED = "cancelled", "Cancelled"
+
+    ACTIVE_STATUSES = (Status.QUEUED, Status.RUNNING)
+
+    project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="reward_runs")
+    architecture = models.CharField(max_length=16, choices=Architecture.choices, default=Architecture.MLP)
+    encoder_mode = models.CharField(max_length=16, choices=EncoderMode.choices, default=EncoderMode.FROZEN)
+    pretrained_weights = models.CharField(
+        max_length=500, blank=True, help_text="Local path of ImageNet ResNet-18 weights (.pth); nothing is downloaded."
+    )
+    ensemble_size = models.PositiveSmallIntegerField(default=3)
+    hyperparameters = models.JSONField(default=dict, blank=True, help_text="TrainConfig overrides (lr, batch_size, ...).")
+    label_filter = models.CharField(
+        max_length=16, choices=[("majority", "Majority"), ("unanimous", "Unanimous only")], default="majority"
+    )
+    base_run = models.ForeignKey(
+        "self", null=True, blank=True, on_delete=models.PROTECT, related_name="+",
+        help_text="Frozen base model whose reward is added as a bias (composite reward).",
+    )  # fmt: skip
+    init_from = models.ForeignKey(
+        "self", null=True, blank=True, on_delete=models.PROTECT, related_name="+",
+        help_text="Start from this run and train only the head (fine-tuning).",
+    )  # fmt: skip
+    status = models.CharField(max_length=16, choices=Status.choices, default=Status.QUEUED, db_index=True)
+    cancel_requested = models.BooleanField(default=False)
+    epoch = models.PositiveIntegerField(default=0)
+    max_epochs = models.PositiveIntegerField(default=100)
+    history = models.JSONField(default=list, blank=True, help_text="Per-epoch metrics, appended as training goes.")
+    metrics = models.JSONField(default=dict, blank=True, help_text="Evaluation of the finished run.")
+    traces = models.JSONField(default=list, blank=True, help_text="Reward traces of 20 segments spanning good and bad.")
+    usable = models.BooleanField(default=False, help_text="Held-out accuracy above 75%.")
+    label_counts = models.JSONField(default=dict, blank=True)
+    data_hash = models.CharField(max_length=64, blank=True)
+    n_preferences = models.PositiveIntegerField(default=0)
+    bundle_path = models.CharField(max_length=300, blank=True, help_text="Bundle directory under MEDIA_ROOT.")
+    bundle_archive = models.CharField(max_length=300, blank=True, help_text="Zip of the bundle under MEDIA_ROOT.")
+    error = models.TextField(blank=True)
+    created_by = models.ForeignKey(settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+")
+    created_at = models.DateTimeField(auto_now_add=True)
+    started_at = models.DateTimeField(null=True, blank=True)
+    finished_at = models.DateTimeField(null=True, blank=True)
+
+    class Meta:
+        ordering = ["-created_at"]
+        constraints = [
+            models.UniqueConstraint(
+                fields=["project"], condition=Q(status__in=["queued", "running"]), name="one_active_run_per_project"
+            ),
+            models.CheckConstraint(condition=Q(ensemble_size__gte=1) & Q(ensemble_size__lte=16), name="run_ensemble_size_range"),
+            models.CheckConstraint(condition=~Q(status="failed") | ~Q(error=""), name="run_failed_has_error"),
+        ]
+
+    def __str__(self) -> str:
+        return f"run {self.pk} on {self.project} ({self.architecture}, {self.status})"
+
+    @property
+    def finished(self) -> bool:
+        """Whether the run has stopped for good."""
+        return self.status in (self.Status.SUCCEEDED, self.Status.FAILED, self.Status.CANCELLED)
+
+
+class SyntheticAnnotator(models.Model):
+    """A scripted B-Pref teacher with an account of its own, labeling through the judgement service."""
+
+    class Teacher(models.TextChoices):
+        ORACLE = "oracle", "Oracle"
+        MISTAKE = "mistake", "Mistake (flips with probability e)"
+        NOISY = "noisy", "Noisy (Boltzmann, temperature)"
+        EQUAL = "equal", "Equal (ties under a threshold)"
+        SKIP = "skip", "Skip (can't tell below a threshold)"
+        MYOPIC = "myopic", "Myopic (discounted)"
+
+    user = models.OneToOneField(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="synthetic")
+    teacher = models.CharField(max_length=16, choices=Teacher.choices)
+    params = models.JSONField(default=dict, blank=True, help_text="Teacher parameters, e.g. {\"eps\": 0.1}.")
+    seed = models.BigIntegerField(default=0)
+    labels_given = models.PositiveIntegerField(default=0)
+    created_at = models.DateTimeField(auto_now_add=True)
+
+    def __str__(self) -> str:
+        return f"synthetic {self.teacher} ({self.user.username})"

@@ -46,6 +46,14 @@ def pytest_sessionstart(session: pytest.Session) -> None:
             )
 
 
+def _die_with_parent() -> None:
+    """In the worker child: get SIGTERM if the test runner dies, so no stray worker steals tasks later."""
+    import ctypes
+
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
 @pytest.fixture(scope="session")
 def celery_worker(django_db_setup, django_db_blocker):
     """A real Celery worker process on every queue, connected to the test database.
@@ -68,13 +76,13 @@ def celery_worker(django_db_setup, django_db_blocker):
         "CLIPWISE_RENDER_MAX_ATTEMPTS": str(settings.CLIPWISE_RENDER_MAX_ATTEMPTS),
     }
     app.control.purge()
-    log_path = ROOT / "var" / "test-worker.log"
+    log_path = ROOT / "var" / f"test-worker-{os.getpid()}.log"
     log_path.parent.mkdir(parents=True, exist_ok=True)
     log = open(log_path, "wb")  # noqa: SIM115
     proc = subprocess.Popen(
         [sys.executable, "-m", "celery", "-A", "config", "worker", "-Q", "default,render,train",
          "-c", "2", "--loglevel", "INFO", "-n", f"test-{os.getpid()}@%h", "--without-mingle", "--without-gossip"],
-        cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+        cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent,
     )  # fmt: skip
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -93,3 +101,31 @@ def celery_worker(django_db_setup, django_db_blocker):
         os.killpg(proc.pid, signal.SIGKILL)
     log.close()
 
+
+
+@pytest.fixture(autouse=True)
+def _drain_worker_after_test(request):
+    """After a test that used the worker: drop its queued, scheduled and running leftovers.
+
+    Transactional tests flush the database between tests; a task of one test still
+    running during the next would see (and lock) rows that are not its own.
+    """
+    yield
+    if "celery_worker" not in request.fixturenames:
+        return
+    from config.celery import app
+
+    app.control.purge()
+    inspect = app.control.inspect(timeout=1.0)
+    for tasks in (inspect.scheduled() or {}).values():
+        for entry in tasks:
+            app.control.revoke(entry["request"]["id"])
+    for tasks in (inspect.reserved() or {}).values():
+        for entry in tasks:
+            app.control.revoke(entry["id"])
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        active = inspect.active() or {}
+        if not any(active.values()):
+            break
+        time.sleep(0.3)

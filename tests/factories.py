@@ -96,3 +96,91 @@ def make_qualified(user, project):
     membership.qualified_at = timezone.now()
     membership.save()
     return membership
+
+
+def make_judged_pairs(project, segments, votes: list[list[tuple]], *, kind: str = "production"):
+    """Complete pairs with the given votes, written in bulk (for datasets and exports, not for leasing).
+
+    Args:
+        segments: the segments to pair up; pair i compares the i-th distinct 2-combination.
+        votes: per pair, a list of (annotator, choice in segment terms) — the pair's judgements.
+
+    Returns:
+        The pairs, in order. Each has its slots, submitted assignments, judgements and the
+        majority-vote Preference that annotation.services.aggregation would have written.
+    """
+    import itertools
+    import uuid as _uuid
+    from collections import Counter
+
+    from django.utils import timezone
+
+    from annotation.models import Assignment, Judgement, Pair, Preference, Slot
+    from annotation.services.aggregation import MU, majority
+
+    combos = itertools.combinations(segments, 2)
+    now = timezone.now()
+    pairs = []
+    for pair_votes in votes:
+        a, b = next(combos)
+        pairs.append(
+            Pair(project=project, segment_a=a, segment_b=b, kind=kind, required_votes=len(pair_votes), votes=len(pair_votes),
+                 state=Pair.State.COMPLETE, completed_at=now)
+        )  # fmt: skip
+    pairs = Pair.objects.bulk_create(pairs, batch_size=2000)
+    slots, assignments = [], []
+    for pair, pair_votes in zip(pairs, votes, strict=True):
+        for n, (annotator, _choice) in enumerate(pair_votes):
+            slots.append(Slot(pair=pair, number=n, filled=True))
+            assignments.append(Assignment(pair=pair, annotator=annotator, left_is_a=bool(n % 2), state="submitted", leased_at=now, expires_at=now))
+    slots = Slot.objects.bulk_create(slots, batch_size=5000)
+    assignments = Assignment.objects.bulk_create(assignments, batch_size=5000)
+    judgements, preferences = [], []
+    k = 0
+    for pair, pair_votes in zip(pairs, votes, strict=True):
+        choices = []
+        for annotator, choice in pair_votes:
+            judgements.append(
+                Judgement(pair=pair, slot=slots[k], annotator=annotator, assignment=assignments[k], choice=choice,
+                          left_is_a=assignments[k].left_is_a, decision_ms=800, client_id=_uuid.uuid4())
+            )  # fmt: skip
+            choices.append(choice)
+            k += 1
+        winner, top = majority(choices)
+        outcome = "split" if winner is None else ("incomparable" if winner == "cant_tell" else winner)
+        counts = Counter(choices)
+        preferences.append(
+            Preference(pair=pair, outcome=outcome, mu_a=MU.get(outcome), votes_a=counts["a"], votes_b=counts["b"],
+                       votes_equal=counts["equal"], votes_cant_tell=counts["cant_tell"], agreement=top / len(choices))
+        )  # fmt: skip
+    Judgement.objects.bulk_create(judgements, batch_size=5000)
+    Preference.objects.bulk_create(preferences, batch_size=5000)
+    return pairs
+
+
+def make_oracle_preferences(project, n: int, *, seed: int = 0, kind: str = "production"):
+    """n complete pairs of the project's segments, each with the oracle's preference by true return.
+
+    Test data for training: the judgement pipeline that normally produces these rows has
+    its own tests.
+    """
+    import numpy as np
+
+    from annotation.models import Pair, Preference, Segment
+    from annotation.services.pairs import pair_create
+
+    rng = np.random.default_rng(seed)
+    segs = list(Segment.objects.filter(project=project).exclude(true_return=None))
+    made = []
+    while len(made) < n:
+        a, b = rng.choice(len(segs), size=2, replace=False)
+        sa, sb = segs[a], segs[b]
+        if Pair.objects.filter(project=project, segment_a=sa, segment_b=sb).exists():
+            continue
+        pair = pair_create(project=project, segment_a=sa, segment_b=sb, kind=kind)
+        outcome = "a" if sa.true_return > sb.true_return else "b"
+        Preference.objects.create(pair=pair, outcome=outcome, mu_a=1.0 if outcome == "a" else 0.0,
+                                  votes_a=3 * (outcome == "a"), votes_b=3 * (outcome == "b"), agreement=1.0)  # fmt: skip
+        Pair.objects.filter(pk=pair.pk).update(state=Pair.State.COMPLETE)
+        made.append(pair)
+    return made

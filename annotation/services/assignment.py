@@ -18,6 +18,7 @@ from django.utils import timezone
 from annotation.errors import ClipwiseError, Conflict, NotAllowed
 from annotation.models import Assignment, Choice, Clip, Judgement, Membership, Pair, Project, Slot
 from annotation.services.aggregation import pair_aggregate
+from annotation.signals import honeypot_judged
 
 #: Kinds of pair that production work serves (gold pairs are for qualification only).
 SERVED_KINDS = (Pair.Kind.PRODUCTION, Pair.Kind.OVERLAP, Pair.Kind.HONEYPOT)
@@ -283,9 +284,9 @@ WITH a AS (
     UPDATE annotation_assignment x SET state = 'submitted' FROM j WHERE x.id = j.assignment_id
 ), p AS (
     UPDATE annotation_pair x SET votes = x.votes + 1 FROM j WHERE x.id = j.pair_id
-    RETURNING x.id, x.votes, x.required_votes
+    RETURNING x.id, x.votes, x.required_votes, x.kind, x.project_id
 )
-SELECT j.id, p.id, p.votes, p.required_votes FROM j, p
+SELECT j.id, p.id, p.votes, p.required_votes, p.kind, p.project_id FROM j, p
 """
 
 
@@ -300,12 +301,21 @@ def _submit_fast(*, annotator, token: uuid.UUID, choice: str, client: uuid.UUID,
             row = cur.fetchone()
             if row is None:
                 return None
-            judgement_id, pair_id, votes, required = row
+            judgement_id, pair_id, votes, required, kind, project_id = row
+            if kind == Pair.Kind.HONEYPOT:
+                _honeypot_judged(judgement_id=judgement_id, pair_id=pair_id, annotator_id=annotator.pk, project_id=project_id)
             if votes >= required:
                 pair_aggregate(pair=Pair.objects.select_for_update().select_related("project").get(pk=pair_id))
     except IntegrityError:
         return None  # a replay or a second answer: the slow path says which
     return SubmitResult(judgement_id=judgement_id, created=True)
+
+
+def _honeypot_judged(*, judgement_id: int, pair_id: int, annotator_id: int, project_id: int) -> None:
+    """Tell the receivers of annotation.signals.honeypot_judged (inside the submit's transaction)."""
+    honeypot_judged.send(
+        sender=Judgement, judgement_id=judgement_id, pair_id=pair_id, annotator_id=annotator_id, project_id=project_id
+    )
 
 
 def judgement_submit(
@@ -394,6 +404,10 @@ def _submit_slow(*, annotator, token: uuid.UUID, choice: str, client: uuid.UUID,
             Assignment.objects.filter(pk=assignment.pk).update(state=Assignment.State.SUBMITTED)
             pair.votes += 1
             Pair.objects.filter(pk=pair.pk).update(votes=pair.votes)
+            if pair.kind == Pair.Kind.HONEYPOT:
+                _honeypot_judged(
+                    judgement_id=judgement.pk, pair_id=pair.pk, annotator_id=annotator.pk, project_id=pair.project_id
+                )
             if pair.votes >= pair.required_votes:
                 pair_aggregate(pair=pair)
     except IntegrityError as exc:

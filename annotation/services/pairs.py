@@ -1,4 +1,6 @@
-"""Sampling pairs of ready segments to compare, with the overlap share and their vote slots."""
+"""Sampling pairs of ready segments to compare, with the overlap share, honeypots mixed in, and their vote slots."""
+
+from collections.abc import Sequence
 
 import numpy as np
 from django.db import transaction
@@ -24,11 +26,21 @@ def pair_create(
     return pair
 
 
-def pairs_sample(*, project: Project, n: int, rng: np.random.Generator, priority: float = 0.0) -> list[Pair]:
+def pairs_sample(
+    *,
+    project: Project,
+    n: int,
+    rng: np.random.Generator,
+    priority: float = 0.0,
+    honeypots: Sequence[tuple[Segment, Segment]] = (),
+) -> list[Pair]:
     """Sample n new random pairs of ready segments from different trajectories.
 
     round(n * overlap_fraction) of them are overlap pairs, which collect the
-    project's overlap_votes. Pairs that exist already are not repeated.
+    project's overlap_votes. Pairs that exist already are not repeated. Each entry of
+    ``honeypots`` (segment A, segment B of a gold pair, from qualification, which knows the
+    answers) becomes a honeypot pair, spread evenly through the batch so that annotators
+    meet them mixed in with the rest (pairs are served in id order among equals).
     """
     segs = list(
         Segment.objects.filter(project=project, clip__status=Clip.Status.READY).values_list("pk", "trajectory_id")
@@ -56,9 +68,12 @@ def pairs_sample(*, project: Project, n: int, rng: np.random.Generator, priority
     n_overlap = round(len(chosen) * project.overlap_fraction)
     overlap_idx = set(rng.choice(len(chosen), size=n_overlap, replace=False).tolist()) if n_overlap else set()
     segments = Segment.objects.in_bulk([s for pair in chosen for s in pair])
-    pairs = []
+    plan = [
+        (segments[a], segments[b], Pair.Kind.OVERLAP if k in overlap_idx else Pair.Kind.PRODUCTION)
+        for k, (a, b) in enumerate(chosen)
+    ]
+    total = len(plan) + len(honeypots)
+    for i, (a, b) in enumerate(honeypots):  # positions (i + 1/2) * total / len(honeypots), in order
+        plan.insert(min(len(plan), int((i + 0.5) * total / len(honeypots))), (a, b, Pair.Kind.HONEYPOT))
     with transaction.atomic():
-        for k, (a, b) in enumerate(chosen):
-            kind = Pair.Kind.OVERLAP if k in overlap_idx else Pair.Kind.PRODUCTION
-            pairs.append(pair_create(project=project, segment_a=segments[a], segment_b=segments[b], kind=kind, priority=priority))
-    return pairs
+        return [pair_create(project=project, segment_a=a, segment_b=b, kind=kind, priority=priority) for a, b, kind in plan]

@@ -30,6 +30,7 @@ INSTALLED_APPS = [
     "django.contrib.staticfiles",
     "rest_framework",
     "drf_spectacular",
+    "drf_spectacular_sidecar",
     "annotation",
     "qualification",
     "reward_models",
@@ -126,9 +127,32 @@ CELERY_ACCEPT_CONTENT = ["json"]
 CELERY_WORKER_HIJACK_ROOT_LOGGER = False
 CELERY_BROKER_CONNECTION_RETRY_ON_STARTUP = True
 
+# --- Cache (API throttling) ----------------------------------------------------------
+#: Redis wherever the broker is Redis (production, tests); local memory in the demo.
+CLIPWISE_CACHE_URL = os.environ.get("CLIPWISE_CACHE_URL") or (
+    CELERY_BROKER_URL if CELERY_BROKER_URL.startswith(("redis://", "rediss://")) else ""
+)
+if CLIPWISE_CACHE_URL:
+    CACHES = {
+        "default": {
+            "BACKEND": "django.core.cache.backends.redis.RedisCache",
+            "LOCATION": CLIPWISE_CACHE_URL,
+            "KEY_PREFIX": os.environ.get("CLIPWISE_CACHE_PREFIX", "clipwise"),
+        }
+    }
+else:
+    CACHES = {"default": {"BACKEND": "django.core.cache.backends.locmem.LocMemCache", "LOCATION": "clipwise"}}
+
+#: Sessions are read on every request: from Redis when there is one (falling back to the
+#: database, where they are also written), from the database in the demo.
+SESSION_ENGINE = os.environ.get(
+    "SESSION_ENGINE",
+    "django.contrib.sessions.backends.cached_db" if CLIPWISE_CACHE_URL else "django.contrib.sessions.backends.db",
+)
+
 # --- REST framework ---------------------------------------------------------------
 REST_FRAMEWORK = {
-    "DEFAULT_SCHEMA_CLASS": "drf_spectacular.openapi.AutoSchema",
+    "DEFAULT_SCHEMA_CLASS": "annotation.api.ClipwiseAutoSchema",
     "DEFAULT_AUTHENTICATION_CLASSES": ["rest_framework.authentication.SessionAuthentication"],
     "DEFAULT_PERMISSION_CLASSES": ["rest_framework.permissions.IsAuthenticated"],
     "DEFAULT_PAGINATION_CLASS": "rest_framework.pagination.LimitOffsetPagination",
@@ -139,7 +163,22 @@ SPECTACULAR_SETTINGS = {
     "TITLE": "Clipwise API",
     "DESCRIPTION": "Human preference collection for robot learning.",
     "VERSION": "0.1.0",
+    "SWAGGER_UI_DIST": "SIDECAR",
+    "SWAGGER_UI_FAVICON_HREF": "SIDECAR",
+    "REDOC_DIST": "SIDECAR",
+    "COMPONENT_SPLIT_REQUEST": True,
+    "SERVE_INCLUDE_SCHEMA": False,
+    "SERVE_PERMISSIONS": ["rest_framework.permissions.AllowAny"],
+    "ENUM_NAME_OVERRIDES": {
+        "ScreenChoiceEnum": "annotation.services.assignment.SCREEN_CHOICES",
+        "SegmentChoiceEnum": "annotation.models.Choice",
+        "AgreementEnum": "annotation.services.datasets.AGREEMENT_LEVELS",
+    },
 }
+#: Requests per API token (or per session user on ML endpoints): "<n>/<second|minute|hour|day>".
+CLIPWISE_API_TOKEN_RATE = os.environ.get("CLIPWISE_API_TOKEN_RATE", "600/minute")
+#: Key of the per-project salted hash that stands for an annotator in the ML API and exports.
+CLIPWISE_ANONYMISATION_KEY = os.environ.get("CLIPWISE_ANONYMISATION_KEY", SECRET_KEY)
 
 # --- Clipwise ---------------------------------------------------------------------
 #: Upload limits for trajectory .npz files.

@@ -12,3 +12,5 @@ from config.settings.base import VAR_DIR  # noqa: E402
 PASSWORD_HASHERS = ["django.contrib.auth.hashers.MD5PasswordHasher"]
 MEDIA_ROOT = VAR_DIR / "test-media"
 (VAR_DIR / "static").mkdir(parents=True, exist_ok=True)
+# Throttle counters of one run must not meet another run's (ids restart with each test database).
+CACHES["default"]["KEY_PREFIX"] = f"clipwise-test-{os.getpid()}"  # noqa: F405

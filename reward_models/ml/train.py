@@ -8,7 +8,7 @@ evaluate, restore best. What makes it cheap (PERFORMANCE-NOTES: equal work is FL
 - validation computes each unique validation segment once per epoch;
 - a frozen base model's segment returns are computed once before training;
 - head-only fine-tuning precomputes the frozen trunk's features once;
-- early stopping on validation accuracy (patience), restoring each member's best epoch.
+- early stopping on the ensemble's validation loss (patience), restoring the best epoch.
 
 Example::
 
@@ -65,13 +65,15 @@ class TrainConfig:
     patience: int = 10
     """Stop when validation has not improved for this many epochs (see select, stop_metric)."""
     min_delta: float = 0.0
-    """Validation accuracy must rise by more than this to count as an improvement."""
+    """The stop metric must improve by more than this to count as an improvement."""
     select: Literal["ensemble", "member"] = "ensemble"
     """Early stopping and best-epoch choice on the ensemble's validation metrics (all members
     restored to one epoch), or per member on its own (members may stop at different epochs)."""
-    stop_metric: Literal["accuracy", "loss"] = "accuracy"
-    """Early-stopping / best-epoch criterion per member: "accuracy" (validation accuracy on
-    decisive pairs, ties broken by lower validation loss) or "loss" (validation loss alone)."""
+    stop_metric: Literal["loss", "accuracy"] = "loss"
+    """Early-stopping / best-epoch criterion: "loss" (validation cross-entropy) or "accuracy"
+    (validation accuracy on decisive pairs, ties broken by lower loss). Loss is the default:
+    with 20% of a few hundred noisy labels, accuracy moves in steps of 1-2% and stopped
+    HalfCheetah runs at epoch 4-12, 3-6 points of held-out accuracy below the loss rule."""
     ensemble_size: int = 3
     """Number of ensemble members K (ignored when init_from is an Ensemble: its size is kept)."""
     noise: float = 0.1
@@ -378,10 +380,8 @@ def _improved(config: TrainConfig, key: tuple[float, float], best: tuple[float, 
     """Whether (accuracy, -loss) beats the best so far under config.stop_metric."""
     acc, neg_loss = key
     best_acc, best_neg_loss = best
-    if config.stop_metric == "loss":
-        return neg_loss > best_neg_loss
-    if math.isnan(acc):  # no decisive validation pairs: fall back to the loss
-        return neg_loss > best_neg_loss
+    if config.stop_metric == "loss" or math.isnan(acc):  # (NaN: no decisive validation pairs)
+        return neg_loss > best_neg_loss + config.min_delta
     if acc > best_acc + config.min_delta:
         return True
     return acc >= best_acc and neg_loss > best_neg_loss

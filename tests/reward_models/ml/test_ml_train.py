@@ -58,17 +58,39 @@ def test_ties_are_half_targets_and_cant_tell_never_reaches_training(make_linear_
     assert result.best_metrics["val/decisive_pairs"] == int((val_mu != 0.5).sum())
 
 
-def test_early_stopping_and_cancel(make_linear_data) -> None:
+def test_early_stopping_restores_best_epoch_and_cancel(make_linear_data) -> None:
     data = make_linear_data(n_pairs=100, n_segments=50)
     stopped = train_reward_model(_fast(max_epochs=200, patience=2, lr=1e-2), data)
     assert stopped.stopped_reason == "early_stopping" and len(stopped.history) < 200
-    for epoch, member_best in zip(stopped.best_epochs, range(3), strict=True):
-        assert stopped.history[epoch - 1]["val/member_accuracy"][member_best] == max(
-            h["val/member_accuracy"][member_best] for h in stopped.history
-        )
+    losses = [h["val/loss"] for h in stopped.history]
+    best = int(np.argmin(losses)) + 1  # default: the ensemble's validation loss, one epoch for all
+    assert stopped.best_epochs == [best] * 3
+    assert len(stopped.history) == best + 2
+    assert stopped.best_metrics["val/loss"] == pytest.approx(losses[best - 1], rel=1e-5)
+
+    per_member = train_reward_model(
+        _fast(max_epochs=200, patience=3, lr=1e-2, select="member", stop_metric="accuracy"), data
+    )
+    for member, epoch in enumerate(per_member.best_epochs):
+        accs = [h["val/member_accuracy"][member] for h in per_member.history]
+        assert accs[epoch - 1] == max(accs)
+
     calls = iter(range(1000))
     cancelled = train_reward_model(_fast(max_epochs=50), data, should_stop=lambda: next(calls) >= 3)
     assert cancelled.stopped_reason == "cancelled" and len(cancelled.history) <= 3
+
+
+def test_epoch_eval_joins_history_and_is_not_timed(make_linear_data) -> None:
+    data = make_linear_data(n_pairs=60, n_segments=30)
+    seen = []
+
+    def extra(model) -> dict[str, float]:
+        seen.append(model.size)
+        return {"gold/accuracy": 1.0}
+
+    result = train_reward_model(_fast(max_epochs=2), data, epoch_eval=extra)
+    assert seen == [3, 3] and all(h["gold/accuracy"] == 1.0 for h in result.history)
+    assert all("time/epoch_eval_s" in h for h in result.history)
 
 
 def test_base_model_is_a_frozen_additive_bias(make_linear_data) -> None:

@@ -1,0 +1,188 @@
+"""Agreement and crowd models on plain arrays: Krippendorff's alpha, majority vote, Dawid-Skene. No Django.
+
+Answers are coded 0 = A better, 1 = B better, 2 = about equal (``VALUES``); "can't tell" is a
+missing value and never reaches these functions. A judgement is one entry of three parallel
+integer arrays: ``units`` (which pair), ``workers`` (which annotator), ``labels`` (the answer).
+"""
+
+from dataclasses import dataclass
+
+import krippendorff
+import numpy as np
+
+#: The nominal values, in code order.
+VALUES = ("a", "b", "equal")
+N_VALUES = len(VALUES)
+
+
+def value_counts(*, units: np.ndarray, labels: np.ndarray, n_units: int, n_values: int = N_VALUES) -> np.ndarray:
+    """How many answers of each value every unit got: an (n_units, n_values) integer array."""
+    counts = np.zeros((n_units, n_values), dtype=np.int64)
+    np.add.at(counts, (np.asarray(units, dtype=np.int64), np.asarray(labels, dtype=np.int64)), 1)
+    return counts
+
+
+def alpha_nominal(counts: np.ndarray) -> float | None:
+    """Krippendorff's alpha at the nominal level from per-unit value counts (the krippendorff package).
+
+    Returns None where alpha is undefined: no unit with two answers, or every pairable answer
+    the same (no expected disagreement).
+    """
+    counts = np.asarray(counts)
+    pairable = counts[counts.sum(axis=1) >= 2] if counts.size else counts
+    if len(pairable) == 0 or np.count_nonzero(pairable.sum(axis=0)) < 2:
+        return None
+    value = float(krippendorff.alpha(value_counts=pairable, level_of_measurement="nominal"))
+    return value if np.isfinite(value) else None
+
+
+def alpha_bootstrap(
+    counts: np.ndarray, *, rng: np.random.Generator, n_resamples: int = 1000, level: float = 0.95
+) -> tuple[float, float] | None:
+    """A percentile bootstrap interval of alpha, resampling units (pairs) with replacement."""
+    counts = np.asarray(counts)
+    pairable = counts[counts.sum(axis=1) >= 2]
+    if len(pairable) < 2:
+        return None
+    draws = []
+    for _ in range(n_resamples):
+        value = alpha_nominal(pairable[rng.integers(0, len(pairable), size=len(pairable))])
+        if value is not None:
+            draws.append(value)
+    if not draws:
+        return None
+    tail = (1 - level) / 2
+    lo, hi = np.quantile(np.array(draws), [tail, 1 - tail])
+    return float(lo), float(hi)
+
+
+def alpha_without_each(
+    *,
+    units: np.ndarray,
+    workers: np.ndarray,
+    labels: np.ndarray,
+    n_units: int,
+    n_workers: int,
+    n_values: int = N_VALUES,
+) -> np.ndarray:
+    """Alpha of the whole set with each annotator's answers left out: (n_workers,), NaN where undefined."""
+    counts = value_counts(units=units, labels=labels, n_units=n_units, n_values=n_values)
+    out = np.full(n_workers, np.nan)
+    order = np.argsort(workers, kind="stable")
+    bounds = np.searchsorted(workers[order], np.arange(n_workers + 1))
+    for w in range(n_workers):
+        mine = order[bounds[w] : bounds[w + 1]]
+        if len(mine) == 0:
+            continue
+        without = counts.copy()
+        np.subtract.at(without, (units[mine], labels[mine]), 1)
+        value = alpha_nominal(without)
+        out[w] = np.nan if value is None else value
+    return out
+
+
+def majority_labels(counts: np.ndarray) -> np.ndarray:
+    """The strict plurality value of every unit, or -1 where the top is tied or there are no answers."""
+    counts = np.asarray(counts)
+    top = counts.max(axis=1)
+    tied = (counts == top[:, None]).sum(axis=1) > 1
+    labels = counts.argmax(axis=1)
+    labels[tied | (top == 0)] = -1
+    return labels
+
+
+def loo_majority_agreement(
+    *, units: np.ndarray, workers: np.ndarray, labels: np.ndarray, n_units: int, n_workers: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per annotator: how often their answer equals the strict majority of the *other* answers on the unit.
+
+    Returns (agreed, compared), each (n_workers,): answers where the others had a strict
+    majority, and those of them that matched it.
+    """
+    counts = value_counts(units=units, labels=labels, n_units=n_units)
+    others = counts[units] - np.eye(N_VALUES, dtype=np.int64)[labels]
+    majority = majority_labels(others)
+    compared = majority >= 0
+    agreed = compared & (majority == labels)
+    return (
+        np.bincount(workers, weights=agreed, minlength=n_workers).astype(np.int64),
+        np.bincount(workers, weights=compared, minlength=n_workers).astype(np.int64),
+    )
+
+
+@dataclass(frozen=True)
+class DawidSkeneResult:
+    """What Dawid-Skene estimated."""
+
+    #: (n_units, K): posterior probability of each true value per unit.
+    posteriors: np.ndarray
+    #: (n_units,): the most probable value per unit, -1 for units without answers.
+    labels: np.ndarray
+    #: (n_workers, K, K): P(annotator answers l | true value k), rows sum to 1.
+    confusion: np.ndarray
+    #: (K,): prior of each true value.
+    priors: np.ndarray
+    iterations: int
+    log_likelihood: float
+
+
+def dawid_skene(
+    *,
+    units: np.ndarray,
+    workers: np.ndarray,
+    labels: np.ndarray,
+    n_units: int,
+    n_workers: int,
+    n_classes: int = N_VALUES,
+    max_iter: int = 100,
+    tol: float = 1e-7,
+    smoothing: float = 0.01,
+) -> DawidSkeneResult:
+    """Dawid & Skene (1979): EM over one confusion matrix per annotator, started from the vote shares.
+
+    M-step: class priors and confusion matrices from the current posteriors (plus a small
+    Dirichlet ``smoothing`` count so no probability is zero). E-step: each unit's posterior is
+    prior times the product of its answers' confusion entries. Stops when the log-likelihood
+    changes by less than ``tol`` (relative) or after ``max_iter`` rounds.
+    """
+    units = np.asarray(units, dtype=np.int64)
+    workers = np.asarray(workers, dtype=np.int64)
+    labels = np.asarray(labels, dtype=np.int64)
+    k = n_classes
+    post = value_counts(units=units, labels=labels, n_units=n_units, n_values=k).astype(float)
+    answered = post.sum(axis=1) > 0
+    post[answered] /= post[answered].sum(axis=1, keepdims=True)
+    post[~answered] = 1.0 / k
+    cell = workers * k + labels
+    previous, log_likelihood, iterations = -np.inf, -np.inf, 0
+    for iterations in range(1, max_iter + 1):  # noqa: B007 (reported below)
+        priors = post[answered].sum(axis=0) + smoothing
+        priors /= priors.sum()
+        confusion = np.full((n_workers, k, k), smoothing)
+        for true in range(k):
+            confusion[:, true, :] += np.bincount(cell, weights=post[units, true], minlength=n_workers * k).reshape(
+                n_workers, k
+            )
+        confusion /= confusion.sum(axis=2, keepdims=True)
+        contrib = np.log(confusion)[workers, :, labels]  # (n_judgements, k)
+        log_post = np.tile(np.log(priors), (n_units, 1))
+        for true in range(k):
+            log_post[:, true] += np.bincount(units, weights=contrib[:, true], minlength=n_units)
+        top = log_post.max(axis=1, keepdims=True)
+        post = np.exp(log_post - top)
+        total = post.sum(axis=1, keepdims=True)
+        post /= total
+        log_likelihood = float((top[:, 0] + np.log(total[:, 0]))[answered].sum())
+        if abs(log_likelihood - previous) <= tol * max(1.0, abs(log_likelihood)):
+            break
+        previous = log_likelihood
+    out = post.argmax(axis=1)
+    out[~answered] = -1
+    return DawidSkeneResult(
+        posteriors=post,
+        labels=out,
+        confusion=confusion,
+        priors=priors,
+        iterations=iterations,
+        log_likelihood=log_likelihood,
+    )

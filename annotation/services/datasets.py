@@ -1,0 +1,275 @@
+"""Preference datasets: the filters shared by the API and exports, annotator quality and anonymous ids."""
+
+import hashlib
+import hmac
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
+
+from django.conf import settings
+from django.db.models import Count, Exists, F, OuterRef, Q, QuerySet
+from django.utils import timezone
+from django.utils.dateparse import parse_datetime
+
+from annotation.errors import ClipwiseError
+from annotation.models import Choice, Judgement, Pair, Preference, Project
+
+#: Outcomes with a training label (mu); the others (incomparable, split) are analysis-only.
+LABELLED_OUTCOMES = (Preference.Outcome.A, Preference.Outcome.B, Preference.Outcome.EQUAL)
+#: Outcomes without one: a can't-tell majority, or no majority at the vote limit.
+UNLABELLED_OUTCOMES = (Preference.Outcome.INCOMPARABLE, Preference.Outcome.SPLIT)
+AGREEMENT_LEVELS = ("majority", "unanimous")
+#: An annotator quality measure: (project=, as_of=) -> {user id: quality in 0..1}.
+QualityFn = Callable[..., dict[int, float]]
+_QUALITY_METRICS: dict[str, QualityFn] = {}
+
+
+def quality_metric_register(*, name: str, fn: QualityFn) -> None:
+    """Offer another annotator quality measure to the min_annotator_quality filter (qualification adds "honeypot")."""
+    _QUALITY_METRICS[name] = fn
+
+
+def quality_metrics() -> tuple[str, ...]:
+    """The names of the quality measures a filter can use."""
+    return tuple(_QUALITY_METRICS)
+
+
+@dataclass(frozen=True)
+class DatasetFilters:
+    """Which preferences of a project a dataset (export or list) holds."""
+
+    agreement: str = "majority"
+    """"majority": every pair with a plurality outcome; "unanimous": only pairs where every vote agreed."""
+    include_equal: bool = True
+    """Keep "about equal" outcomes (mu 0.5, 0.5)."""
+    include_incomparable: bool = False
+    """Keep can't-tell majorities and splits (mu null): for analysis only, never for training."""
+    min_annotator_quality: float | None = None
+    """Keep only pairs whose every voter has quality >= this (0..1); None keeps all."""
+    quality_metric: str = "agreement"
+    """"agreement": share of the annotator's votes matching the outcome (SQL, as of the snapshot);
+    "loo_agreement": the dashboard's agreement with the other voters' majority; "honeypot": honeypot accuracy."""
+    created_after: datetime | None = None
+    """Keep preferences aggregated at or after this instant."""
+    created_before: datetime | None = None
+    """Keep preferences aggregated before this instant."""
+
+    def to_json(self) -> dict:
+        """The filters as JSON-ready values (datetimes as ISO 8601)."""
+        out = asdict(self)
+        for key in ("created_after", "created_before"):
+            if out[key] is not None:
+                out[key] = out[key].isoformat()
+        return out
+
+
+def dataset_filters_parse(*, data: dict | None) -> DatasetFilters:
+    """Check filters given as JSON-like values and return them; unknown keys and bad values are refused.
+
+    Raises:
+        ClipwiseError: naming the filter at fault.
+    """
+    data = dict(data or {})
+    known = set(DatasetFilters.__dataclass_fields__)
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ClipwiseError(
+            f"{unknown[0]}: unknown filter; the filters are {', '.join(sorted(known))}.", field=unknown[0]
+        )
+    values: dict = {}
+    agreement = data.get("agreement", "majority")
+    if agreement not in AGREEMENT_LEVELS:
+        raise ClipwiseError(
+            f"agreement: must be one of {', '.join(AGREEMENT_LEVELS)}, not {agreement!r}.", field="agreement"
+        )
+    values["agreement"] = agreement
+    for key in ("include_equal", "include_incomparable"):
+        if key in data:
+            if not isinstance(data[key], bool):
+                raise ClipwiseError(f"{key}: must be true or false.", field=key)
+            values[key] = data[key]
+    quality = data.get("min_annotator_quality")
+    if quality is not None:
+        if isinstance(quality, bool) or not isinstance(quality, (int, float)) or not 0 <= quality <= 1:
+            raise ClipwiseError("min_annotator_quality: must be a number from 0 to 1.", field="min_annotator_quality")
+        values["min_annotator_quality"] = float(quality)
+    metric = data.get("quality_metric", "agreement")
+    if metric not in _QUALITY_METRICS:
+        raise ClipwiseError(f"quality_metric: must be one of {', '.join(_QUALITY_METRICS)}.", field="quality_metric")
+    values["quality_metric"] = metric
+    for key in ("created_after", "created_before"):
+        raw = data.get(key)
+        if raw is None:
+            continue
+        when = raw if isinstance(raw, datetime) else (parse_datetime(raw) if isinstance(raw, str) else None)
+        if when is None:
+            raise ClipwiseError(f"{key}: must be an ISO 8601 date and time, e.g. 2026-12-01T00:00:00Z.", field=key)
+        if timezone.is_naive(when):
+            when = timezone.make_aware(when, UTC)
+        values[key] = when
+    filters = DatasetFilters(**values)
+    if filters.created_after and filters.created_before and filters.created_after >= filters.created_before:
+        raise ClipwiseError("created_before: must be later than created_after.", field="created_before")
+    return filters
+
+
+def annotator_quality(
+    *, project: Project, metric: str = "agreement", as_of: datetime | None = None
+) -> dict[int, float]:
+    """Each annotator's quality in the project by the named measure (see quality_metrics())."""
+    if metric not in _QUALITY_METRICS:
+        raise ClipwiseError(f"quality_metric: must be one of {', '.join(_QUALITY_METRICS)}.", field="quality_metric")
+    return _QUALITY_METRICS[metric](project=project, as_of=as_of)
+
+
+def agreement_with_outcome(*, project: Project, as_of: datetime | None = None) -> dict[int, float]:
+    """The share of each annotator's votes that match their pair's outcome, in SQL.
+
+    A can't-tell vote matches an incomparable outcome; pairs closed as split count for nobody.
+    Only preferences created up to as_of count, so a snapshot's figures can be recomputed.
+    """
+    judgements = Judgement.objects.filter(
+        pair__project=project, pair__preference__outcome__in=[*LABELLED_OUTCOMES, Preference.Outcome.INCOMPARABLE]
+    )
+    if as_of is not None:
+        judgements = judgements.filter(pair__preference__created_at__lte=as_of)
+    agrees = Q(choice=F("pair__preference__outcome")) | Q(
+        choice=Choice.CANT_TELL, pair__preference__outcome=Preference.Outcome.INCOMPARABLE
+    )
+    rows = judgements.values("annotator_id").annotate(n=Count("id"), agree=Count("id", filter=agrees))
+    return {row["annotator_id"]: row["agree"] / row["n"] for row in rows}
+
+
+def agreement_with_others(*, project: Project, as_of: datetime | None = None) -> dict[int, float]:
+    """The PM dashboard's figure: how often an annotator's A/B/equal answer equals the others' strict majority.
+
+    Computed now by annotation.crowd over the complete production and overlap pairs (as_of is
+    not applied: the dashboard has no history either); annotators never compared are left out.
+    """
+    from annotation import crowd
+    from annotation.services.aggregation import crowd_judgements
+
+    pair_ids, annotator_ids, units, workers, labels = crowd_judgements(project=project)
+    if len(pair_ids) == 0:
+        return {}
+    agreed, compared = crowd.loo_majority_agreement(
+        units=units, workers=workers, labels=labels, n_units=len(pair_ids), n_workers=len(annotator_ids)
+    )
+    return {int(uid): float(a / c) for uid, a, c in zip(annotator_ids, agreed, compared, strict=True) if c > 0}
+
+
+quality_metric_register(name="agreement", fn=agreement_with_outcome)
+quality_metric_register(name="loo_agreement", fn=agreement_with_others)
+
+
+def preferences_filtered(
+    *, project: Project, filters: DatasetFilters, as_of: datetime | None = None, quality: dict[int, float] | None = None
+) -> QuerySet[Preference]:
+    """The project's preferences that pass the filters, ordered by pair id (gold pairs never included).
+
+    quality: the annotators' quality by filters.quality_metric, if the caller has it already.
+    """
+    qs = Preference.objects.filter(pair__project=project).exclude(pair__kind=Pair.Kind.GOLD)
+    outcomes = list(LABELLED_OUTCOMES)
+    if not filters.include_equal:
+        outcomes.remove(Preference.Outcome.EQUAL)
+    if filters.include_incomparable:
+        outcomes += list(UNLABELLED_OUTCOMES)
+    qs = qs.filter(outcome__in=outcomes)
+    if filters.agreement == "unanimous":
+        qs = qs.filter(agreement__gte=1.0)
+    if as_of is not None:
+        qs = qs.filter(created_at__lte=as_of)
+    if filters.created_after is not None:
+        qs = qs.filter(created_at__gte=filters.created_after)
+    if filters.created_before is not None:
+        qs = qs.filter(created_at__lt=filters.created_before)
+    if filters.min_annotator_quality is not None:
+        if quality is None:
+            quality = annotator_quality(project=project, metric=filters.quality_metric, as_of=as_of)
+        below = [uid for uid, q in quality.items() if q < filters.min_annotator_quality]
+        voters = Judgement.objects.filter(pair_id=OuterRef("pair_id"))
+        # Voters with no measured quality (only split pairs) do not pass a quality bar either.
+        qs = qs.filter(
+            ~Exists(voters.filter(annotator_id__in=below)) & ~Exists(voters.exclude(annotator_id__in=list(quality)))
+        )
+    return qs.order_by("pair_id")
+
+
+def annotator_anon_id(*, project_id: int, user_id: int) -> str:
+    """A stable per-project pseudonym of an annotator: a keyed hash, never the user id or name."""
+    key = settings.CLIPWISE_ANONYMISATION_KEY.encode()
+    digest = hmac.new(key, f"clipwise-annotator:{project_id}:{user_id}".encode(), hashlib.sha256).hexdigest()
+    return f"ann_{digest[:16]}"
+
+
+#: The columns preference_rows reads: plain values, no model instances (no reference cycles to wait for the GC).
+PREFERENCE_FIELDS = (
+    "pair_id",
+    "pair__kind",
+    "pair__segment_a_id",
+    "pair__segment_b_id",
+    "outcome",
+    "mu_a",
+    "votes_a",
+    "votes_b",
+    "votes_equal",
+    "votes_cant_tell",
+    "agreement",
+    "method",
+    "created_at",
+)
+
+
+def preference_values(preferences: QuerySet[Preference]) -> QuerySet:
+    """The queryset as the dicts preference_rows reads."""
+    return preferences.values(*PREFERENCE_FIELDS)
+
+
+def preference_rows(*, preferences: Iterable[dict], project_id: int, batch_size: int = 2000) -> Iterator[dict]:
+    """Dataset rows from preference_values dicts, in the order given, with their voters' pseudonyms.
+
+    Voters are fetched one batch of pairs at a time, so memory is bounded by batch_size.
+    """
+    anon: dict[int, str] = {}
+    batch: list[dict] = []
+
+    def flush() -> Iterator[dict]:
+        voters: dict[int, list[str]] = {}
+        rows = (
+            Judgement.objects.filter(pair_id__in=[p["pair_id"] for p in batch])
+            .order_by("pair_id", "annotator_id")
+            .values_list("pair_id", "annotator_id")
+        )
+        for pair_id, user_id in rows:
+            if user_id not in anon:
+                anon[user_id] = annotator_anon_id(project_id=project_id, user_id=user_id)
+            voters.setdefault(pair_id, []).append(anon[user_id])
+        for p in batch:
+            mu_a = p["mu_a"]
+            yield {
+                "pair_id": p["pair_id"],
+                "kind": p["pair__kind"],
+                "segment_a": p["pair__segment_a_id"],
+                "segment_b": p["pair__segment_b_id"],
+                "outcome": p["outcome"],
+                "mu": None if mu_a is None else [mu_a, 1.0 - mu_a],
+                "votes": {
+                    "a": p["votes_a"],
+                    "b": p["votes_b"],
+                    "equal": p["votes_equal"],
+                    "cant_tell": p["votes_cant_tell"],
+                },
+                "agreement": p["agreement"],
+                "annotators": sorted(voters.get(p["pair_id"], [])),
+                "method": p["method"],
+                "created_at": p["created_at"],
+            }
+
+    for preference in preferences:
+        batch.append(preference)
+        if len(batch) >= batch_size:
+            yield from flush()
+            batch = []
+    if batch:
+        yield from flush()

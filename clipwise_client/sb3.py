@@ -1,0 +1,167 @@
+"""A Stable-Baselines3 callback that uploads the agent's rollouts to Clipwise for human comparison.
+
+    from clipwise_client import Client
+    from clipwise_client.sb3 import ClipwiseUploadCallback
+    model = PPO("MlpPolicy", env)
+    model.learn(200_000, callback=ClipwiseUploadCallback(Client(), project_id=3, upload_every=20_000))
+
+Every step it records, per environment, the MuJoCo state the observation was taken in
+(``env.unwrapped.data.qpos/qvel``), the observation, the action and the environment's true
+reward (``info["true_reward"]`` under LearnedRewardWrapper, else the step's reward). Every
+``upload_every`` steps each environment's finished stretch (an episode, or the steps so far
+if at least one segment long) goes up as one trajectory .npz, tagged with the training step.
+Works with DummyVecEnv (and plain environments SB3 wraps in one); VecNormalize is handled by
+recording the original observations.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
+
+from clipwise_client.client import Client, ClipwiseApiError, trajectory_npz
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class _Stretch:
+    """Steps of one environment since its last upload."""
+
+    qpos: list = field(default_factory=list)
+    qvel: list = field(default_factory=list)
+    observations: list = field(default_factory=list)
+    actions: list = field(default_factory=list)
+    rewards: list = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+def _dummy_envs(venv: VecEnv) -> list:
+    while isinstance(venv, VecEnvWrapper):
+        venv = venv.venv
+    if not isinstance(venv, DummyVecEnv):
+        raise TypeError(
+            f"ClipwiseUploadCallback reads MuJoCo state from the environments themselves, so it needs a DummyVecEnv, not {type(venv).__name__}"
+        )
+    return venv.envs
+
+
+class ClipwiseUploadCallback(BaseCallback):
+    """Uploads rollouts every ``upload_every`` steps; upload errors are logged (or raised with raise_on_error).
+
+    Args:
+        client: a Client with a write-scope token.
+        project_id: the project whose environment the agent runs in.
+        upload_every: environment steps (all environments together) between uploads.
+        min_steps: shortest stretch uploaded (default: the project's segment length); shorter ones wait.
+        policy_name: stored with each trajectory.
+        raise_on_error: stop training on a refused upload instead of logging it.
+    """
+
+    def __init__(
+        self,
+        client: Client,
+        project_id: int,
+        *,
+        upload_every: int = 10_000,
+        min_steps: int | None = None,
+        policy_name: str = "sb3",
+        raise_on_error: bool = False,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        self.client = client
+        self.project_id = project_id
+        self.upload_every = upload_every
+        self.min_steps = min_steps
+        self.policy_name = policy_name
+        self.raise_on_error = raise_on_error
+        self.uploaded: list[dict] = []
+        self._envs: list = []
+        self._state: list[tuple[np.ndarray, np.ndarray]] = []
+        self._stretches: list[_Stretch] = []
+        self._finished: list[_Stretch] = []
+        self._last_upload = 0
+
+    def _read_state(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        data = self._envs[i].unwrapped.data
+        return data.qpos.copy(), data.qvel.copy()
+
+    def _on_training_start(self) -> None:
+        self._envs = _dummy_envs(self.training_env)
+        if self.min_steps is None:
+            self.min_steps = int(self.client.project(self.project_id)["spec"]["segment_steps"])
+        self._state = [self._read_state(i) for i in range(len(self._envs))]
+        self._stretches = [_Stretch() for _ in self._envs]
+
+    def _last_observations(self) -> np.ndarray:
+        original = getattr(self.model, "_last_original_obs", None)
+        return np.asarray(original if original is not None else self.model._last_obs)
+
+    def _on_step(self) -> bool:
+        obs = self._last_observations()
+        actions = np.asarray(self.locals.get("clipped_actions", self.locals["actions"]))
+        rewards = np.asarray(self.locals["rewards"])
+        dones = np.asarray(self.locals["dones"])
+        infos = self.locals.get("infos") or [{}] * len(self._envs)
+        for i, stretch in enumerate(self._stretches):
+            qpos, qvel = self._state[i]
+            stretch.qpos.append(qpos)
+            stretch.qvel.append(qvel)
+            stretch.observations.append(np.asarray(obs[i], dtype=np.float32).reshape(-1))
+            stretch.actions.append(np.asarray(actions[i], dtype=np.float32).reshape(-1))
+            stretch.rewards.append(float(infos[i].get("true_reward", rewards[i])))
+            # After step (and an auto-reset on done) the env holds the state of the next observation.
+            self._state[i] = self._read_state(i)
+            if dones[i]:
+                self._finished.append(stretch)
+                self._stretches[i] = _Stretch()
+        if self.num_timesteps - self._last_upload >= self.upload_every:
+            self._last_upload = self.num_timesteps
+            return self.flush()
+        return True
+
+    def flush(self) -> bool:
+        """Upload what is ready now (finished episodes, and running ones at least one segment long)."""
+        ready = [s for s in self._finished if len(s) >= self.min_steps]
+        self._finished = []
+        for i, stretch in enumerate(self._stretches):
+            if len(stretch) >= self.min_steps:
+                ready.append(stretch)
+                self._stretches[i] = _Stretch()
+        for stretch in ready:
+            payload = trajectory_npz(
+                qpos=np.stack(stretch.qpos),
+                qvel=np.stack(stretch.qvel),
+                observations=np.stack(stretch.observations),
+                actions=np.stack(stretch.actions),
+                rewards=np.asarray(stretch.rewards, dtype=np.float64),
+            )
+            try:
+                result = self.client.upload_trajectory(
+                    self.project_id,
+                    payload,
+                    source="policy",
+                    policy_name=self.policy_name,
+                    training_step=int(self.num_timesteps),
+                )
+            except ClipwiseApiError as exc:
+                if self.raise_on_error:
+                    raise
+                logger.warning("upload of a %s-step rollout refused: %s", len(stretch), exc)
+                continue
+            self.uploaded.append(result)
+            if self.verbose:
+                print(
+                    f"clipwise: uploaded trajectory {result['id']} ({len(stretch)} steps, {len(result['segments'])} segments)"
+                )
+        return True
+
+    def _on_training_end(self) -> None:
+        self.flush()

@@ -1,0 +1,328 @@
+"""The PM dashboard: a project's progress, agreement, annotator quality and cost, with the PM's actions.
+
+Views are thin: they read the project's QualitySnapshot and a few live counts through the
+selectors of annotation and qualification, shape them for the page (``_dashboard_context``),
+and call one service per POST. Only PMs (staff, or the "project manager" group) get in.
+"""
+
+from decimal import Decimal
+from functools import wraps
+from urllib.parse import urlencode
+
+from django.contrib import messages
+from django.contrib.auth.views import redirect_to_login
+from django.core.exceptions import PermissionDenied
+from django.shortcuts import get_object_or_404, redirect, render
+from django.urls import reverse
+from django.views.decorators.http import require_GET, require_POST
+
+from annotation.errors import ClipwiseError
+from annotation.models import AggregationMethod, Membership, Pair, Project
+from annotation.quality import annotator_flags, flagged_counts, parse_time, project_progress
+from annotation.roles import PROJECT_MANAGER, user_has_role
+from annotation.selectors import project_clip_counts
+from annotation.services.invitations import membership_set_status
+from annotation.services.quality import (
+    project_quality_settings_update,
+    quality_snapshot_for_page,
+    quality_snapshot_refresh,
+)
+from frontend import charts
+from qualification.selectors import honeypot_accuracy_by_annotator, qualification_figures
+
+#: Membership actions offered on the dashboard, and the status each sets.
+ACTIONS = {"pause": Membership.Status.PAUSED, "resume": Membership.Status.ACTIVE, "remove": Membership.Status.REMOVED}
+
+
+def pm_required(view):
+    """Only project managers: others signed in get 403, visitors go to the login page."""
+
+    @wraps(view)
+    def wrapper(request, *args, **kwargs):
+        if not request.user.is_authenticated:
+            return redirect_to_login(request.get_full_path())
+        if not (request.user.is_staff or user_has_role(request.user, PROJECT_MANAGER)):
+            raise PermissionDenied("Only project managers can open the dashboard.")
+        return view(request, *args, **kwargs)
+
+    return wrapper
+
+
+@require_GET
+@pm_required
+def project_dashboard(request, pk: int):
+    """The dashboard page of one project."""
+    project = get_object_or_404(Project, pk=pk)
+    return render(request, "frontend/dashboard.html", _dashboard_context(project=project))
+
+
+@require_POST
+@pm_required
+def dashboard_settings(request, pk: int):
+    """Set the project's price per comparison and aggregation method."""
+    project = get_object_or_404(Project, pk=pk)
+    try:
+        project_quality_settings_update(
+            project=project,
+            price_per_comparison=request.POST.get("price_per_comparison"),
+            aggregation_method=request.POST.get("aggregation_method") or None,
+        )
+    except ClipwiseError as exc:
+        messages.error(request, exc.message)
+    else:
+        messages.success(
+            request,
+            f"Saved: {project.price_per_comparison} per comparison, aggregation by {project.get_aggregation_method_display()}.",
+        )
+    return redirect(reverse("dashboard", args=[project.pk]) + "#settings")
+
+
+@require_POST
+@pm_required
+def dashboard_refresh(request, pk: int):
+    """Recompute the project's quality figures now."""
+    project = get_object_or_404(Project, pk=pk)
+    snapshot = quality_snapshot_refresh(project=project, force=True)
+    messages.success(
+        request, f"Figures recomputed from {snapshot.judgement_count:,} judgements in {snapshot.compute_ms} ms."
+    )
+    return redirect("dashboard", pk=project.pk)
+
+
+@require_POST
+@pm_required
+def dashboard_membership(request, pk: int, membership_id: int):
+    """Pause, resume or remove one annotator on the project."""
+    membership = get_object_or_404(
+        Membership.objects.select_related("user", "project"), pk=membership_id, project_id=pk
+    )
+    action = request.POST.get("action", "")
+    if action not in ACTIONS:
+        messages.error(request, f"Unknown action {action!r}; use pause, resume or remove.")
+        return redirect("dashboard", pk=pk)
+    reason = (
+        ""
+        if action == "resume"
+        else f"{'Paused' if action == 'pause' else 'Removed'} by {request.user.username} on the dashboard"
+    )
+    membership_set_status(membership=membership, status=ACTIONS[action], reason=reason)
+    verb = {"pause": "paused", "resume": "can work again", "remove": "removed from the project"}[action]
+    messages.success(request, f"{membership.user.username} {verb}.")
+    return redirect(reverse("dashboard", args=[pk]) + "#annotators")
+
+
+def _admin(name: str, **query) -> str:
+    url = reverse(f"admin:{name}")
+    return f"{url}?{urlencode(query)}" if query else url
+
+
+def _share(n: float, d: float) -> float | None:
+    return n / d if d else None
+
+
+def _dashboard_context(*, project: Project) -> dict:
+    snapshot, count_now = quality_snapshot_for_page(project=project)
+    data = snapshot.data
+    alpha = data["alpha"]
+    progress = project_progress(project=project)
+    clips = project_clip_counts(project=project)
+    honeypots = honeypot_accuracy_by_annotator(project=project)
+    flagged = flagged_counts(project=project)
+    qual = qualification_figures(project=project)
+    price = project.price_per_comparison
+    rows = _annotator_rows(project=project, data=data, honeypots=honeypots, flagged=flagged)
+    below = alpha["value"] is not None and alpha["value"] < project.alpha_target
+    return {
+        "project": project,
+        "snapshot": snapshot,
+        "stale_by": count_now - snapshot.judgement_count,
+        "progress": progress,
+        "progress_kinds": [
+            {"kind": Pair.Kind(k).label, **v, "share": _share(v["complete"], v["pairs"])}
+            for k, v in progress["kinds"].items()
+        ],
+        "clips": clips,
+        "alpha": alpha,
+        "alpha_below": below,
+        "alpha_ci_reaches_target": below and alpha["ci"] is not None and alpha["ci"][1] >= project.alpha_target,
+        "alpha_low_rows": [r for r in rows if any(f.code in ("alpha", "agreement") for f in r["flags"])][:5],
+        "qual": qual,
+        "qual_pass_rate": _share(qual["passed"], qual["submitted"]),
+        "cost": {
+            "spent": price * progress["votes"],
+            "outstanding": price * progress["outstanding"],
+            "total": price * (progress["votes"] + progress["outstanding"]),
+        },
+        "price_set": price > Decimal(0),
+        "methods": data["methods"],
+        "method_choices": AggregationMethod.choices,
+        "choices": data["choices"],
+        "rows": rows,
+        "rows_flagged": sum(1 for r in rows if r["flags"]),
+        "flagged_total": sum(flagged.values()),
+        "charts": _charts(project=project, data=data, rows=rows),
+        "links": {
+            "overlap_pairs": _admin("annotation_pair_changelist", project__id__exact=project.pk, kind__exact="overlap"),
+            "pairs": _admin("annotation_pair_changelist", project__id__exact=project.pk),
+            "judgements": _admin("annotation_judgement_changelist", pair__project__id__exact=project.pk),
+            "flagged": _admin("annotation_judgement_changelist", pair__project__id__exact=project.pk, flagged__exact=1),
+            "preferences": _admin("annotation_preference_changelist", pair__project__id__exact=project.pk),
+            "memberships": _admin("annotation_membership_changelist", project__id__exact=project.pk),
+            "attempts": _admin("qualification_qualificationattempt_changelist", project__id__exact=project.pk),
+            "honeypots": _admin("qualification_honeypotanswer_changelist", project__id__exact=project.pk),
+            "failed_clips": _admin(
+                "annotation_clip_changelist", status__exact="failed", segment__project__id__exact=project.pk
+            ),
+            "project": reverse("admin:annotation_project_change", args=[project.pk]),
+        },
+    }
+
+
+def _annotator_rows(*, project: Project, data: dict, honeypots: dict, flagged: dict) -> list[dict]:
+    figures_of = data["annotators"]
+    project_alpha = data["alpha"]["value"]
+    rows = []
+    for m in Membership.objects.filter(project=project).select_related("user").order_by("user__username"):
+        f = figures_of.get(str(m.user_id), {})
+        n = f.get("judgements", 0)
+        hp_n, hp_right = honeypots.get(m.user_id, (0, 0))
+        sided = f.get("a", 0) + f.get("b", 0)
+        flags = annotator_flags(
+            figures=f, project_alpha=project_alpha, honeypot_answered=hp_n, honeypot_correct=hp_right,
+            project=project, flagged=flagged.get(m.user_id, 0),
+        )  # fmt: skip
+        rows.append(
+            {
+                "membership": m,
+                "user_id": m.user_id,
+                "username": m.user.username,
+                "judgements": n,
+                "per_hour": _share(n, f.get("active_s", 0) / 3600),
+                "median_s": None if f.get("median_ms") is None else f["median_ms"] / 1000,
+                "too_fast": _share(f.get("too_fast", 0), f.get("timed", 0)),
+                "left": _share(f.get("left", 0), sided),
+                "equal": _share(f.get("equal", 0), n),
+                "cant_tell": _share(f.get("cant_tell", 0), n),
+                "honeypot_n": hp_n,
+                "honeypot_right": hp_right,
+                "honeypot": _share(hp_right, hp_n),
+                "agreement": _share(f.get("agreed", 0), f.get("compared", 0)),
+                "agreement_n": f.get("compared", 0),
+                "agreed_n": f.get("agreed", 0),
+                "overlap_agreement": _share(f.get("overlap_agreed", 0), f.get("overlap_compared", 0)),
+                "overlap_agreed": f.get("overlap_agreed", 0),
+                "overlap_compared": f.get("overlap_compared", 0),
+                "alpha_without": f.get("alpha_without"),
+                "alpha_gain": None
+                if f.get("alpha_without") is None or project_alpha is None
+                else f["alpha_without"] - project_alpha,
+                "ds_accuracy": f.get("ds_accuracy"),
+                "flagged": flagged.get(m.user_id, 0),
+                "flags": flags,
+                "last_at": parse_time(f.get("last_at")),
+                "admin_judgements": _admin(
+                    "annotation_judgement_changelist",
+                    pair__project__id__exact=project.pk,
+                    annotator__id__exact=m.user_id,
+                ),
+                "admin_flagged": _admin(
+                    "annotation_judgement_changelist",
+                    pair__project__id__exact=project.pk,
+                    annotator__id__exact=m.user_id,
+                    flagged__exact=1,
+                ),
+                "admin_membership": reverse("admin:annotation_membership_change", args=[m.pk]),
+            }
+        )
+    rows.sort(key=lambda r: (not r["flags"], r["membership"].status != Membership.Status.ACTIVE, -r["judgements"]))
+    return rows
+
+
+def _charts(*, project: Project, data: dict, rows: list[dict]) -> dict:
+    alpha = data["alpha"]
+    out = {}
+    ci = alpha["ci"]
+    band = (ci[0], ci[1]) if ci else None
+    band_label = f"95% interval of the project's alpha: {ci[0]:.2f}–{ci[1]:.2f}" if ci else ""
+    target_label = f"target {project.alpha_target:.2f}"
+    for key, points, x_name in (("alpha_block", alpha["by_block"], "block"), ("alpha_day", alpha["by_day"], "day")):
+        if not points:
+            continue
+        values = [p["alpha"] for p in points] + [p["cumulative"] for p in points] + [project.alpha_target]
+        low = min([v for v in values if v is not None] + [0.0])
+        titles = [
+            f"{p['label']}: alpha {'—' if p['alpha'] is None else format(p['alpha'], '.3f')} on {p['units']} overlap pairs "
+            f"(cumulative {'—' if p['cumulative'] is None else format(p['cumulative'], '.3f')})"
+            for p in points
+        ]
+        labels = [p["label"][5:] if x_name == "day" else f"{p['end']:,}" for p in points]
+        out[key] = charts.line_chart(
+            series=[
+                charts.Series(
+                    "in the window",
+                    [p["alpha"] for p in points],
+                    color=charts.ACCENT,
+                    points=True,
+                    width=1.2,
+                    titles=titles,
+                ),
+                charts.Series("cumulative", [p["cumulative"] for p in points], color=charts.INK, width=2.2),
+            ],
+            x_labels=labels,
+            label=f"Krippendorff's alpha per {x_name} with the target line at {project.alpha_target:.2f}",
+            y_min=max(-1.0, (int(low * 10) - (1 if low < 0 else 0)) / 10),
+            y_max=1.0,
+            target=project.alpha_target,
+            target_label=target_label,
+            band=band,
+            band_label=band_label,
+            y_format="{:.1f}",
+            x_title="overlap answers so far" if x_name == "block" else "day (UTC)",
+        )
+    points = data["throughput"]["points"]
+    if points:
+        hourly = data["throughput"]["bucket"] == "hour"
+        labels = [p["t"][11:16] if hourly else p["t"][5:10] for p in points]
+        out["throughput"] = charts.bar_chart(
+            values=[p["n"] for p in points],
+            x_labels=labels,
+            titles=[f"{p['t'][:16].replace('T', ' ')}: {p['n']:,} judgements" for p in points],
+            label=f"Judgements per {'hour' if hourly else 'day'}",
+        )
+    c = data["choices"]
+    if sum(c[k] for k in ("a", "b", "equal", "cant_tell")):
+        out["choices"] = charts.hbar_chart(
+            rows=[
+                ("A better", c["a"], charts.PALETTE["a"]),
+                ("B better", c["b"], charts.PALETTE["b"]),
+                ("About equal", c["equal"], charts.PALETTE["equal"]),
+                ("Can't tell", c["cant_tell"], charts.PALETTE["cant_tell"]),
+            ],
+            label="Distribution of answers",
+        )
+        out["sides"] = charts.hbar_chart(
+            rows=[("Left screen", c["left"], "#5b8def"), ("Right screen", c["right"], "#9b7bff")],
+            label="Left or right screen picked (A/B answers)",
+        )
+    dots = [
+        charts.Point(
+            x=r["agreement"],
+            y=r["ds_accuracy"],
+            size=r["judgements"],
+            title=f"{r['username']}: agrees {r['agreement']:.0%}, Dawid-Skene accuracy {r['ds_accuracy']:.0%}, {r['judgements']:,} judgements"
+            + (f" — {', '.join(f.label for f in r['flags'])}" if r["flags"] else ""),
+            color=charts.ERR if r["flags"] else charts.ACCENT,
+            text=r["username"] if r["flags"] else "",
+        )
+        for r in rows
+        if r["agreement"] is not None and r["ds_accuracy"] is not None
+    ]
+    if dots:
+        out["annotators"] = charts.scatter_chart(
+            points=dots,
+            label="Annotators: agreement with the majority against Dawid-Skene's estimate of their accuracy",
+            x_label="agrees with the others' majority",
+            y_label="estimated accuracy",
+            x_ref=0.6,
+        )
+    return out

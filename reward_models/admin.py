@@ -1,0 +1,77 @@
+"""Django admin for reward-model runs and synthetic annotators; PMs start and cancel runs here too."""
+
+from django.contrib import admin, messages
+from django.utils.html import format_html
+
+from annotation.errors import ClipwiseError
+from reward_models.models import RewardModelRun, SyntheticAnnotator
+
+
+@admin.register(RewardModelRun)
+class RewardModelRunAdmin(admin.ModelAdmin):
+    """Runs with progress; adding one starts it through the training service."""
+
+    list_display = ("id", "project", "architecture", "status", "progress", "accuracy", "usable", "created_at", "page")
+    list_filter = ("project", "status", "architecture", "usable")
+    readonly_fields = (
+        "status", "cancel_requested", "epoch", "history", "metrics", "traces", "usable", "label_counts", "data_hash",
+        "n_preferences", "bundle_path", "bundle_archive", "error", "created_by", "started_at", "finished_at",
+    )  # fmt: skip
+    raw_id_fields = ("base_run", "init_from")
+    actions = ["cancel"]
+
+    @admin.display(description="epoch")
+    def progress(self, obj: RewardModelRun) -> str:
+        return f"{obj.epoch} / {obj.max_epochs}"
+
+    @admin.display(description="held-out accuracy")
+    def accuracy(self, obj: RewardModelRun) -> str:
+        acc = (obj.metrics or {}).get("eval/accuracy")
+        return f"{acc:.1%}" if isinstance(acc, float) else "—"
+
+    @admin.display(description="")
+    def page(self, obj: RewardModelRun):
+        return format_html('<a href="/runs/{}/">open</a>', obj.pk)
+
+    def save_model(self, request, obj, form, change):
+        if change:
+            return super().save_model(request, obj, form, change)
+        from reward_models.services.training import run_start
+
+        try:
+            run = run_start(
+                project=obj.project, architecture=obj.architecture, user=request.user, ensemble_size=obj.ensemble_size,
+                hyperparameters=obj.hyperparameters, label_filter=obj.label_filter, encoder_mode=obj.encoder_mode,
+                pretrained_weights=obj.pretrained_weights, base_run=obj.base_run, init_from=obj.init_from,
+            )  # fmt: skip
+        except ClipwiseError as exc:
+            messages.error(request, exc.message)
+            obj.pk = None
+            return
+        obj.pk = run.pk
+        obj.refresh_from_db()
+
+    def response_add(self, request, obj, post_url_continue=None):
+        if obj.pk is None:
+            from django.http import HttpResponseRedirect
+
+            return HttpResponseRedirect(request.path)
+        return super().response_add(request, obj, post_url_continue)
+
+    @admin.action(description="Cancel the chosen runs")
+    def cancel(self, request, queryset):
+        from reward_models.services.training import run_cancel
+
+        for run in queryset:
+            try:
+                run_cancel(run=run)
+            except ClipwiseError as exc:
+                messages.warning(request, exc.message)
+
+
+@admin.register(SyntheticAnnotator)
+class SyntheticAnnotatorAdmin(admin.ModelAdmin):
+    """Scripted teachers with accounts of their own, shown as synthetic."""
+
+    list_display = ("user", "teacher", "params", "labels_given", "created_at")
+    list_filter = ("teacher",)

@@ -1,0 +1,63 @@
+"""Read-side helpers of reward_models: a project's segment arrays, preferences as training triples."""
+
+from collections import defaultdict
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from django.core.files.storage import default_storage
+from django.db.models import QuerySet
+
+from annotation.models import Clip, Pair, Preference, Project, Segment
+from annotation.sim.rollout import from_npz
+
+#: Pairs whose preferences may train a model (gold and honeypot pairs test people, not robots).
+TRAINING_KINDS = (Pair.Kind.PRODUCTION, Pair.Kind.OVERLAP)
+
+
+@dataclass(frozen=True)
+class SegmentArrays:
+    """One segment's per-step arrays: observations (L, obs_dim), actions (L, act_dim), rewards (L,) or None."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray | None
+    successes: np.ndarray | None
+
+
+def segment_arrays(*, segments: Iterable[Segment]) -> dict[int, SegmentArrays]:
+    """Slice each segment's window out of its trajectory file, reading every file once."""
+    by_traj: dict[int, list[Segment]] = defaultdict(list)
+    files: dict[int, str] = {}
+    for seg in segments:
+        by_traj[seg.trajectory_id].append(seg)
+        files[seg.trajectory_id] = seg.trajectory.data.name
+    out: dict[int, SegmentArrays] = {}
+    for traj_id, segs in by_traj.items():
+        with default_storage.open(files[traj_id], "rb") as fh:
+            arrays = from_npz(fh)
+        for seg in segs:
+            w = slice(seg.start, seg.start + seg.length)
+            out[seg.pk] = SegmentArrays(
+                observations=arrays.observations[w],
+                actions=arrays.actions[w],
+                rewards=None if arrays.rewards is None else arrays.rewards[w],
+                successes=None if arrays.successes is None else arrays.successes[w],
+            )
+    return out
+
+
+def project_segments(*, project: Project, ready_only: bool = False) -> QuerySet[Segment]:
+    """A project's segments with their trajectories loaded (optionally only those with a ready clip)."""
+    qs = Segment.objects.filter(project=project).select_related("trajectory").order_by("pk")
+    if ready_only:
+        qs = qs.filter(clip__status=Clip.Status.READY)
+    return qs
+
+
+def training_preferences(*, project: Project, label_filter: str = "majority") -> list[tuple[int, int, float | None]]:
+    """(segment_a_id, segment_b_id, mu_a) of the project's aggregated pairs; mu None when unusable."""
+    qs = Preference.objects.filter(pair__project=project, pair__kind__in=TRAINING_KINDS)
+    if label_filter == "unanimous":
+        qs = qs.filter(agreement__gte=1.0)
+    return list(qs.order_by("pk").values_list("pair__segment_a_id", "pair__segment_b_id", "mu_a"))

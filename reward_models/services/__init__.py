@@ -1,0 +1,1 @@
+"""Write-side logic of reward_models, split by sub-domain."""

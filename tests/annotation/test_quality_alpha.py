@@ -1,0 +1,186 @@
+"""Krippendorff's alpha: a published value, the bootstrap, leave-one-out figures, and alpha on a project's overlap set."""
+
+import uuid
+from datetime import timedelta
+
+import krippendorff
+import numpy as np
+import pytest
+from django.utils import timezone
+
+from annotation import crowd
+from annotation.models import Judgement, Pair
+from annotation.quality import overlap_agreement
+from annotation.roles import ANNOTATOR
+from annotation.services.assignment import judgement_submit, pair_next_for
+from annotation.services.pairs import pair_create
+
+from factories import make_project, make_qualified, make_ready_segments, make_user
+
+NAN = np.nan
+
+#: Krippendorff, K. (2011). "Computing Krippendorff's Alpha-Reliability". Departmental Papers (ASC),
+#: University of Pennsylvania, section C ("nominal data, any number of observers, missing data"),
+#: pp. 3-4 and its table on p. 8: 4 observers x 12 units, values 1-5, nominal alpha = 0.743.
+#: The krippendorff package (0.9.0) uses the same matrix in its docstring and tests and gets
+#: 0.7434210526315789 (= 1 - 0.2566/... computed there); our own run of that package agrees.
+KRIPPENDORFF_2011 = [
+    [1, 2, 3, 3, 2, 1, 4, 1, 2, NAN, NAN, NAN],
+    [1, 2, 3, 3, 2, 2, 4, 1, 2, 5, NAN, 3],
+    [NAN, 3, 3, 3, 2, 3, 4, 2, 2, 5, 1, NAN],
+    [1, 2, 3, 3, 2, 4, 4, 1, 2, 5, 1, NAN],
+]
+
+
+def _counts_from_matrix(matrix) -> np.ndarray:
+    """Per-unit value counts of a coders x units matrix (NaN missing), built by hand."""
+    data = np.array(matrix, dtype=float)
+    values = sorted({v for v in data.flatten() if not np.isnan(v)})
+    counts = np.zeros((data.shape[1], len(values)), dtype=int)
+    for unit in range(data.shape[1]):
+        for v in data[:, unit]:
+            if not np.isnan(v):
+                counts[unit, values.index(v)] += 1
+    return counts
+
+
+def test_alpha_reproduces_krippendorffs_published_example():
+    value = crowd.alpha_nominal(_counts_from_matrix(KRIPPENDORFF_2011))
+    assert round(value, 3) == 0.743
+    assert value == pytest.approx(0.7434210526315789, abs=1e-12)
+
+
+def test_alpha_is_undefined_without_pairable_or_varied_answers():
+    assert crowd.alpha_nominal(np.zeros((0, 3), dtype=int)) is None
+    assert crowd.alpha_nominal(np.array([[1, 0, 0], [0, 1, 0]])) is None  # one answer per unit
+    assert crowd.alpha_nominal(np.array([[3, 0, 0], [2, 0, 0]])) is None  # everyone always says A
+    assert crowd.alpha_nominal(np.array([[3, 0, 0], [0, 3, 0]])) == pytest.approx(1.0)
+
+
+def test_bootstrap_interval_is_seeded_and_brackets_the_value():
+    rng = np.random.default_rng(0)
+    truth = rng.integers(0, 3, size=200)
+    answers = np.where(rng.random((5, 200)) < 0.8, truth, rng.integers(0, 3, size=(5, 200)))
+    counts = _counts_from_matrix(answers)
+    value = crowd.alpha_nominal(counts)
+    lo, hi = crowd.alpha_bootstrap(counts, rng=np.random.default_rng(7), n_resamples=400)
+    again = crowd.alpha_bootstrap(counts, rng=np.random.default_rng(7), n_resamples=400)
+    assert (lo, hi) == again
+    assert lo < value < hi
+    assert 0.02 < hi - lo < 0.25
+    small = crowd.alpha_bootstrap(counts[:30], rng=np.random.default_rng(7), n_resamples=400)
+    assert small[1] - small[0] > hi - lo  # fewer units, wider interval
+
+
+def test_alpha_without_each_matches_alpha_of_the_matrix_without_that_row():
+    data = np.array(KRIPPENDORFF_2011, dtype=float)
+    units, workers, labels = [], [], []
+    for coder in range(4):
+        for unit in range(12):
+            if not np.isnan(data[coder, unit]):
+                units.append(unit)
+                workers.append(coder)
+                labels.append(int(data[coder, unit]) - 1)
+    without = crowd.alpha_without_each(
+        units=np.array(units), workers=np.array(workers), labels=np.array(labels), n_units=12, n_workers=4, n_values=5
+    )
+    for coder in range(4):
+        rest = np.delete(data, coder, axis=0)
+        expected = krippendorff.alpha(
+            reliability_data=rest, level_of_measurement="nominal", value_domain=[1, 2, 3, 4, 5]
+        )
+        assert without[coder] == pytest.approx(expected)
+
+
+def test_leave_one_out_majority_agreement_by_hand():
+    # unit 0: A A B   unit 1: B B B   unit 2: A B equal (the others never have a strict majority)
+    units = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2])
+    workers = np.array([0, 1, 2, 0, 1, 2, 0, 1, 2])
+    labels = np.array([0, 0, 1, 1, 1, 1, 0, 1, 2])
+    agreed, compared = crowd.loo_majority_agreement(units=units, workers=workers, labels=labels, n_units=3, n_workers=3)
+    # worker 0 on unit 0: others A,B -> tie, not compared; on unit 1: others B,B -> agrees; unit 2: tie.
+    # worker 2 on unit 0: others A,A -> disagrees; on unit 1 agrees.
+    assert compared.tolist() == [1, 1, 2]
+    assert agreed.tolist() == [1, 1, 1]
+
+
+@pytest.mark.django_db
+def test_project_alpha_on_the_overlap_set_equals_alpha_of_its_reliability_matrix():
+    """Overlap answers through the real services; the test builds the coders x units matrix itself."""
+    project = make_project(votes_per_pair=3, overlap_votes=4)
+    segs = make_ready_segments(project, 12)
+    overlap = [
+        pair_create(project=project, segment_a=segs[i], segment_b=segs[i + 1], kind=Pair.Kind.OVERLAP)
+        for i in range(0, 12, 2)
+    ]
+    production = pair_create(project=project, segment_a=segs[0], segment_b=segs[5])
+    users = []
+    for i in range(4):
+        user = make_user(f"coder{i}", role=ANNOTATOR)
+        make_qualified(user, project)
+        users.append(user)
+    rng = np.random.default_rng(3)
+    answers = {}
+    for user in users:
+        while (lease := pair_next_for(annotator=user, project=project)) is not None:
+            key = ("left", "right", "equal", "cant_tell")[int(rng.choice(4, p=[0.5, 0.3, 0.1, 0.1]))]
+            judgement_submit(
+                annotator=user, assignment_token=lease.token, choice=key, client_id=uuid.uuid4(), decision_ms=900
+            )
+    assert Judgement.objects.filter(pair__in=overlap).count() == 24
+    for j in Judgement.objects.filter(pair__kind=Pair.Kind.OVERLAP):
+        answers[(users.index(j.annotator), [p.pk for p in overlap].index(j.pair_id))] = j.choice
+    code = {"a": 1, "b": 2, "equal": 3}
+    matrix = np.full((4, 6), np.nan)
+    for (coder, unit), choice in answers.items():
+        if choice in code:
+            matrix[coder, unit] = code[choice]
+    expected = krippendorff.alpha(reliability_data=matrix, level_of_measurement="nominal")
+    figures = overlap_agreement(project=project)
+    assert figures["value"] == pytest.approx(expected)
+    assert figures["answers"] == int((~np.isnan(matrix)).sum())
+    assert figures["missing"] == sum(1 for c in answers.values() if c == "cant_tell")
+    lo, hi = figures["ci"]
+    assert lo <= hi
+    assert Judgement.objects.filter(pair=production).count() == 3  # production answers are not in the set
+    for coder, user in enumerate(users):
+        rest = np.delete(matrix, coder, axis=0)
+        assert figures["per_annotator"][str(user.pk)]["alpha_without"] == pytest.approx(
+            krippendorff.alpha(reliability_data=rest, level_of_measurement="nominal", value_domain=[1, 2, 3])
+        )
+
+
+@pytest.mark.django_db
+def test_alpha_over_time_is_windowed_by_each_pairs_last_answer_and_cumulative():
+    project = make_project(votes_per_pair=3, overlap_votes=3)
+    segs = make_ready_segments(project, 8)
+    pairs = [
+        pair_create(project=project, segment_a=segs[i], segment_b=segs[i + 1], kind=Pair.Kind.OVERLAP)
+        for i in range(0, 8, 2)
+    ]
+    users = [make_user(f"t{i}", role=ANNOTATOR) for i in range(3)]
+    for u in users:
+        make_qualified(u, project)
+    # Day 1: pairs 0 and 1 answered unanimously; day 2: pairs 2 and 3 split.
+    plan = {0: ["a", "a", "a"], 1: ["b", "b", "b"], 2: ["a", "b", "a"], 3: ["b", "equal", "a"]}
+    for u_index, user in enumerate(users):
+        while (lease := pair_next_for(annotator=user, project=project)) is not None:
+            want = plan[[p.pk for p in pairs].index(lease.pair_id)][u_index]
+            key = want if want == "equal" else ("left" if (want == "a") == lease.left_is_a else "right")
+            judgement_submit(
+                annotator=user, assignment_token=lease.token, choice=key, client_id=uuid.uuid4(), decision_ms=500
+            )
+    day1 = timezone.now() - timedelta(days=2)
+    for j in Judgement.objects.filter(pair__project=project):
+        day = day1 if j.pair_id in (pairs[0].pk, pairs[1].pk) else day1 + timedelta(days=1)
+        Judgement.objects.filter(pk=j.pk).update(created_at=day + timedelta(seconds=j.pk))
+    by_day = overlap_agreement(project=project)["by_day"]
+    assert [p["label"] for p in by_day] == [day1.date().isoformat(), (day1 + timedelta(days=1)).date().isoformat()]
+    assert by_day[0]["alpha"] == pytest.approx(1.0) and by_day[0]["units"] == 2
+    second = krippendorff.alpha(reliability_data=[[1, 2], [2, 3], [1, 1]], level_of_measurement="nominal")
+    assert by_day[1]["alpha"] == pytest.approx(second)
+    everything = krippendorff.alpha(
+        reliability_data=[[1, 2, 1, 2], [1, 2, 2, 3], [1, 2, 1, 1]], level_of_measurement="nominal"
+    )
+    assert by_day[1]["cumulative"] == pytest.approx(everything)
+    assert by_day[0]["cumulative"] == pytest.approx(1.0)

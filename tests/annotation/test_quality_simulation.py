@@ -1,0 +1,126 @@
+"""Simulated annotators of known accuracy: the figures single out a random one; Dawid-Skene beats majority vote."""
+
+import numpy as np
+import pytest
+from quality_fixtures import build_quality_project
+
+from annotation import crowd
+from annotation.models import AggregationMethod, Pair, Preference
+from annotation.quality import annotator_flags, project_quality_compute
+from annotation.services.aggregation import preferences_apply_dawid_skene
+from annotation.services.quality import project_quality_settings_update
+
+
+def _simulate_answers(*, seed: int, accuracies: list[float], n_items: int, votes: int):
+    """Truth A/B/equal (45/45/10); each item answered by ``votes`` distinct annotators; errors uniform."""
+    rng = np.random.default_rng(seed)
+    truth = rng.choice(3, size=n_items, p=[0.45, 0.45, 0.10])
+    units, workers, labels = [], [], []
+    for item in range(n_items):
+        for w in rng.choice(len(accuracies), size=votes, replace=False):
+            right = rng.random() < accuracies[w]
+            units.append(item)
+            workers.append(int(w))
+            labels.append(int(truth[item]) if right else int(rng.choice([c for c in range(3) if c != truth[item]])))
+    return truth, np.array(units), np.array(workers), np.array(labels)
+
+
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("votes", [3, 5])
+def test_dawid_skene_recovers_more_true_labels_than_majority_vote(seed, votes):
+    """One good annotator (95%) among six mediocre ones (55%): majority vote follows the mediocre pair."""
+    accuracies = [0.95] + [0.55] * 6
+    truth, units, workers, labels = _simulate_answers(seed=seed, accuracies=accuracies, n_items=400, votes=votes)
+    majority = crowd.majority_labels(crowd.value_counts(units=units, labels=labels, n_units=400))
+    fit = crowd.dawid_skene(units=units, workers=workers, labels=labels, n_units=400, n_workers=len(accuracies))
+    assert (fit.labels == truth).sum() > (majority == truth).sum() + 5
+    # It also finds out who is good: the good annotator's estimated accuracy is the highest, well above the rest.
+    estimated = np.einsum("wkk,k->w", fit.confusion, fit.priors)
+    assert estimated.argmax() == 0 and estimated[0] - np.median(estimated[1:]) > 0.15
+
+
+def test_dawid_skene_equals_majority_vote_when_everyone_agrees():
+    units = np.repeat(np.arange(50), 3)
+    labels = np.repeat(np.random.default_rng(0).integers(0, 3, size=50), 3)
+    workers = np.tile(np.arange(3), 50)
+    fit = crowd.dawid_skene(units=units, workers=workers, labels=labels, n_units=50, n_workers=3)
+    assert (fit.labels == labels[::3]).all()
+    assert fit.posteriors.max(axis=1).min() > 0.99
+
+
+@pytest.mark.django_db
+def test_per_annotator_figures_single_out_the_random_annotator():
+    """Three annotators right 95% of the time and one answering at random, through the real services."""
+    qp = build_quality_project(seed=11, n_pairs=48, accuracies=(0.95, 0.95, 0.95, None))
+    data = project_quality_compute(project=qp.project)
+    random_one = str(qp.annotators[3].user.pk)
+    good = [str(s.user.pk) for s in qp.annotators[:3]]
+    figures = data["annotators"]
+
+    def agreement(uid):
+        return figures[uid]["agreed"] / figures[uid]["compared"]
+
+    assert agreement(random_one) < 0.5 < 0.8 < min(agreement(uid) for uid in good)
+    assert figures[random_one]["ds_accuracy"] < 0.5 < 0.85 < min(figures[uid]["ds_accuracy"] for uid in good)
+    # Leaving the random annotator out raises the overlap set's alpha the most (and a lot).
+    alpha = data["alpha"]["value"]
+    gains = {uid: figures[uid]["alpha_without"] - alpha for uid in figures}
+    assert max(gains, key=gains.get) == random_one and gains[random_one] > 0.1
+    assert all(gains[uid] < 0.05 for uid in good)
+    # The flags say the same, and only about them.
+    from qualification.selectors import honeypot_accuracy_by_annotator
+
+    honeypots = honeypot_accuracy_by_annotator(project=qp.project)
+    flags = {
+        uid: {
+            f.code
+            for f in annotator_flags(
+                figures=figures[uid],
+                project_alpha=alpha,
+                honeypot_answered=honeypots.get(int(uid), (0, 0))[0],
+                honeypot_correct=honeypots.get(int(uid), (0, 0))[1],
+                project=qp.project,
+                flagged=0,
+            )
+        }  # fmt: skip
+        for uid in figures
+    }
+    assert {"agreement", "alpha"} <= flags[random_one]
+    assert all(not flags[uid] for uid in good)
+    assert honeypots[int(random_one)][1] / honeypots[int(random_one)][0] < min(
+        honeypots[int(u)][1] / honeypots[int(u)][0] for u in good
+    )
+
+
+@pytest.mark.django_db
+def test_dawid_skene_preferences_recover_more_truth_than_majority_on_a_project():
+    """One good annotator and five mediocre ones, five votes a pair; the project switches to Dawid-Skene."""
+    specs = [{"accuracy": 0.95}] + [{"accuracy": 0.5}] * 5
+    qp = build_quality_project(
+        seed=5, n_pairs=80, specs=specs, n_segments=40,
+        project_fields={"votes_per_pair": 5, "max_votes_per_pair": 5, "overlap_fraction": 0.0, "honeypot_rate": 0.0},
+    )  # fmt: skip
+    project = qp.project
+    prefs = Preference.objects.filter(pair__project=project, pair__kind=Pair.Kind.PRODUCTION)
+    assert prefs.count() == 80 and set(prefs.values_list("method", flat=True)) == {"majority"}
+
+    def recovered():
+        return sum(p.outcome == qp.truth[p.pair_id] for p in prefs.all())
+
+    by_majority = recovered()
+    project_quality_settings_update(project=project, aggregation_method=AggregationMethod.DAWID_SKENE)
+    assert set(prefs.values_list("method", flat=True)) == {"dawid_skene"}
+    by_ds = recovered()
+    assert by_ds > by_majority
+    for p in prefs.all():  # mu and agreement follow the new outcome
+        assert p.mu_a == {"a": 1.0, "b": 0.0, "equal": 0.5}[p.outcome]
+        assert p.agreement == pytest.approx(
+            {"a": p.votes_a, "b": p.votes_b, "equal": p.votes_equal}[p.outcome] / p.n_votes
+        )
+    assert preferences_apply_dawid_skene(project=project) == 0  # idempotent
+    # The dashboard's comparison counts the same difference.
+    methods = project_quality_compute(project=project)["methods"]
+    assert methods["compared"] == 80 and methods["differ"] > 0
+    project_quality_settings_update(project=project, aggregation_method=AggregationMethod.MAJORITY)
+    assert set(prefs.values_list("method", flat=True)) == {"majority"}
+    assert recovered() == by_majority

@@ -1,0 +1,151 @@
+"""The stored quality figures: computed once per set of judgements, refreshed after votes, settings a PM can change."""
+
+import uuid
+from datetime import timedelta
+from decimal import Decimal
+
+import pytest
+from django.core.cache import cache
+from django.utils import timezone
+
+from annotation import tasks
+from annotation.errors import ClipwiseError
+from annotation.models import AggregationMethod, QualitySnapshot
+from annotation.roles import ANNOTATOR
+from annotation.services import quality as quality_service
+from annotation.services.assignment import judgement_submit, pair_next_for
+from annotation.services.pairs import pair_create
+from annotation.services.quality import (
+    QUALITY_STALE_OK_S,
+    project_quality_settings_update,
+    quality_refresh_soon,
+    quality_snapshot_for_page,
+    quality_snapshot_refresh,
+)
+
+from factories import make_project, make_qualified, make_ready_segments, make_user
+
+pytestmark = pytest.mark.django_db
+
+
+@pytest.fixture
+def computes(monkeypatch):
+    """Count the full computations."""
+    calls = []
+    real = quality_service.project_quality_compute
+    monkeypatch.setattr(quality_service, "project_quality_compute", lambda **kw: calls.append(1) or real(**kw))
+    return calls
+
+
+def _vote(project, pair, n):
+    for _ in range(n):
+        user = make_user(f"s{uuid.uuid4().hex[:8]}", role=ANNOTATOR)
+        make_qualified(user, project)
+        lease = pair_next_for(annotator=user, project=project)
+        judgement_submit(
+            annotator=user, assignment_token=lease.token, choice="left", client_id=uuid.uuid4(), decision_ms=900
+        )
+
+
+@pytest.fixture
+def project_with_votes():
+    project = make_project()
+    segs = make_ready_segments(project, 4)
+    pair = pair_create(project=project, segment_a=segs[0], segment_b=segs[1])
+    _vote(project, pair, 2)
+    return project, segs
+
+
+def test_the_page_computes_once_and_reuses_the_snapshot_while_it_is_current(project_with_votes, computes):
+    project, _ = project_with_votes
+    snapshot, count = quality_snapshot_for_page(project=project)
+    assert (snapshot.judgement_count, count, len(computes)) == (2, 2, 1)
+    again, _ = quality_snapshot_for_page(project=project)
+    assert again.pk == snapshot.pk and len(computes) == 1
+    assert quality_snapshot_refresh(project=project).computed_at == snapshot.computed_at and len(computes) == 1
+
+
+def test_an_out_of_date_snapshot_is_shown_while_young_and_recomputed_when_old(
+    project_with_votes, computes, monkeypatch
+):
+    project, segs = project_with_votes
+    quality_snapshot_for_page(project=project)
+    queued = []
+    monkeypatch.setattr(quality_service, "quality_refresh_soon", lambda *, project_id: queued.append(project_id))
+    _vote(project, pair_create(project=project, segment_a=segs[2], segment_b=segs[3]), 1)
+    snapshot, count = quality_snapshot_for_page(project=project)
+    assert (snapshot.judgement_count, count, len(computes), queued) == (2, 3, 1, [project.pk])
+    QualitySnapshot.objects.filter(pk=snapshot.pk).update(
+        computed_at=timezone.now() - timedelta(seconds=QUALITY_STALE_OK_S + 1)
+    )
+    snapshot, count = quality_snapshot_for_page(project=project)
+    assert (snapshot.judgement_count, count, len(computes)) == (3, 3, 2)
+
+
+def test_completing_a_pair_queues_one_refresh_after_commit(django_capture_on_commit_callbacks, monkeypatch):
+    sent = []
+    monkeypatch.setattr(tasks.project_quality_refresh, "apply_async", lambda **kw: sent.append(kw))
+    project = make_project(votes_per_pair=1)
+    segs = make_ready_segments(project, 4)
+    cache.delete(f"quality-refresh:{project.pk}")
+    first = pair_create(project=project, segment_a=segs[0], segment_b=segs[1])
+    second = pair_create(project=project, segment_a=segs[2], segment_b=segs[3])
+    with django_capture_on_commit_callbacks(execute=True):
+        _vote(project, first, 1)
+    with django_capture_on_commit_callbacks(execute=True):
+        _vote(project, second, 1)
+    assert sent == [
+        {"args": [project.pk], "countdown": quality_service.QUALITY_REFRESH_DELAY_S}
+    ]  # the second is debounced
+    cache.delete(f"quality-refresh:{project.pk}")
+
+
+def test_a_broker_failure_does_not_fail_the_vote(monkeypatch):
+    def boom(**kw):
+        raise ConnectionError("broker down")
+
+    monkeypatch.setattr(tasks.project_quality_refresh, "apply_async", boom)
+    cache.delete("quality-refresh:987654")
+    assert quality_refresh_soon(project_id=987654) is False
+    cache.delete("quality-refresh:987654")
+
+
+def test_the_refresh_task_is_idempotent_and_ignores_deleted_projects(project_with_votes, computes):
+    project, _ = project_with_votes
+    assert tasks.project_quality_refresh(project.pk) == 2
+    assert tasks.project_quality_refresh(project.pk) == 2
+    assert len(computes) == 1
+    assert tasks.project_quality_refresh(10**9) == 0
+
+
+def test_price_and_method_settings(project_with_votes):
+    project, _ = project_with_votes
+    project_quality_settings_update(project=project, price_per_comparison=" 0.05 ")
+    project.refresh_from_db()
+    assert project.price_per_comparison == Decimal("0.0500")
+    for bad in ("abc", "-1", "NaN", "100000"):
+        with pytest.raises(ClipwiseError) as err:
+            project_quality_settings_update(project=project, price_per_comparison=bad)
+        assert err.value.field == "price_per_comparison"
+    with pytest.raises(ClipwiseError):
+        project_quality_settings_update(project=project, aggregation_method="coin-flip")
+    project_quality_settings_update(project=project, aggregation_method=AggregationMethod.DAWID_SKENE)
+    project.refresh_from_db()
+    assert project.aggregation_method == "dawid_skene"
+
+
+def test_the_sqlite_fallback_gives_the_same_annotator_figures_as_the_postgresql_aggregate():
+    from quality_fixtures import build_quality_project
+
+    from annotation.quality import _ACTIVITY_KEYS, _annotator_activity, _annotator_activity_rows_portable
+
+    qp = build_quality_project(seed=4, n_pairs=24, spread_days=2)
+    in_sql = _annotator_activity(project=qp.project)
+    for uid, *values in _annotator_activity_rows_portable(project=qp.project):
+        portable = dict(zip(_ACTIVITY_KEYS, values, strict=True))
+        sql = in_sql[str(uid)]
+        for key in ("judgements", "a", "b", "equal", "cant_tell", "left", "timed", "too_fast"):
+            assert portable[key] == sql[key], key
+        assert portable["median_ms"] == pytest.approx(sql["median_ms"])
+        assert portable["active_s"] == pytest.approx(sql["active_s"])
+        assert portable["last_at"].isoformat() == sql["last_at"]

@@ -1,0 +1,98 @@
+"""Training runs through the real train worker: start, progress, evaluation, bundle, cancel, one at a time."""
+
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from django.conf import settings
+from django.db import connection
+
+from annotation.errors import ClipwiseError, Conflict
+from annotation.services.trajectories import trajectory_rollout
+from factories import make_oracle_preferences, make_project, wait_until
+from reward_models.models import RewardModelRun
+from reward_models.services.training import run_cancel, run_start
+
+pytestmark = [pytest.mark.django_db(transaction=True), pytest.mark.worker, pytest.mark.slow]
+
+
+@pytest.fixture
+def project():
+    project = make_project(name="Training project")
+    for seed in range(2):
+        trajectory_rollout(project=project, policy="random", steps=150, seed=seed)
+        trajectory_rollout(project=project, policy="gait", steps=150, seed=seed)
+    make_oracle_preferences(project, 120)
+    return project
+
+
+def _finished(run):
+    run.refresh_from_db()
+    return run.finished
+
+
+def test_a_run_trains_evaluates_and_exports_a_bundle(celery_worker, project):
+    run = run_start(project=project, ensemble_size=2, hyperparameters={"max_epochs": 40, "patience": 8, "seed": 1})
+    wait_until(lambda: _finished(run), timeout=300, what="the run to finish")
+    assert run.status == RewardModelRun.Status.SUCCEEDED, run.error
+    assert 1 <= run.epoch <= 40 and len(run.history) == run.epoch
+    assert {"train/loss", "val/accuracy"} <= set(run.history[0])
+    assert run.metrics["eval/accuracy"] > 0.75 and run.usable
+    assert run.metrics["eval/return_pearson"] > 0.5  # the trajectories carry true rewards
+    assert len(run.traces) == 20 and all(len(t["rewards"]) == 30 for t in run.traces)
+    directory = Path(settings.MEDIA_ROOT) / run.bundle_path
+    assert {"model.safetensors", "config.json", "reward.onnx", "README.md"} <= {p.name for p in directory.iterdir()}
+    from reward_models.ml.bundle import load_bundle
+
+    bundle = load_bundle(directory)
+    obs = np.zeros((4, 17), np.float32)
+    assert bundle.reward(obs, np.zeros((4, 6), np.float32)).shape == (4,)
+    assert (Path(settings.MEDIA_ROOT) / run.bundle_archive).stat().st_size > 1000
+
+
+def test_cancel_stops_a_running_run(celery_worker, project):
+    run = run_start(project=project, ensemble_size=3, hyperparameters={"max_epochs": 5000, "patience": 5000})
+    wait_until(lambda: RewardModelRun.objects.get(pk=run.pk).epoch >= 2, timeout=120, what="two epochs")
+    run_cancel(run=run)
+    wait_until(lambda: _finished(run), timeout=60, what="the run to stop")
+    assert run.status == RewardModelRun.Status.CANCELLED
+    assert run.epoch < 5000 and not run.bundle_path
+
+
+def test_one_run_per_project_at_a_time_even_when_two_start_at_once(project):
+    results: list[object] = []
+    barrier = threading.Barrier(2)
+
+    def start():
+        barrier.wait()
+        try:
+            results.append(run_start(project=project))
+        except Conflict as exc:
+            results.append(exc)
+        finally:
+            connection.close()
+
+    threads = [threading.Thread(target=start) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    runs = [r for r in results if isinstance(r, RewardModelRun)]
+    refusals = [r for r in results if isinstance(r, Conflict)]
+    assert len(runs) == 1 and len(refusals) == 1
+    assert "wait for it to finish or cancel it" in refusals[0].message
+    assert RewardModelRun.objects.filter(project=project).count() == 1
+    run_cancel(run=runs[0])
+    assert RewardModelRun.objects.get().status == RewardModelRun.Status.CANCELLED
+
+
+def test_bad_requests_say_what_is_wrong(project):
+    with pytest.raises(ClipwiseError, match="unknown hyperparameter 'momentum'"):
+        run_start(project=project, hyperparameters={"momentum": 0.9})
+    with pytest.raises(ClipwiseError, match="No weights file"):
+        run_start(project=project, architecture="resnet18", pretrained_weights="/nonexistent/resnet18.pth")
+    empty = make_project(name="No labels")
+    with pytest.raises(ClipwiseError, match="0 usable preferences"):
+        run_start(project=empty)
+    assert not RewardModelRun.objects.exists()
