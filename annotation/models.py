@@ -64,6 +64,9 @@ class Project(models.Model):
     random_phase_pairs = models.PositiveIntegerField(
         default=300, help_text="Pairs sampled at random before active selection takes over."
     )
+    retrain_every = models.PositiveIntegerField(
+        default=0, help_text="Retrain the reward model after this many new preferences (0: only when started by hand)."
+    )
     lease_minutes = models.PositiveSmallIntegerField(default=5)
     alpha_target = models.FloatField(default=0.7)
     price_per_comparison = models.DecimalField(max_digits=8, decimal_places=4, default=0)

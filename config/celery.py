@@ -22,9 +22,12 @@ app.conf.task_queues = (Queue(QUEUE_DEFAULT), Queue(QUEUE_RENDER), Queue(QUEUE_T
 app.conf.task_default_queue = QUEUE_DEFAULT
 app.conf.task_routes = {
     "annotation.tasks.clip_render": {"queue": QUEUE_RENDER},
+    "reward_models.tasks.synthetic_label": {"queue": QUEUE_DEFAULT},
+    "reward_models.tasks.retrain_check": {"queue": QUEUE_DEFAULT},
     "reward_models.tasks.*": {"queue": QUEUE_TRAIN},
 }
 app.autodiscover_tasks()
 app.conf.beat_schedule = {
     "leases-expire": {"task": "annotation.tasks.leases_expire", "schedule": 60.0},
+    "retrain-check": {"task": "reward_models.tasks.retrain_check", "schedule": 300.0},
 }

@@ -9,3 +9,31 @@ def run_train(run_id: int) -> str:
     from reward_models.services.training import run_execute
 
     return run_execute(run_id=run_id)
+
+
+@shared_task(acks_late=True, soft_time_limit=1800, time_limit=1860)
+def synthetic_label(synthetic_id: int, project_id: int, n: int) -> int:
+    """Let a synthetic annotator answer up to n pairs (default queue); safe to repeat."""
+    from annotation.models import Project
+    from reward_models.models import SyntheticAnnotator
+    from reward_models.services.synthetic import synthetic_label as label
+
+    synthetic = SyntheticAnnotator.objects.select_related("user").get(pk=synthetic_id)
+    return label(synthetic=synthetic, project=Project.objects.get(pk=project_id), n=n)
+
+
+@shared_task(acks_late=True, reject_on_worker_lost=True, soft_time_limit=900, time_limit=960)
+def project_rescore(run_id: int) -> int:
+    """Re-score the run's project with its ensemble (active selection); idempotent enough to repeat."""
+    from reward_models.models import RewardModelRun
+    from reward_models.services.active import project_rescore as rescore
+
+    return rescore(run=RewardModelRun.objects.select_related("project").get(pk=run_id))
+
+
+@shared_task(acks_late=True, soft_time_limit=120, time_limit=180)
+def retrain_check() -> int:
+    """Beat: start a run for every project with retrain_every new preferences since its last run."""
+    from reward_models.services.active import retrain_due_projects
+
+    return retrain_due_projects()

@@ -147,7 +147,8 @@ def pair_next_for(*, annotator, project: Project) -> Lease | None:
 
 
 def _lease_postgres(*, annotator, project: Project) -> Lease | None:
-    with transaction.atomic(), connection.cursor() as cur:
+    # One statement is its own transaction: no BEGIN/COMMIT round trips around it.
+    with connection.cursor() as cur:
         cur.execute(
             _LEASE_SQL,
             {

@@ -10,9 +10,10 @@ from django.db import connection
 
 from annotation.errors import ClipwiseError, Conflict
 from annotation.services.trajectories import trajectory_rollout
-from factories import make_oracle_preferences, make_project, wait_until
 from reward_models.models import RewardModelRun
 from reward_models.services.training import run_cancel, run_start
+
+from factories import make_oracle_preferences, make_project, wait_until
 
 pytestmark = [pytest.mark.django_db(transaction=True), pytest.mark.worker, pytest.mark.slow]
 
