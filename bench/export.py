@@ -6,7 +6,8 @@ Needs PostgreSQL (DATABASE_URL's server, default 127.0.0.1:5432, user postgres).
 the database ``clipwise_bench_export`` there, migrates it, and writes one HalfCheetah project
 with ``--segments`` segments (one uploaded trajectory, clips marked ready) and
 ``--preferences`` complete pairs with three judgements each by 20 annotators (slots,
-assignments, judgements and majority-vote preferences, inserted in bulk with SQL).
+assignments, judgements and majority-vote preferences, inserted in bulk with SQL), then
+ANALYZEs the database as autovacuum would.
 
 Then, per format, a fresh process runs ``annotation.services.exports.export_build`` (what the
 Celery task runs: query, stream the zip to a temp file, sha256, store) on every preference
@@ -132,6 +133,9 @@ def build(n_prefs: int, n_segments: int) -> int:
                     AS t(p, o, m, va, vb, ve, vc, g)""",
             [pair_ids.tolist(), outcome, mu, *[counts[:, k].tolist() for k in range(4)], agreement],
         )
+        # Planner statistics, as autovacuum would gather them (the test cluster runs with autovacuum off;
+        # without them PostgreSQL joins preferences to pairs by a nested loop over all pairs).
+        cur.execute("ANALYZE")
     return project.pk
 
 

@@ -13,8 +13,10 @@ The loop of Christiano et al. 2017, with each side doing what it does in product
   does; DATABASE_URL / CELERY_BROKER_URL are honoured when set). Pairs of the uploaded segments are
   sampled (``annotation.services.pairs.pairs_sample``, what a PM triggers) and **synthetic annotators**
   label them through the real judgement service: each is a qualified annotator account that leases
-  pairs (``pair_next_for``) and answers (``judgement_submit``) with a B-Pref teacher
-  (``reward_models.ml.teachers``) reading the segments' true per-step rewards.
+  pairs and answers them through the judgement service with a B-Pref teacher reading the segments'
+  true per-step rewards (``reward_models.services.synthetic``). After each successful run the
+  service re-scores pairs by ensemble disagreement (active selection), which the script shows
+  through ``client.next_queries``.
 
 After each round it reports the policy's **true** return (the environment's own reward, which the
 agent never sees after the first round) over a few deterministic episodes, next to the reward
@@ -25,6 +27,7 @@ HalfCheetah gait takes far more steps and labels than the defaults.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import socket
@@ -32,7 +35,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -79,70 +81,42 @@ class Service:
         else:
             raise RuntimeError(f"the server did not start; see {var_dir / 'service.log'}")
 
-    def setup(self, env_id: str, n_annotators: int) -> tuple[int, str, list]:
-        """A project, an ML engineer's write token, and qualified synthetic annotator accounts."""
+    def setup(self, env_id: str, n_annotators: int, teacher: str, teacher_params: dict) -> tuple[int, str, list]:
+        """A project, an ML engineer's write token, and synthetic annotators (B-Pref teachers with accounts)."""
         from django.contrib.auth import get_user_model
         from django.contrib.auth.models import Group
-        from django.utils import timezone
 
-        from annotation.models import Membership, Project
-        from annotation.roles import ANNOTATOR, ML_ENGINEER
+        from annotation.models import Project
+        from annotation.roles import ML_ENGINEER
         from annotation.services.tokens import token_create
+        from reward_models.services.synthetic import synthetic_annotator_create
 
-        users = get_user_model().objects
-        project, _ = Project.objects.get_or_create(
-            name=f"Closed loop {env_id} {int(time.time())}",
-            defaults={"environment": env_id, "votes_per_pair": 3, "overlap_fraction": 0.0},
+        project = Project.objects.create(
+            name=f"Closed loop {env_id} {int(time.time())}", environment=env_id, votes_per_pair=3, overlap_fraction=0.0
         )
-        ml = users.create_user(f"ml-{project.pk}", password=None)
+        ml = get_user_model().objects.create_user(f"ml-{project.pk}", password=None)
         ml.groups.add(Group.objects.get(name=ML_ENGINEER))
         _, secret = token_create(user=ml, name="closed loop", can_read=True, can_write=True)
-        annotators = []
-        for i in range(n_annotators):
-            user = users.create_user(f"synthetic-{project.pk}-{i}", password=None)
-            user.groups.add(Group.objects.get(name=ANNOTATOR))
-            Membership.objects.create(project=project, user=user, qualified_at=timezone.now())
-            annotators.append(user)
-        return project.pk, secret, annotators
+        synthetic = [
+            synthetic_annotator_create(project=project, teacher=teacher, params=teacher_params, seed=i)
+            for i in range(n_annotators)
+        ]
+        return project.pk, secret, synthetic
 
-    def sample_and_label(self, project_id: int, annotators: list, n_pairs: int, rng) -> int:
-        """Sample pairs of ready segments, then let every synthetic annotator work until nothing is left."""
-        from annotation.models import Pair, Project
-        from annotation.services.assignment import judgement_submit, pair_next_for
+    def sample_and_label(self, project_id: int, synthetic: list, n_pairs: int, rng) -> int:
+        """Sample pairs of ready segments (a PM's step), then let each synthetic annotator label until none is left.
+
+        reward_models.services.synthetic.synthetic_label leases pairs and answers them with
+        judgement_submit, as a person's page does (run here in-process; the PM's "label with
+        synthetic annotators" queues the same function on a worker).
+        """
+        from annotation.models import Project
         from annotation.services.pairs import pairs_sample
-        from annotation.sim.rollout import from_npz
-        from reward_models.ml.teachers import mistake
+        from reward_models.services.synthetic import synthetic_label
 
         project = Project.objects.get(pk=project_id)
         pairs_sample(project=project, n=n_pairs, rng=rng)
-        teacher = mistake(0.1)  # B-Pref "mistake": the oracle, wrong 10% of the time
-        cache: dict[int, object] = {}
-
-        def step_rewards(segment):
-            if segment.trajectory_id not in cache:
-                with segment.trajectory.data.open("rb") as fh:
-                    cache[segment.trajectory_id] = from_npz(fh)
-            return cache[segment.trajectory_id].rewards[segment.start : segment.start + segment.length]
-
-        labels = 0
-        for annotator in annotators:
-            while (lease := pair_next_for(annotator=annotator, project=project)) is not None:
-                pair = Pair.objects.select_related("segment_a__trajectory", "segment_b__trajectory").get(
-                    pk=lease.pair_id
-                )
-                choice = str(teacher.judge(step_rewards(pair.segment_a), step_rewards(pair.segment_b), rng)[0])
-                screen = {"a": "left" if lease.left_is_a else "right", "b": "right" if lease.left_is_a else "left"}.get(
-                    choice, choice
-                )
-                judgement_submit(
-                    annotator=annotator,
-                    assignment_token=lease.token,
-                    choice=screen,
-                    client_id=uuid.uuid4(),
-                    decision_ms=None,
-                )
-                labels += 1
-        return labels
+        return sum(synthetic_label(synthetic=s, project=project, n=n_pairs) for s in synthetic)
 
     def stop(self) -> None:
         for proc in self.procs:
@@ -188,7 +162,11 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2048, help="PPO steps per round")
     parser.add_argument("--episode-steps", type=int, default=256, help="episode length (time limit)")
     parser.add_argument("--pairs", type=int, default=80, help="pairs sampled per round")
-    parser.add_argument("--annotators", type=int, default=4)
+    parser.add_argument("--annotators", type=int, default=4, help="synthetic annotators")
+    parser.add_argument(
+        "--teacher", default="mistake", help="B-Pref teacher: oracle, mistake, noisy, equal, skip, myopic"
+    )
+    parser.add_argument("--teacher-params", default='{"eps": 0.1}', help="its parameters as JSON")
     parser.add_argument("--ensemble-size", type=int, default=3)
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--eval-episodes", type=int, default=3)
@@ -208,7 +186,9 @@ def main() -> None:
     var_dir = Path(tempfile.mkdtemp(prefix="clipwise-closed-loop-"))
     service = Service(var_dir)
     try:
-        project_id, token, annotators = service.setup(args.env, args.annotators)
+        project_id, token, annotators = service.setup(
+            args.env, args.annotators, args.teacher, json.loads(args.teacher_params)
+        )
         client = Client(service.url, token)
         print(f"service at {service.url} (var {var_dir}), project {project_id}", flush=True)
 
@@ -243,6 +223,9 @@ def main() -> None:
             if run["status"] != "succeeded":
                 print(f"  run {run['id']} {run['status']}: {run['error']}")
                 break
+            queries = client.next_queries(project_id, n=3)
+            if queries:
+                print(f"  next queries (active selection): {[(q['id'], round(q['priority'], 3)) for q in queries]}")
             bundle = client.download_bundle(run["id"], var_dir / f"bundle-{it}")
             for env in wrappers:
                 env.set_bundle(bundle)

@@ -75,8 +75,12 @@ def line_chart(
     height: int = 230,
     y_format: str = "{:.1f}",
     x_title: str = "",
+    y_step: float | None = None,
 ) -> SafeString:
-    """Lines over a shared x axis, with an optional horizontal target line and shaded band."""
+    """Lines over a shared x axis, with an optional horizontal target line and shaded band.
+
+    Grid lines fall every ``y_step`` (default 0.1, or 0.2 for ranges wider than 0.8).
+    """
     left, right, top, bottom = 40, 16, 26, 30 + (12 if x_title else 0)
     plot_w, plot_h = width - left - right, height - top - bottom
     count = max(len(x_labels), 1)
@@ -89,7 +93,7 @@ def line_chart(
         return top + plot_h * (1 - (v - y_min) / (y_max - y_min))
 
     body = []
-    step = 0.2 if y_max - y_min > 0.8 else 0.1
+    step = y_step or (0.2 if y_max - y_min > 0.8 else 0.1)
     grid = [round(k * step, 6) for k in range(math.ceil(y_min / step - 1e-9), math.floor(y_max / step + 1e-9) + 1)]
     for t in grid:
         body.append(f'<line x1="{left}" x2="{width - right}" y1="{y(t):.1f}" y2="{y(t):.1f}" stroke="{GRID}"/>')

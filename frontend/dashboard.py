@@ -174,6 +174,7 @@ def _dashboard_context(*, project: Project) -> dict:
                 "annotation_clip_changelist", status__exact="failed", segment__project__id__exact=project.pk
             ),
             "project": reverse("admin:annotation_project_change", args=[project.pk]),
+            "reward_models": reverse("project-runs", args=[project.pk]),
         },
     }
 
@@ -182,7 +183,8 @@ def _annotator_rows(*, project: Project, data: dict, honeypots: dict, flagged: d
     figures_of = data["annotators"]
     project_alpha = data["alpha"]["value"]
     rows = []
-    for m in Membership.objects.filter(project=project).select_related("user").order_by("user__username"):
+    members = Membership.objects.filter(project=project).select_related("user", "user__synthetic")
+    for m in members.order_by("user__username"):
         f = figures_of.get(str(m.user_id), {})
         n = f.get("judgements", 0)
         hp_n, hp_right = honeypots.get(m.user_id, (0, 0))
@@ -196,6 +198,7 @@ def _annotator_rows(*, project: Project, data: dict, honeypots: dict, flagged: d
                 "membership": m,
                 "user_id": m.user_id,
                 "username": m.user.username,
+                "synthetic": getattr(m.user, "synthetic", None),  # a reward_models.SyntheticAnnotator, or None
                 "judgements": n,
                 "per_hour": _share(n, f.get("active_s", 0) / 3600),
                 "median_s": None if f.get("median_ms") is None else f["median_ms"] / 1000,

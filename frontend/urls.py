@@ -35,6 +35,8 @@ from frontend import runs  # noqa: E402
 
 urlpatterns += [
     path("projects/<int:pk>/runs/", runs.project_runs, name="project-runs"),
+    path("projects/<int:pk>/runs/status.json", runs.project_runs_status, name="project-runs-status"),
+    path("projects/<int:pk>/runs/synthetic", runs.project_synthetic_start, name="project-synthetic-start"),
     path("runs/<int:pk>/", runs.run_detail, name="run-detail"),
     path("runs/<int:pk>/cancel", runs.run_cancel_view, name="run-cancel"),
     path("runs/<int:pk>/bundle.zip", runs.run_bundle, name="run-bundle"),

@@ -1,6 +1,8 @@
 """Django admin for reward-model runs and synthetic annotators; PMs start and cancel runs here too."""
 
 from django.contrib import admin, messages
+from django.http import HttpResponseRedirect
+from django.urls import reverse
 from django.utils.html import format_html
 
 from annotation.errors import ClipwiseError
@@ -31,7 +33,7 @@ class RewardModelRunAdmin(admin.ModelAdmin):
 
     @admin.display(description="")
     def page(self, obj: RewardModelRun):
-        return format_html('<a href="/runs/{}/">open</a>', obj.pk)
+        return format_html('<a href="{}">open</a>', reverse("run-detail", args=[obj.pk]))
 
     def save_model(self, request, obj, form, change):
         if change:
@@ -53,8 +55,6 @@ class RewardModelRunAdmin(admin.ModelAdmin):
 
     def response_add(self, request, obj, post_url_continue=None):
         if obj.pk is None:
-            from django.http import HttpResponseRedirect
-
             return HttpResponseRedirect(request.path)
         return super().response_add(request, obj, post_url_continue)
 
@@ -71,7 +71,28 @@ class RewardModelRunAdmin(admin.ModelAdmin):
 
 @admin.register(SyntheticAnnotator)
 class SyntheticAnnotatorAdmin(admin.ModelAdmin):
-    """Scripted teachers with accounts of their own, shown as synthetic."""
+    """Scripted teachers with accounts of their own; PMs start them on a project's reward-model page."""
 
-    list_display = ("user", "teacher", "params", "labels_given", "created_at")
+    list_display = ("user", "teacher", "params", "labels_given", "labels_requested", "note", "created_at")
     list_filter = ("teacher",)
+    readonly_fields = ("user", "teacher", "params", "seed", "labels_given", "labels_requested", "note", "created_at")
+    actions = ["label_more"]
+
+    def has_add_permission(self, request) -> bool:
+        return False  # created with their membership by the service (the "Synthetic annotators" form of a project)
+
+    @admin.action(description="Ask the chosen synthetic annotators for 100 more labels")
+    def label_more(self, request, queryset):
+        from reward_models.services.synthetic import synthetic_labeling_start, synthetic_project_for
+
+        for synthetic in queryset.select_related("user"):
+            project = synthetic_project_for(synthetic)
+            if project is None:
+                messages.warning(request, f"{synthetic.user.username} is not admitted to any project.")
+                continue
+            try:
+                synthetic_labeling_start(project=project, n_labels=100, synthetic=synthetic)
+            except ClipwiseError as exc:
+                messages.warning(request, exc.message)
+            else:
+                messages.success(request, f"{synthetic.user.username}: 100 more labels queued on {project.name!r}.")

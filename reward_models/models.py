@@ -34,7 +34,9 @@ class RewardModelRun(models.Model):
         max_length=500, blank=True, help_text="Local path of ImageNet ResNet-18 weights (.pth); nothing is downloaded."
     )
     ensemble_size = models.PositiveSmallIntegerField(default=3)
-    hyperparameters = models.JSONField(default=dict, blank=True, help_text="TrainConfig overrides (lr, batch_size, ...).")
+    hyperparameters = models.JSONField(
+        default=dict, blank=True, help_text="TrainConfig overrides (lr, batch_size, ...)."
+    )
     label_filter = models.CharField(
         max_length=16, choices=[("majority", "Majority"), ("unanimous", "Unanimous only")], default="majority"
     )
@@ -56,11 +58,18 @@ class RewardModelRun(models.Model):
     usable = models.BooleanField(default=False, help_text="Held-out accuracy above 75%.")
     label_counts = models.JSONField(default=dict, blank=True)
     data_hash = models.CharField(max_length=64, blank=True)
-    n_preferences = models.PositiveIntegerField(default=0)
+    n_preferences = models.PositiveIntegerField(
+        default=0, help_text="Usable preferences when the run started; the pairs it trained on once it succeeded."
+    )
+    rescored_at = models.DateTimeField(
+        null=True, blank=True, help_text="When this run's ensemble re-scored the project's queue (active selection)."
+    )
     bundle_path = models.CharField(max_length=300, blank=True, help_text="Bundle directory under MEDIA_ROOT.")
     bundle_archive = models.CharField(max_length=300, blank=True, help_text="Zip of the bundle under MEDIA_ROOT.")
     error = models.TextField(blank=True)
-    created_by = models.ForeignKey(settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+")
+    created_by = models.ForeignKey(
+        settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+"
+    )
     created_at = models.DateTimeField(auto_now_add=True)
     started_at = models.DateTimeField(null=True, blank=True)
     finished_at = models.DateTimeField(null=True, blank=True)
@@ -71,7 +80,9 @@ class RewardModelRun(models.Model):
             models.UniqueConstraint(
                 fields=["project"], condition=Q(status__in=["queued", "running"]), name="one_active_run_per_project"
             ),
-            models.CheckConstraint(condition=Q(ensemble_size__gte=1) & Q(ensemble_size__lte=16), name="run_ensemble_size_range"),
+            models.CheckConstraint(
+                condition=Q(ensemble_size__gte=1) & Q(ensemble_size__lte=16), name="run_ensemble_size_range"
+            ),
             models.CheckConstraint(condition=~Q(status="failed") | ~Q(error=""), name="run_failed_has_error"),
         ]
 
@@ -97,10 +108,25 @@ class SyntheticAnnotator(models.Model):
 
     user = models.OneToOneField(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="synthetic")
     teacher = models.CharField(max_length=16, choices=Teacher.choices)
-    params = models.JSONField(default=dict, blank=True, help_text="Teacher parameters, e.g. {\"eps\": 0.1}.")
+    params = models.JSONField(default=dict, blank=True, help_text='Teacher parameters, e.g. {"eps": 0.1}.')
     seed = models.BigIntegerField(default=0)
-    labels_given = models.PositiveIntegerField(default=0)
+    labels_given = models.PositiveIntegerField(default=0, help_text="Judgements it has submitted.")
+    labels_requested = models.PositiveIntegerField(
+        default=0, help_text="Labels asked of it so far, less those it could not give (it stopped early)."
+    )
+    note = models.CharField(max_length=300, blank=True, help_text="How its last labeling task ended.")
     created_at = models.DateTimeField(auto_now_add=True)
 
     def __str__(self) -> str:
         return f"synthetic {self.teacher} ({self.user.username})"
+
+    @property
+    def description(self) -> str:
+        """The teacher and its parameters, e.g. "mistake (eps 0.3)"."""
+        params = ", ".join(f"{k} {v:g}" for k, v in sorted(self.params.items()) if isinstance(v, (int, float)))
+        return f"{self.teacher} ({params})" if params else self.teacher
+
+    @property
+    def busy(self) -> bool:
+        """Whether labels it was asked for are still to come."""
+        return self.labels_given < self.labels_requested

@@ -1,6 +1,10 @@
-"""Celery tasks of reward_models (train queue): thin wrappers that take ids and call one service."""
+"""Celery tasks of reward_models: thin wrappers that take ids and call one service (queues in config/celery.py)."""
+
+import logging
 
 from celery import shared_task
+
+logger = logging.getLogger(__name__)
 
 
 @shared_task(acks_late=True, reject_on_worker_lost=True, soft_time_limit=2 * 3600, time_limit=2 * 3600 + 120)
@@ -13,18 +17,27 @@ def run_train(run_id: int) -> str:
 
 @shared_task(acks_late=True, soft_time_limit=1800, time_limit=1860)
 def synthetic_label(synthetic_id: int, project_id: int, n: int) -> int:
-    """Let a synthetic annotator answer up to n pairs (default queue); safe to repeat."""
+    """Let a synthetic annotator answer up to n pairs (default queue); returns how many it answered.
+
+    A repeated message answers more pairs, never one twice (the database allows one
+    judgement per annotator and pair); a refusal (no true rewards) is logged, not retried.
+    """
+    from annotation.errors import ClipwiseError
     from annotation.models import Project
     from reward_models.models import SyntheticAnnotator
     from reward_models.services.synthetic import synthetic_label as label
 
     synthetic = SyntheticAnnotator.objects.select_related("user").get(pk=synthetic_id)
-    return label(synthetic=synthetic, project=Project.objects.get(pk=project_id), n=n)
+    try:
+        return label(synthetic=synthetic, project=Project.objects.get(pk=project_id), n=n)
+    except ClipwiseError as exc:
+        logger.warning("synthetic annotator %s cannot label project %s: %s", synthetic_id, project_id, exc.message)
+        return 0
 
 
 @shared_task(acks_late=True, reject_on_worker_lost=True, soft_time_limit=900, time_limit=960)
 def project_rescore(run_id: int) -> int:
-    """Re-score the run's project with its ensemble (active selection); idempotent enough to repeat."""
+    """Re-score the run's project with its ensemble (active selection); a run re-scores once."""
     from reward_models.models import RewardModelRun
     from reward_models.services.active import project_rescore as rescore
 

@@ -184,3 +184,21 @@ def make_oracle_preferences(project, n: int, *, seed: int = 0, kind: str = "prod
         Pair.objects.filter(pk=pair.pk).update(state=Pair.State.COMPLETE)
         made.append(pair)
     return made
+
+
+def mark_clips_ready(trajectories) -> None:
+    """Mark the clips of these trajectories ready with a placeholder file (as make_ready_segments does).
+
+    For rollouts, whose true rewards tests need, when the tests need ready clips but not pictures.
+    """
+    from django.core.files.base import ContentFile
+    from django.core.files.storage import default_storage
+
+    from annotation.models import Clip
+
+    name = "test-placeholders/clip.bin"
+    if not default_storage.exists(name):
+        default_storage.save(name, ContentFile(b"placeholder"))
+    Clip.objects.filter(segment__trajectory__in=list(trajectories)).update(
+        status=Clip.Status.READY, video=name, poster=name, frames=name, fps=30, duration_s=1.5, n_frames=45, width=256, height=256
+    )

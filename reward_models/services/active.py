@@ -1,15 +1,21 @@
 """Active query selection: after a run, its ensemble scores a candidate pool and the top pairs jump the queue.
 
-Random pairs first (the project's random_phase_pairs preferences), then pairs the ensemble
-disagrees on most (variance of P(A > B) across members), with near-duplicates kept out.
-Unvoted open pairs are re-scored too, so what annotators see next follows the newest model.
+Random pairs first (until the project has random_phase_pairs preferences), then pairs the
+ensemble disagrees on most (variance of P(A > B) across members), with near-duplicates kept
+out. Unvoted open production pairs are re-scored too, so what annotators see next follows
+the newest model. Open honeypot and overlap pairs are spread through the new order at the
+project's honeypot rate and overlap fraction, so quality control keeps running while
+actively selected pairs are served.
 """
 
+import itertools
 import logging
+from collections import Counter
 
 import numpy as np
 import torch
 from django.db import transaction
+from django.utils import timezone
 
 from annotation.models import Pair, Preference, Project
 from annotation.services.pairs import pair_create
@@ -23,10 +29,13 @@ POOL_SIZE = 2000
 BATCH_SIZE = 100
 #: Priority of an actively selected pair: above every random pair (priority 0).
 ACTIVE_PRIORITY_BASE = 1.0
+#: Distance in standardized segment features (mean and std over time of every observation and
+#: action dimension) under which two segments, or two candidate pairs, count as near-duplicates.
+MIN_PAIR_DISTANCE = 0.5
 
 
 def project_in_random_phase(*, project: Project) -> bool:
-    """Whether the project still samples pairs at random (too few preferences, or random strategy)."""
+    """Whether the project still samples pairs at random (random strategy, or too few preferences yet)."""
     if project.selection_strategy != Project.Selection.ACTIVE:
         return True
     done = Preference.objects.filter(pair__project=project, pair__kind__in=TRAINING_KINDS).count()
@@ -36,19 +45,48 @@ def project_in_random_phase(*, project: Project) -> bool:
 def project_rescore(*, run: RewardModelRun, pool: int = POOL_SIZE, batch: int = BATCH_SIZE, seed: int = 0) -> int:
     """Score a candidate pool with the run's ensemble and queue the top pairs; returns how many were queued.
 
-    Does nothing for projects in their random phase, for unusable runs, and for vision runs
-    (their candidates would need frame embeddings of every segment; state models only for now).
+    Does nothing for projects in their random phase, for runs that are not the project's
+    newest finished run, for single-model runs (no disagreement to rank by) and for vision
+    runs (their candidates would need frame embeddings of every segment; state models only
+    for now). Idempotent: a run re-scores the project once (``rescored_at``), in one
+    transaction with the pairs it queues.
     """
+    project = run.project
+    if run.status != RewardModelRun.Status.SUCCEEDED or run.architecture != RewardModelRun.Architecture.MLP:
+        return 0
+    if run.ensemble_size < 2:
+        logger.info("run %s has one model: no disagreement to select pairs by", run.pk)
+        return 0
+    if project_in_random_phase(project=project):
+        return 0
+    with transaction.atomic():
+        locked = RewardModelRun.objects.select_for_update().get(pk=run.pk)
+        if locked.rescored_at is not None:
+            return 0
+        newest = (
+            RewardModelRun.objects.filter(project=project, status=RewardModelRun.Status.SUCCEEDED)
+            .order_by("-finished_at", "-pk")
+            .values_list("pk", flat=True)
+            .first()
+        )
+        if newest != run.pk:
+            logger.info("run %s is not the newest model of %s (run %s is): not re-scoring", run.pk, project, newest)
+            return 0
+        made = _rescore(run=locked, project=project, pool=pool, batch=batch, seed=seed)
+        locked.rescored_at = timezone.now()
+        locked.save(update_fields=["rescored_at"])
+    return made
+
+
+def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, seed: int) -> int:
     from reward_models.ml.active import disagreement_scores, segment_features, select_queries
     from reward_models.ml.bundle import load_bundle
     from reward_models.services.training import _bundle_dir
 
-    project = run.project
-    if run.status != RewardModelRun.Status.SUCCEEDED or run.architecture != RewardModelRun.Architecture.MLP:
-        return 0
-    if project_in_random_phase(project=project):
-        return 0
     segments = list(project_segments(project=project, ready_only=True))
+    if segments:  # candidates must stack: keep the project's usual segment length
+        usual = Counter(s.length for s in segments).most_common(1)[0][0]
+        segments = [s for s in segments if s.length == usual]
     if len(segments) < 2:
         return 0
     arrays = segment_arrays(segments=segments)
@@ -65,52 +103,116 @@ def project_rescore(*, run: RewardModelRun, pool: int = POOL_SIZE, batch: int = 
         if a in index and b in index
     }
     rng = np.random.default_rng([seed, run.pk])
-    cand = rng.integers(0, len(ids), size=(pool, 2))
-    cand = cand[cand[:, 0] != cand[:, 1]]
+    n = len(ids)
+    if n * (n - 1) // 2 <= pool:  # a small project: every pair is a candidate
+        cand = np.array(list(itertools.combinations(range(n), 2)), dtype=np.int64)
+        cand = np.where(rng.random((len(cand), 1)) < 0.5, cand, cand[:, ::-1])  # random A/B sides
+    else:
+        cand = rng.integers(0, n, size=(pool, 2))
+        cand = cand[cand[:, 0] != cand[:, 1]]
     scores = disagreement_scores(ensemble, (obs, act), cand, noise=noise)
-    chosen = select_queries(scores, cand, batch, features=segment_features(obs, act), min_distance=0.5, exclude=existing)
+    # Two clips closer than MIN_PAIR_DISTANCE show the same thing (their comparison says nothing),
+    # and two candidates that close to each other would ask the same question twice.
+    chosen = select_queries(
+        scores, cand, batch, features=segment_features(obs, act), min_distance=MIN_PAIR_DISTANCE,
+        duplicate_distance=MIN_PAIR_DISTANCE, exclude=existing,
+    )  # fmt: skip
 
     open_pairs = list(
-        Pair.objects.filter(project=project, state=Pair.State.OPEN, kind=Pair.Kind.PRODUCTION, votes=0)
-        .values_list("pk", "segment_a_id", "segment_b_id")
+        Pair.objects.filter(project=project, state=Pair.State.OPEN, kind=Pair.Kind.PRODUCTION, votes=0).values_list(
+            "pk", "segment_a_id", "segment_b_id"
+        )
     )
     known = [(pk, index[a], index[b]) for pk, a, b in open_pairs if a in index and b in index]
-    rescored = {}
+    rescored: dict[int, float] = {}
     if known:
         known_scores = disagreement_scores(ensemble, (obs, act), np.array([[a, b] for _, a, b in known]), noise=noise)
         rescored = {pk: float(s) for (pk, _, _), s in zip(known, known_scores, strict=True)}
-    scale = float(np.nanmax(scores)) if len(scores) and np.isfinite(np.nanmax(scores)) and np.nanmax(scores) > 0 else 1.0
-    with transaction.atomic():
-        for pk, score in rescored.items():
-            Pair.objects.filter(pk=pk, votes=0).update(priority=ACTIVE_PRIORITY_BASE + score / scale)
-        made = 0
-        segs = {s.pk: s for s in segments}
-        for i in chosen:
-            a, b = int(cand[i, 0]), int(cand[i, 1])
-            pair_create(project=project, segment_a=segs[ids[a]], segment_b=segs[ids[b]],
-                        priority=ACTIVE_PRIORITY_BASE + float(scores[i]) / scale)  # fmt: skip
-            made += 1
-    logger.info("run %s re-scored %s open pairs and queued %s new ones for %s", run.pk, len(rescored), made, project)
-    return made
+    top = max(
+        [float(x) for x in scores if np.isfinite(x)] + [v for v in rescored.values() if np.isfinite(v)], default=0.0
+    )
+    scale = top if top > 0 else 1.0
+
+    def priority(score: float) -> float:
+        return ACTIVE_PRIORITY_BASE + (score / scale if np.isfinite(score) else 0.0)
+
+    order: list[float] = []  # the priorities of the actively ordered pairs
+    for pk, score in rescored.items():
+        Pair.objects.filter(pk=pk, votes=0).update(priority=priority(score))
+        order.append(priority(score))
+    segs = {s.pk: s for s in segments}
+    for i in chosen:
+        a, b = int(cand[i, 0]), int(cand[i, 1])
+        pair_create(
+            project=project, segment_a=segs[ids[a]], segment_b=segs[ids[b]], priority=priority(float(scores[i]))
+        )
+        order.append(priority(float(scores[i])))
+    spread = _spread_quality_pairs(project=project, priorities=order)
+    logger.info(
+        "run %s re-scored %s open pairs, queued %s new ones and spread %s quality-control pairs through them for %s",
+        run.pk, len(rescored), len(chosen), spread, project,
+    )  # fmt: skip
+    return len(chosen)
+
+
+def _spread_quality_pairs(*, project: Project, priorities: list[float]) -> int:
+    """Give open honeypot and overlap pairs priorities spread evenly through the active order.
+
+    Without this, active pairs (priority >= 1) would be served before every honeypot and
+    overlap pair (priority 0): no honeypot would check anyone, and agreement would not be
+    measured, until the active pairs ran out. Each kind takes its share of the order
+    (honeypot_rate, overlap_fraction), at most as many as are open with votes to collect.
+    """
+    if not priorities:
+        return 0
+    ranked = sorted(priorities, reverse=True)
+    n = len(ranked)
+    spread = 0
+    for kind, rate in ((Pair.Kind.HONEYPOT, project.honeypot_rate), (Pair.Kind.OVERLAP, project.overlap_fraction)):
+        if rate <= 0:
+            continue
+        wanted = int(round(n * rate / max(1e-9, 1.0 - rate)))
+        open_ids = list(
+            Pair.objects.filter(project=project, kind=kind, state=Pair.State.OPEN, remaining__gt=0)
+            .order_by("-votes", "pk")  # finish what has started first
+            .values_list("pk", flat=True)[:wanted]
+        )
+        m = len(open_ids)
+        for j, pk in enumerate(open_ids):
+            position = min(n - 1, int((j + 0.5) * n / m))
+            # Just above the active pair at that position (so served right before it).
+            above = ranked[position - 1] if position > 0 else ranked[0] + 1e-3
+            Pair.objects.filter(pk=pk).update(priority=(ranked[position] + above) / 2)
+        spread += m
+    return spread
 
 
 def projects_due_for_retraining() -> list[tuple[Project, RewardModelRun]]:
-    """(project, last finished run) of projects with enough new preferences since that run."""
+    """(project, its last successful run) of projects with retrain_every new preferences since their last run.
+
+    "Since their last run" counts from the newest run of any outcome, so a run that failed
+    is not retried until as many new preferences again have arrived. Projects whose model
+    was never trained by hand are left alone (there are no settings to copy).
+    """
     due = []
     for project in Project.objects.filter(status=Project.Status.ACTIVE, retrain_every__gt=0):
-        if RewardModelRun.objects.filter(project=project, status__in=RewardModelRun.ACTIVE_STATUSES).exists():
+        runs = RewardModelRun.objects.filter(project=project)
+        if runs.filter(status__in=RewardModelRun.ACTIVE_STATUSES).exists():
             continue
-        last = RewardModelRun.objects.filter(project=project, status=RewardModelRun.Status.SUCCEEDED).order_by("-finished_at").first()
-        if last is None:
+        template = runs.filter(status=RewardModelRun.Status.SUCCEEDED).order_by("-finished_at", "-pk").first()
+        if template is None:
             continue
-        usable = sum(1 for *_, mu in training_preferences(project=project, label_filter=last.label_filter) if mu is not None)
-        if usable - last.n_preferences >= project.retrain_every:
-            due.append((project, last))
+        latest = runs.order_by("-created_at", "-pk").first()
+        usable = sum(
+            1 for *_, mu in training_preferences(project=project, label_filter=template.label_filter) if mu is not None
+        )
+        if usable - latest.n_preferences >= project.retrain_every:
+            due.append((project, template))
     return due
 
 
 def retrain_due_projects() -> int:
-    """Start a run like the last one for every project with retrain_every new preferences; returns how many."""
+    """Start a run like the last successful one for every project that is due; returns how many started."""
     from annotation.errors import ClipwiseError
     from reward_models.services.training import run_start
 
@@ -123,9 +225,7 @@ def retrain_due_projects() -> int:
                 pretrained_weights=last.pretrained_weights, base_run=last.base_run,
             )  # fmt: skip
             started += 1
+            logger.info("retraining %s like run %s", project, last.pk)
         except ClipwiseError as exc:
             logger.info("not retraining %s: %s", project, exc.message)
     return started
-
-
-

@@ -2,12 +2,12 @@
 
 The pure-PyTorch work is in reward_models.ml; this module turns a project's preferences
 into a PreferenceData, records progress on the run row every epoch, evaluates the result,
-and writes the export bundle under MEDIA_ROOT/bundles/run-<id>/.
+and writes the export bundle under MEDIA_ROOT/bundles/run-<id>-<random>/ (and a .zip of it).
 """
 
 import logging
 import os
-import shutil
+import secrets
 import time
 import zipfile
 from pathlib import Path
@@ -53,7 +53,9 @@ def run_start(
         Conflict: another run of this project is queued or running.
     """
     if architecture not in RewardModelRun.Architecture.values:
-        raise ClipwiseError(f"architecture must be one of {', '.join(RewardModelRun.Architecture.values)}.", field="architecture")
+        raise ClipwiseError(
+            f"architecture must be one of {', '.join(RewardModelRun.Architecture.values)}.", field="architecture"
+        )
     if encoder_mode not in RewardModelRun.EncoderMode.values:
         raise ClipwiseError("encoder_mode must be frozen or finetune.", field="encoder_mode")
     if label_filter not in ("majority", "unanimous"):
@@ -63,14 +65,23 @@ def run_start(
     params = {}
     for key, value in (hyperparameters or {}).items():
         if key not in TUNABLE:
-            raise ClipwiseError(f"unknown hyperparameter {key!r}; tunable: {', '.join(TUNABLE)}.", field="hyperparameters")
+            raise ClipwiseError(
+                f"unknown hyperparameter {key!r}; tunable: {', '.join(TUNABLE)}.", field="hyperparameters"
+            )
         try:
             params[key] = TUNABLE[key](value)
         except (TypeError, ValueError) as exc:
-            raise ClipwiseError(f"hyperparameter {key} must be a {TUNABLE[key].__name__}.", field="hyperparameters") from exc
+            raise ClipwiseError(
+                f"hyperparameter {key} must be a {TUNABLE[key].__name__}.", field="hyperparameters"
+            ) from exc
+    vision = architecture == RewardModelRun.Architecture.RESNET18
+    pretrained_weights = (pretrained_weights or "").strip()
+    if pretrained_weights and not vision:
+        raise ClipwiseError("ImageNet weights are for the resnet18 architecture only.", field="pretrained_weights")
     if pretrained_weights and not Path(pretrained_weights).is_file():
         raise ClipwiseError(
-            f"No weights file at {pretrained_weights}. Give the local path of a ResNet-18 .pth state dict; nothing is downloaded.",
+            f"No weights file at {pretrained_weights}. Give the local path of a ResNet-18 .pth state dict "
+            "(torchvision's resnet18 state_dict saved with torch.save); nothing is downloaded.",
             field="pretrained_weights",
         )
     for name, other in (("base_run", base_run), ("init_from", init_from)):
@@ -78,13 +89,27 @@ def run_start(
             continue
         if other.project_id != project.pk or other.status != RewardModelRun.Status.SUCCEEDED or not other.bundle_path:
             raise ClipwiseError(f"{name} must be a finished run of this project with a bundle.", field=name)
-        if init_from is not None and other is init_from and other.architecture != architecture:
-            raise ClipwiseError("Fine-tuning keeps the architecture of the run it starts from.", field="init_from")
-    usable = sum(1 for _, _, mu in training_preferences(project=project, label_filter=label_filter) if mu is not None)
+        if other.architecture != architecture or (vision and other.encoder_mode != encoder_mode):
+            what = "Fine-tuning keeps" if name == "init_from" else "A frozen base must have"
+            raise ClipwiseError(
+                f"{what} the model of run {other.pk} ({other.architecture}"
+                f"{', ' + other.encoder_mode + ' encoder' if other.architecture == 'resnet18' else ''}); "
+                f"choose the same model for this run.",
+                field=name,
+            )
+        if vision and pretrained_weights:
+            raise ClipwiseError(
+                f"This run reuses the encoder of run {other.pk} ({name}); leave the ImageNet weights empty.",
+                field="pretrained_weights",
+            )
+    if init_from is not None:
+        ensemble_size = init_from.ensemble_size  # a fine-tune keeps the start model's members
+    usable = usable_preference_count(project=project, label_filter=label_filter, vision=vision)
     if usable < MIN_PREFERENCES:
+        clips = " with both clips rendered" if vision else ""
         raise ClipwiseError(
-            f"The project has {usable} usable preferences ({label_filter}); a run needs at least {MIN_PREFERENCES}. "
-            "Collect more labels first.",
+            f"The project has {usable} usable preferences ({label_filter}{clips}); a run needs at least "
+            f"{MIN_PREFERENCES}. Collect more labels first.",
             code="too_few_preferences",
         )
     max_epochs = params.get("max_epochs", 20 if init_from else 100)
@@ -101,6 +126,7 @@ def run_start(
                 base_run=base_run,
                 init_from=init_from,
                 max_epochs=max_epochs,
+                n_preferences=usable,
                 created_by=user if getattr(user, "is_authenticated", False) else None,
             )
             transaction.on_commit(lambda: _enqueue(run.pk))
@@ -112,6 +138,17 @@ def run_start(
             code="run_active",
         ) from exc
     return run
+
+
+def usable_preference_count(*, project: Project, label_filter: str = "majority", vision: bool = False) -> int:
+    """Preferences a run could train on: decisive or equal; for vision runs only pairs whose clips are ready."""
+    triples = [t for t in training_preferences(project=project, label_filter=label_filter) if t[2] is not None]
+    if not vision or not triples:
+        return len(triples)
+    ready = set(
+        Clip.objects.filter(segment__project=project, status=Clip.Status.READY).values_list("segment_id", flat=True)
+    )
+    return sum(1 for a, b, _ in triples if a in ready and b in ready)
 
 
 def _enqueue(run_id: int) -> None:
@@ -139,7 +176,11 @@ def run_cancel(*, run: RewardModelRun) -> RewardModelRun:
 def _claim(run_id: int) -> RewardModelRun | None:
     """Mark a queued run as running; None if it is cancelled or finished (a redelivered task)."""
     with transaction.atomic():
-        run = RewardModelRun.objects.select_for_update(of=("self",)).select_related("project", "base_run", "init_from").get(pk=run_id)
+        run = (
+            RewardModelRun.objects.select_for_update(of=("self",))
+            .select_related("project", "base_run", "init_from")
+            .get(pk=run_id)
+        )
         if run.finished:
             return None
         if run.status == RewardModelRun.Status.RUNNING:
@@ -189,28 +230,35 @@ def _train_and_export(run: RewardModelRun) -> str:
     has_truth = segment_ids and all(s in true_returns for s in segment_ids)
     has_success = segment_ids and all(s in successes for s in segment_ids)
 
+    hp = dict(run.hyperparameters)
+    base_bundle = load_bundle(_bundle_dir(run.base_run)) if run.base_run_id else None
+    start_bundle = load_bundle(_bundle_dir(run.init_from)) if run.init_from_id else None
     encoder = None
     inputs: dict[str, dict] = {}
     if run.architecture == RewardModelRun.Architecture.MLP:
-        inputs = {"obs": {k: v.observations for k, v in arrays.items()}, "actions": {k: v.actions for k, v in arrays.items()}}
+        inputs = {
+            "obs": {k: v.observations for k, v in arrays.items()},
+            "actions": {k: v.actions for k, v in arrays.items()},
+        }
     else:
-        frames = {c.segment_id: clip_frames(clip=c) for c in Clip.objects.filter(segment__in=all_segments, status="ready")}
+        frames = {
+            c.segment_id: clip_frames(clip=c) for c in Clip.objects.filter(segment__in=all_segments, status="ready")
+        }
         if run.encoder_mode == RewardModelRun.EncoderMode.FROZEN:
-            from reward_models.ml.models import ResNetEncoder, load_pretrained_encoder, precompute_embeddings
+            from reward_models.ml.models import precompute_embeddings
 
-            encoder = ResNetEncoder()
-            if run.pretrained_weights:
-                load_pretrained_encoder(encoder, run.pretrained_weights)
+            encoder = _frozen_encoder(run, seed=int(hp.get("seed", 0)), sources=(start_bundle, base_bundle))
             inputs = {"embeddings": {k: precompute_embeddings(encoder, f) for k, f in frames.items()}}  # once per clip
         else:
             inputs = {"frames": frames}
+        # Pairs whose clips are not rendered (yet) cannot train a vision model.
+        triples = [t for t in triples if t[0] in frames and t[1] in frames]
     data = preference_data_from_pairs(
         triples,
         **inputs,
         true_returns=true_returns if has_truth else None,
         successes=successes if has_success else None,
     )
-    hp = dict(run.hyperparameters)
     model_cfg = ModelConfig(
         architecture=run.architecture,
         encoder_mode=run.encoder_mode,
@@ -220,8 +268,8 @@ def _train_and_export(run: RewardModelRun) -> str:
         config = TrainConfig.finetune(ensemble_size=run.ensemble_size, model=model_cfg, **hp)
     else:
         config = TrainConfig(ensemble_size=run.ensemble_size, model=model_cfg, **hp)
-    base = load_bundle(_bundle_dir(run.base_run)).model if run.base_run_id else None
-    start = load_bundle(_bundle_dir(run.init_from)).model if run.init_from_id else None
+    base = base_bundle.model if base_bundle else None
+    start = start_bundle.model if start_bundle else None
     history: list[dict[str, Any]] = []
     last_check = [0.0]
 
@@ -236,9 +284,13 @@ def _train_and_export(run: RewardModelRun) -> str:
         last_check[0] = now
         return RewardModelRun.objects.filter(pk=run.pk, cancel_requested=True).exists()
 
-    result = train_reward_model(config, data, base_model=base, init_from=start, on_epoch=on_epoch, should_stop=should_stop)
+    result = train_reward_model(
+        config, data, base_model=base, init_from=start, on_epoch=on_epoch, should_stop=should_stop
+    )
     if result.stopped_reason == "cancelled":
-        RewardModelRun.objects.filter(pk=run.pk).update(status=RewardModelRun.Status.CANCELLED, finished_at=timezone.now())
+        RewardModelRun.objects.filter(pk=run.pk).update(
+            status=RewardModelRun.Status.CANCELLED, finished_at=timezone.now()
+        )
         return RewardModelRun.Status.CANCELLED
 
     model = result.model
@@ -251,10 +303,8 @@ def _train_and_export(run: RewardModelRun) -> str:
     metrics["data/val_pairs"] = int(len(result.val_idx))
 
     # Normalization and traces over the project's segments, not only the labeled ones.
-    reference = preference_data_from_pairs(
-        [(s.pk, s.pk, 0.5) for s in all_segments if s.pk in arrays or s.pk in inputs.get("embeddings", {})],
-        **{k: v for k, v in inputs.items()},
-    )
+    available = next(iter(inputs.values()))
+    reference = preference_data_from_pairs([(s.pk, s.pk, 0.5) for s in all_segments if s.pk in available], **inputs)
     normalization = compute_normalization(model, reference.segment_inputs())
     returns = segment_returns(model, reference.segment_inputs()).mean(axis=0)
     picked = pick_trace_segments(returns, n=20)
@@ -273,9 +323,9 @@ def _train_and_export(run: RewardModelRun) -> str:
     usable = bool(metrics.get("eval/usable"))
     counts = label_counts(data)
     digest = data_hash(data)
-    directory = Path(settings.MEDIA_ROOT) / "bundles" / f"run-{run.pk}"
-    if directory.exists():
-        shutil.rmtree(directory)
+    # A fresh directory per execution: a redelivered run never writes over files being
+    # downloaded, and test databases (whose ids restart) never share one.
+    directory = Path(settings.MEDIA_ROOT) / "bundles" / f"run-{run.pk}-{secrets.token_hex(4)}"
     agreement = _agreement(project)
     save_bundle(
         directory,
@@ -315,12 +365,42 @@ def _train_and_export(run: RewardModelRun) -> str:
     return RewardModelRun.Status.SUCCEEDED
 
 
+def _frozen_encoder(run: RewardModelRun, *, seed: int, sources: tuple):
+    """The frozen ResNet-18 of a vision run: the start or base run's encoder, ImageNet weights, or a seeded init.
+
+    A head trained on one encoder's embeddings means nothing on another's, so a fine-tune
+    and a composite reuse the encoder their other run was trained with.
+    """
+    import torch
+
+    from reward_models.ml.models import ResNetEncoder, load_pretrained_encoder
+
+    encoders = [(b, b.encoder) for b in sources if b is not None]
+    if encoders:
+        (first, encoder), *others = encoders
+        if encoder is None:
+            raise ValueError(
+                f"the bundle in {first.directory} has no encoder; it cannot be used with a frozen-encoder run"
+            )
+        for _other, enc in others:
+            if enc is None or any(
+                not torch.equal(a, b)
+                for a, b in zip(encoder.state_dict().values(), enc.state_dict().values(), strict=True)
+            ):
+                raise ValueError("base_run and init_from were trained on different encoders; they cannot be combined")
+        return encoder
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        encoder = ResNetEncoder()
+    if run.pretrained_weights:
+        load_pretrained_encoder(encoder, run.pretrained_weights)
+    return encoder.eval()
+
+
 def _after_success(run_id: int) -> None:
-    """Re-score the project with the new ensemble (active selection), when that is wired in."""
-    try:
-        from reward_models.tasks import project_rescore
-    except ImportError:
-        return
+    """Re-score the project with the new ensemble (active selection) on the train queue."""
+    from reward_models.tasks import project_rescore
+
     project_rescore.delay(run_id)
 
 
@@ -333,7 +413,11 @@ def _agreement(project: Project) -> dict[str, Any]:
         n=Count("pk"), unanimous=Count("pk", filter=Q(agreement__gte=1.0)), mean=Avg("agreement")
     )
     n = agg["n"] or 0
-    return {"preferences": n, "unanimous_fraction": (agg["unanimous"] / n) if n else None, "mean_agreement": agg["mean"]}
+    return {
+        "preferences": n,
+        "unanimous_fraction": (agg["unanimous"] / n) if n else None,
+        "mean_agreement": agg["mean"],
+    }
 
 
 def _jsonable(metrics: dict[str, Any]) -> dict[str, Any]:

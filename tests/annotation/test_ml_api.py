@@ -84,6 +84,9 @@ def _client_for(role: str, world) -> Client:
     if role == "pm_session":
         client.force_login(make_user("pm", role=PROJECT_MANAGER))
         return client
+    if role == "pm_token":
+        _, secret = token_create(user=make_user("pm", role=PROJECT_MANAGER), name=role, can_read=True, can_write=True)
+        return Client(headers={"Authorization": f"Bearer {secret}"})
     ml = make_user("mle", role=ML_ENGINEER)
     scopes = {"ml_read_token": (True, False), "ml_write_token": (False, True), "ml_read_write_token": (True, True)}[
         role
@@ -138,6 +141,7 @@ ROLES = [
     "ml_write_token",
     "ml_read_write_token",
     "pm_session",
+    "pm_token",
 ]
 
 

@@ -78,7 +78,15 @@ def _quality_by_others(pairs, plan) -> dict[int, float]:
 
 
 def _expected_pairs(
-    pairs, plan, *, unanimous=False, include_equal=True, include_incomparable=False, min_quality=None, metric="agreement", keep=None
+    pairs,
+    plan,
+    *,
+    unanimous=False,
+    include_equal=True,
+    include_incomparable=False,
+    min_quality=None,
+    metric="agreement",
+    keep=None,
 ):
     """Pair ids a filter must keep, computed in plain Python from the votes that were cast."""
     outcomes = {p.pk: _expected_outcome([c for _, c in votes]) for p, votes in zip(pairs, plan, strict=True)}
@@ -184,7 +192,9 @@ def test_honeypot_quality_without_honeypots_keeps_nobody(dataset):
 def test_manifest_records_the_quality_it_filtered_with(dataset):
     _, zf = _build(dataset["project"], {"min_annotator_quality": 0.6})
     manifest = json.loads(zf.read("manifest.json"))
-    outcomes = {p.pk: _expected_outcome([c for _, c in v]) for p, v in zip(dataset["pairs"], dataset["plan"], strict=True)}
+    outcomes = {
+        p.pk: _expected_outcome([c for _, c in v]) for p, v in zip(dataset["pairs"], dataset["plan"], strict=True)
+    }
     expected = _quality_by_outcome(dataset["pairs"], dataset["plan"], outcomes)
     from annotation.services.datasets import annotator_anon_id
 

@@ -56,5 +56,9 @@ def test_schema_and_docs_are_served_without_a_cdn():
     assert "/static/drf_spectacular_sidecar/redoc/" in redoc
     from django.contrib.staticfiles import finders
 
-    for asset in ("swagger-ui-dist/swagger-ui-bundle.js", "swagger-ui-dist/swagger-ui.css", "redoc/bundles/redoc.standalone.js"):
+    for asset in (
+        "swagger-ui-dist/swagger-ui-bundle.js",
+        "swagger-ui-dist/swagger-ui.css",
+        "redoc/bundles/redoc.standalone.js",
+    ):
         assert finders.find(f"drf_spectacular_sidecar/{asset}"), asset  # vendored, served by whitenoise/staticfiles

@@ -1,0 +1,205 @@
+"""The reward-model pages: a PM starts, watches, cancels and downloads runs and starts synthetic annotators; others are refused."""
+
+import io
+import re
+import zipfile
+
+import numpy as np
+import pytest
+from django.db import transaction
+from django.test import Client
+
+from annotation.models import Membership, Project
+from annotation.roles import ANNOTATOR, PROJECT_MANAGER
+from annotation.services.pairs import pairs_sample
+from annotation.services.trajectories import trajectory_rollout
+from reward_models.models import RewardModelRun, SyntheticAnnotator
+
+from factories import make_oracle_preferences, make_project, make_qualified, make_user, mark_clips_ready, wait_until
+
+
+def _project(n_preferences: int = 100) -> Project:
+    project = make_project(name="Pages")
+    with transaction.atomic():  # ready before the worker hears of the clips: it renders nothing
+        trajs = [
+            trajectory_rollout(project=project, policy=policy, steps=150, seed=seed)
+            for policy in ("random", "gait")
+            for seed in range(2)
+        ]
+        mark_clips_ready(trajs)
+    make_oracle_preferences(project, n_preferences)
+    return project
+
+
+def _pm() -> Client:
+    client = Client()
+    client.force_login(make_user("pm", role=PROJECT_MANAGER))  # a PM by group, not staff
+    return client
+
+
+def _messages(response) -> str:
+    return " ".join(str(m) for m in response.context["messages"]) if response.context else ""
+
+
+@pytest.mark.django_db(transaction=True)
+@pytest.mark.worker
+@pytest.mark.slow
+def test_a_pm_starts_watches_and_downloads_a_run(celery_worker):
+    project = _project()
+    pm = _pm()
+    page = pm.get(f"/projects/{project.pk}/runs/")
+    assert page.status_code == 200
+    html = page.content.decode()
+    assert "Start a training run" in html and "No runs yet" in html and "100</strong> usable preferences" in html
+
+    response = pm.post(
+        f"/projects/{project.pk}/runs/",
+        {"architecture": "mlp", "ensemble_size": "2", "label_filter": "majority", "lr": "", "max_epochs": "30",
+         "patience": "6", "seed": "4", "encoder_mode": "frozen", "pretrained_weights": "", "base_run": "", "init_from": ""},
+    )  # fmt: skip
+    run = RewardModelRun.objects.get(project=project)
+    assert response.status_code == 302 and response["Location"] == f"/runs/{run.pk}/"
+    assert run.hyperparameters == {"max_epochs": 30, "patience": 6, "seed": 4} and run.ensemble_size == 2
+    assert run.created_by.username == "pm"
+
+    watching = pm.get(f"/runs/{run.pk}/").content.decode()
+    assert '<meta http-equiv="refresh"' in watching  # the page follows the run until it is done
+    assert "Cancel run" in watching
+
+    def finished():
+        run.refresh_from_db()
+        return run.finished
+
+    wait_until(finished, timeout=300, what="the run to finish")
+    assert run.status == "succeeded", run.error
+    done = pm.get(f"/runs/{run.pk}/").content.decode()
+    assert '<meta http-equiv="refresh"' not in done and "Cancel run" not in done
+    for chart in ("loss", "accuracy", "traces"):
+        svg = re.search(rf'data-chart="{chart}".*?<svg(.*?)</svg>', done, re.S)
+        assert svg, chart
+        assert svg.group(1).count('class="series"') >= 2, chart  # lines drawn, not an empty frame
+    assert f"{run.metrics['eval/accuracy']:.3f}" in done
+    assert "Usable" in done and "Download bundle" in done
+
+    bundle = pm.get(f"/runs/{run.pk}/bundle.zip")
+    assert bundle.status_code == 200 and bundle["Content-Disposition"].startswith("attachment")
+    names = set(zipfile.ZipFile(io.BytesIO(b"".join(bundle.streaming_content))).namelist())
+    assert {f"run-{run.pk}/{f}" for f in ("model.safetensors", "config.json", "reward.onnx", "README.md")} <= names
+
+    listing = pm.get(f"/projects/{project.pk}/runs/").content.decode()
+    assert f"/runs/{run.pk}/bundle.zip" in listing and "usable</span>" in listing
+    status = pm.get(f"/projects/{project.pk}/runs/status.json").json()
+    assert status["runs"][0] == {
+        "id": run.pk, "status": "succeeded", "status_display": "Succeeded", "epoch": run.epoch, "max_epochs": 30,
+        "percent": 100, "finished": True, "accuracy": run.metrics["eval/accuracy"], "usable": True,
+    }  # fmt: skip
+
+
+@pytest.mark.django_db(transaction=True)
+@pytest.mark.worker
+@pytest.mark.slow
+def test_a_pm_cancels_a_running_run_from_its_page(celery_worker):
+    project = _project()
+    pm = _pm()
+    pm.post(f"/projects/{project.pk}/runs/", {"architecture": "mlp", "max_epochs": "5000", "patience": "5000"})
+    run = RewardModelRun.objects.get(project=project)
+    wait_until(lambda: RewardModelRun.objects.get(pk=run.pk).epoch >= 1, timeout=120, what="an epoch")
+    page = pm.get(f"/runs/{run.pk}/").content.decode()
+    assert re.search(r"Epoch \d+ of at most 5000", page) and "s per epoch" in page
+    again = pm.post(f"/projects/{project.pk}/runs/", {"architecture": "mlp"}, follow=True)
+    assert "still running; wait for it to finish or cancel it" in _messages(again)
+    response = pm.post(f"/runs/{run.pk}/cancel", follow=True)
+    assert "will stop at the end of its current epoch" in _messages(response)
+    wait_until(lambda: RewardModelRun.objects.get(pk=run.pk).status == "cancelled", timeout=60, what="the run to stop")
+    page = pm.get(f"/runs/{run.pk}/").content.decode()
+    assert "Cancelled after" in page and "Download bundle" not in page
+    assert pm.get(f"/runs/{run.pk}/bundle.zip").status_code == 404
+    late = pm.post(f"/runs/{run.pk}/cancel", follow=True)
+    assert "there is nothing to cancel" in _messages(late)
+
+
+@pytest.mark.django_db
+def test_refusals_on_the_start_form_are_shown_to_the_pm():
+    project = _project(n_preferences=4)
+    pm = _pm()
+    response = pm.post(f"/projects/{project.pk}/runs/", {"architecture": "mlp"}, follow=True)
+    assert "4 usable preferences" in _messages(response) and "at least 10" in _messages(response)
+    response = pm.post(f"/projects/{project.pk}/runs/", {"architecture": "mlp", "ensemble_size": "many"}, follow=True)
+    assert "Ensemble members must be a whole number" in _messages(response)
+    response = pm.post(
+        f"/projects/{project.pk}/runs/", {"architecture": "resnet18", "pretrained_weights": "/no/such.pth"}, follow=True
+    )
+    assert "No weights file at /no/such.pth" in _messages(response)
+    assert not RewardModelRun.objects.exists()
+
+
+@pytest.mark.django_db
+def test_a_pm_starts_synthetic_annotators_from_the_runs_page():
+    project = _project(n_preferences=0)
+    pairs_sample(project=project, n=30, rng=np.random.default_rng(0))
+    pm = _pm()
+    response = pm.post(
+        f"/projects/{project.pk}/runs/synthetic",
+        {"teacher": "mistake", "param": "0.3", "n_labels": "25", "count": "2", "seed": "5"},
+        follow=True,
+    )
+    assert "25 labels each are queued" in _messages(response)
+    made = list(SyntheticAnnotator.objects.order_by("pk"))
+    assert [(s.teacher, s.params, s.seed, s.labels_requested) for s in made] == [
+        ("mistake", {"eps": 0.3}, 5, 25),
+        ("mistake", {"eps": 0.3}, 6, 25),
+    ]
+    assert all(Membership.objects.get(user=s.user, project=project).qualified_at for s in made)
+    html = pm.get(f"/projects/{project.pk}/runs/").content.decode()
+    assert html.count("data-synthetic=") == 2 and "mistake (eps 0.3)" in html and "0 of 25" in html
+    status = pm.get(f"/projects/{project.pk}/runs/status.json").json()
+    assert [s["labels_requested"] for s in status["synthetic"]] == [25, 25] and all(
+        s["busy"] for s in status["synthetic"]
+    )
+
+    more = pm.post(f"/projects/{project.pk}/runs/synthetic", {"synthetic": made[0].pk, "n_labels": "10"}, follow=True)
+    assert "10 labels each are queued" in _messages(more)
+    made[0].refresh_from_db()
+    assert made[0].labels_requested == 35
+
+    bad = pm.post(
+        f"/projects/{project.pk}/runs/synthetic", {"teacher": "mistake", "param": "2", "n_labels": "5"}, follow=True
+    )
+    assert "eps of the mistake teacher must be at least 0 and at most 1" in _messages(bad)
+    none = pm.post(
+        f"/projects/{project.pk}/runs/synthetic", {"teacher": "oracle", "param": "1", "n_labels": "5"}, follow=True
+    )
+    assert "takes no parameter" in _messages(none)
+    assert SyntheticAnnotator.objects.count() == 2
+
+
+@pytest.mark.django_db
+def test_annotators_and_visitors_are_kept_out():
+    project = _project(n_preferences=12)
+    run = RewardModelRun.objects.create(
+        project=project, status="succeeded", bundle_path="bundles/x", bundle_archive="bundles/x.zip"
+    )
+    annotator = make_user("ann", role=ANNOTATOR)
+    make_qualified(annotator, project)
+    client = Client()
+    client.force_login(annotator)
+    gets = [
+        f"/projects/{project.pk}/runs/",
+        f"/projects/{project.pk}/runs/status.json",
+        f"/runs/{run.pk}/",
+        f"/runs/{run.pk}/bundle.zip",
+    ]
+    posts = [f"/projects/{project.pk}/runs/", f"/projects/{project.pk}/runs/synthetic", f"/runs/{run.pk}/cancel"]
+    for url in gets:
+        assert client.get(url).status_code == 403, url
+    for url in posts:
+        assert client.post(url, {"architecture": "mlp", "teacher": "oracle", "n_labels": "5"}).status_code == 403, url
+    assert RewardModelRun.objects.count() == 1 and not SyntheticAnnotator.objects.exists()
+    visitor = Client()
+    for url in gets:
+        response = visitor.get(url)
+        assert response.status_code == 302 and response["Location"].startswith("/accounts/login/"), url
+    # The project page and the dashboard link to the reward models for PMs.
+    staff = make_user("boss", is_staff=True)
+    client.force_login(staff)
+    assert f'href="/projects/{project.pk}/runs/"' in client.get(f"/projects/{project.pk}/").content.decode()
