@@ -17,7 +17,7 @@ class RewardModelRunAdmin(admin.ModelAdmin):
     list_filter = ("project", "status", "architecture", "usable")
     readonly_fields = (
         "status", "cancel_requested", "epoch", "history", "metrics", "traces", "usable", "label_counts", "data_hash",
-        "n_preferences", "bundle_path", "bundle_archive", "error", "created_by", "started_at", "finished_at",
+        "n_preferences", "bundle_path", "bundle_archive", "error", "created_by", "started_at", "finished_at", "rescored_at",
     )  # fmt: skip
     raw_id_fields = ("base_run", "init_from")
     actions = ["cancel"]

@@ -72,6 +72,13 @@ DATABASES = {
         conn_max_age=int(os.environ.get("DB_CONN_MAX_AGE", "60")),
     )
 }
+if DATABASES["default"]["ENGINE"].endswith("postgresql"):
+    # Server-side binding lets psycopg prepare a statement after a few runs on a connection:
+    # the lease and submit statements then skip PostgreSQL's planner (2-4 ms each) on the hot path.
+    DATABASES["default"].setdefault("OPTIONS", {}).update(
+        server_side_binding=env_bool("DB_SERVER_SIDE_BINDING", True),
+        prepare_threshold=int(os.environ.get("DB_PREPARE_THRESHOLD", "5")) or None,
+    )
 if DATABASES["default"]["ENGINE"].endswith("sqlite3"):
     # The demo runs a worker beside the web process: wait for locks instead of failing.
     DATABASES["default"].setdefault("OPTIONS", {})["timeout"] = 30

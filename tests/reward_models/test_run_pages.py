@@ -203,3 +203,29 @@ def test_annotators_and_visitors_are_kept_out():
     staff = make_user("boss", is_staff=True)
     client.force_login(staff)
     assert f'href="/projects/{project.pk}/runs/"' in client.get(f"/projects/{project.pk}/").content.decode()
+
+
+@pytest.mark.django_db
+def test_the_admin_lists_runs_and_asks_synthetic_annotators_for_more():
+    project = _project(n_preferences=12)
+    pairs_sample(project=project, n=5, rng=np.random.default_rng(0))
+    run = RewardModelRun.objects.create(project=project, status="succeeded", bundle_path="bundles/x")
+    admin = make_user("root", is_staff=True, is_superuser=True)
+    client = Client()
+    client.force_login(admin)
+    listing = client.get("/admin/reward_models/rewardmodelrun/")
+    assert listing.status_code == 200 and f'href="/runs/{run.pk}/"' in listing.content.decode()
+    assert client.get("/admin/reward_models/rewardmodelrun/add/").status_code == 200
+    assert client.get(f"/admin/reward_models/rewardmodelrun/{run.pk}/change/").status_code == 200
+    from reward_models.services.synthetic import synthetic_annotator_create
+
+    synthetic = synthetic_annotator_create(project=project, teacher="oracle")
+    assert client.get("/admin/reward_models/syntheticannotator/add/").status_code == 403  # made by the service
+    response = client.post(
+        "/admin/reward_models/syntheticannotator/",
+        {"action": "label_more", "_selected_action": [synthetic.pk]},
+        follow=True,
+    )
+    assert "100 more labels queued" in _messages(response)
+    synthetic.refresh_from_db()
+    assert synthetic.labels_requested == 100
