@@ -86,23 +86,52 @@ class Lease:
 #: expire the lease it replaces, insert the new lease, take the slot, and return the media:
 #: one round trip. The uncorrelated membership test runs once; when it fails nothing is
 #: returned and the caller finds out why on the slow path.
-_LEASE_SQL = """
-WITH pick AS (
-    SELECT s.id AS slot_id, s.pair_id, s.holder_id AS old_holder
-    FROM annotation_slot s
-    JOIN annotation_pair p ON p.id = s.pair_id
+#: The slot conditions: not filled, and not held by a lease that is still running.
+_FREE_SLOT = "NOT s.filled AND (s.holder_id IS NULL OR s.lease_expires_at < now())"
+
+#: The pairs an annotator may be given, in serving order. Pairs are tested once each (not
+#: once per slot): never shown to this annotator, a free slot, both clips ready.
+_CANDIDATES = f"""
+    SELECT p.id, p.priority, p.kind_rank, p.remaining
+    FROM annotation_pair p
     WHERE p.project_id = %(project)s AND p.state = 'open' AND p.kind = ANY(%(kinds)s)
-      AND NOT s.filled
-      AND (s.holder_id IS NULL OR s.lease_expires_at < now())
-      AND NOT EXISTS (SELECT 1 FROM annotation_assignment a WHERE a.pair_id = s.pair_id AND a.annotator_id = %(user)s)
+      AND NOT EXISTS (SELECT 1 FROM annotation_assignment a WHERE a.pair_id = p.id AND a.annotator_id = %(user)s)
+      AND EXISTS (SELECT 1 FROM annotation_slot s WHERE s.pair_id = p.id AND {_FREE_SLOT})
       AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_a_id AND c.status = 'ready')
       AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_b_id AND c.status = 'ready')
       AND EXISTS (SELECT 1 FROM annotation_membership m WHERE m.project_id = %(project)s AND m.user_id = %(user)s
                   AND m.status = 'active' AND m.qualified_at IS NOT NULL)
-    ORDER BY p.priority DESC, p.kind_rank, p.remaining, p.id, s.number
+    ORDER BY p.priority DESC, p.kind_rank, p.remaining, p.id
+"""
+
+
+def _lease_sql(window: int | None) -> str:
+    """The lease statement over the first `window` candidate pairs (None: all of them).
+
+    Pick the best free slot among the candidates and lock it (SKIP LOCKED: PostgreSQL
+    re-checks its conditions under the lock), expire the lease it replaces, insert the
+    new lease, take the slot and return the media: one round trip. The uncorrelated
+    membership test runs once; when it fails nothing is returned and the caller finds
+    out why on the slow path.
+    """
+    limit = f"LIMIT {int(window)}" if window else ""
+    return f"""
+WITH cand AS ({_CANDIDATES} {limit}
+), pick AS (
+    SELECT s.id AS slot_id, s.pair_id, s.holder_id AS old_holder
+    FROM cand JOIN annotation_slot s ON s.pair_id = cand.id
+    WHERE {_FREE_SLOT}
+    ORDER BY cand.priority DESC, cand.kind_rank, cand.remaining, cand.id, s.number
     LIMIT 1
     FOR UPDATE OF s SKIP LOCKED
-), expire AS (
+)""" + _LEASE_TAIL
+
+
+#: A small window finds a slot almost always; when every candidate in it is locked by
+#: other annotators' leases in flight, the statement is run again over all candidates.
+LEASE_WINDOW = 16
+
+_LEASE_TAIL = """, expire AS (
     UPDATE annotation_assignment a SET state = 'expired'
     FROM pick WHERE a.id = pick.old_holder AND a.state = 'live'
 ), lease AS (
@@ -121,6 +150,8 @@ JOIN annotation_pair p ON p.id = lease.pair_id
 JOIN annotation_clip ca ON ca.segment_id = p.segment_a_id
 JOIN annotation_clip cb ON cb.segment_id = p.segment_b_id
 """
+_LEASE_SQL_WINDOW = _lease_sql(LEASE_WINDOW)
+_LEASE_SQL_ALL = _lease_sql(None)
 
 
 def pair_next_for(*, annotator, project: Project) -> Lease | None:
@@ -147,20 +178,21 @@ def pair_next_for(*, annotator, project: Project) -> Lease | None:
 
 
 def _lease_postgres(*, annotator, project: Project) -> Lease | None:
+    params = {
+        "project": project.pk,
+        "kinds": list(SERVED_KINDS),
+        "user": annotator.pk,
+        "token": uuid.uuid4(),
+        "left_is_a": bool(secrets.randbits(1)),
+        "lease": project.lease_minutes,
+    }
     # One statement is its own transaction: no BEGIN/COMMIT round trips around it.
     with connection.cursor() as cur:
-        cur.execute(
-            _LEASE_SQL,
-            {
-                "project": project.pk,
-                "kinds": list(SERVED_KINDS),
-                "user": annotator.pk,
-                "token": uuid.uuid4(),
-                "left_is_a": bool(secrets.randbits(1)),
-                "lease": project.lease_minutes,
-            },
-        )
+        cur.execute(_LEASE_SQL_WINDOW, params)
         row = cur.fetchone()
+        if row is None:
+            cur.execute(_LEASE_SQL_ALL, params)
+            row = cur.fetchone()
     if row is None:
         return None
     aid, token, pair_id, left_is_a, expires_at, a_video, a_poster, b_video, b_poster, fps, duration, n_frames = row
