@@ -133,7 +133,7 @@ def item_answer(*, annotator, item_token, choice: str, decision_ms: int | None) 
 def attempt_submit(*, annotator, attempt: QualificationAttempt) -> QualificationAttempt:
     """Score an attempt on the server. It passes only with accuracy strictly above the pass mark."""
     with transaction.atomic():
-        attempt = QualificationAttempt.objects.select_for_update().select_related("project").get(pk=attempt.pk)
+        attempt = QualificationAttempt.objects.select_for_update(of=("self",)).select_related("project").get(pk=attempt.pk)
         if attempt.annotator_id != annotator.pk:
             raise NotAllowed("This attempt is not yours.", code="not_yours")
         if attempt.submitted_at:

@@ -223,7 +223,7 @@ def _lease_portable(*, annotator, project: Project) -> Lease | None:
         seen = Assignment.objects.filter(annotator=annotator).values("pair_id")
         ready = Clip.objects.filter(status=Clip.Status.READY).values("segment_id")
         slot = (
-            Slot.objects.select_for_update(skip_locked=True)
+            Slot.objects.select_for_update(skip_locked=True, of=("self",))
             .filter(
                 pair__project=project,
                 pair__state=Pair.State.OPEN,
@@ -338,7 +338,7 @@ def _submit_fast(*, annotator, token: uuid.UUID, choice: str, client: uuid.UUID,
             if kind == Pair.Kind.HONEYPOT:
                 _honeypot_judged(judgement_id=judgement_id, pair_id=pair_id, annotator_id=annotator.pk, project_id=project_id)
             if votes >= required:
-                pair_aggregate(pair=Pair.objects.select_for_update().select_related("project").get(pk=pair_id))
+                pair_aggregate(pair=Pair.objects.select_for_update(of=("self",)).select_related("project").get(pk=pair_id))
     except IntegrityError:
         return None  # a replay or a second answer: the slow path says which
     return SubmitResult(judgement_id=judgement_id, created=True)

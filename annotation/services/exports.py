@@ -90,7 +90,7 @@ def _enqueue_build(export_id: int) -> None:
 def _claim(export_id: int) -> DatasetExport | None:
     """Mark the export as building unless it is ready or another worker holds a fresh claim."""
     with transaction.atomic():
-        export = DatasetExport.objects.select_for_update().select_related("project").get(pk=export_id)
+        export = DatasetExport.objects.select_for_update(of=("self",)).select_related("project").get(pk=export_id)
         if export.status == DatasetExport.Status.READY:
             return None
         if (
