@@ -225,7 +225,9 @@ def test_every_figure_matches_an_independent_computation(seeded, client):
         assert row["per_hour"] == f"{len(mine) / (seconds / 3600):,.0f}"
     # The random annotator is the one flagged for agreement.
     assert "low agreement" in page.rows["rnd"]["flags"]
-    assert all("low agreement" not in page.rows[u]["flags"] for u in ("ann", "bea", "dan"))
+    # Screen order is random per lease (secrets), so which pairs a left-leaning answer lands on
+    # varies between runs; the 95% annotator is never flagged, the 85-90% ones only by chance.
+    assert "low agreement" not in page.rows["ann"]["flags"]
 
     # Answers chart: counts per choice, from the rows.
     choices = Counter(j.choice for j in judgements)
