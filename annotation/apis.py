@@ -1,17 +1,45 @@
-"""REST endpoints of annotation work: lease the next pair, submit a judgement. Annotators only."""
+"""REST endpoints of annotation work: lease the next pair, submit a judgement. Annotators only.
+
+These two endpoints are the hot path of annotation (one of each per comparison, every
+annotator). Their serializers describe the bodies for the OpenAPI schema; at run time the
+views build and read plain dicts, because judgement_submit validates every field itself
+and DRF's serializer machinery was a sixth of the server's work per comparison
+(bench/RESULTS.md, "Annotation load"). Errors are the uniform {"detail", "code", "field"}.
+"""
 
 from django.core.files.storage import default_storage
-from django.shortcuts import get_object_or_404
 from drf_spectacular.utils import OpenApiResponse, extend_schema, inline_serializer
 from rest_framework import serializers, status
+from rest_framework.parsers import JSONParser
 from rest_framework.permissions import IsAuthenticated
+from rest_framework.renderers import JSONRenderer
 from rest_framework.response import Response
 from rest_framework.views import APIView
 
-from annotation.models import Project
+from annotation.api import uniform_exception_handler
+from annotation.errors import ClipwiseError
 from annotation.services.assignment import SCREEN_CHOICES, judgement_submit, pair_next_for
 
-ERROR = inline_serializer("Error", {"detail": serializers.CharField(), "code": serializers.CharField()})
+ERROR = inline_serializer(
+    "Error",
+    {
+        "detail": serializers.CharField(),
+        "code": serializers.CharField(),
+        "field": serializers.CharField(required=False),
+    },
+)
+
+
+class AnnotationApi(APIView):
+    """An annotator's endpoint: signed in (session), errors as {"detail", "code", "field"}."""
+
+    permission_classes = [IsAuthenticated]
+    # JSON only: no content negotiation over the browsable API on the hot path.
+    parser_classes = [JSONParser]
+    renderer_classes = [JSONRenderer]
+
+    def get_exception_handler(self):
+        return uniform_exception_handler
 
 
 class ClipMediaSerializer(serializers.Serializer):
@@ -21,10 +49,8 @@ class ClipMediaSerializer(serializers.Serializer):
     poster = serializers.CharField()
 
 
-class PairNextApi(APIView):
+class PairNextApi(AnnotationApi):
     """Lease the next pair to compare (an annotator admitted to the project and qualified)."""
-
-    permission_classes = [IsAuthenticated]
 
     class OutputSerializer(serializers.Serializer):
         assignment = serializers.UUIDField()
@@ -41,31 +67,29 @@ class PairNextApi(APIView):
             200: OutputSerializer,
             204: OpenApiResponse(description="No pair is waiting for this annotator right now."),
             403: OpenApiResponse(ERROR, description="Not admitted, not qualified, paused or removed."),
+            404: OpenApiResponse(ERROR, description="No such project."),
         },
         tags=["annotation"],
     )
     def post(self, request, project_id: int):
-        project = get_object_or_404(Project, pk=project_id)
-        lease = pair_next_for(annotator=request.user, project=project)
+        lease = pair_next_for(annotator=request.user, project=project_id)
         if lease is None:
             return Response(status=status.HTTP_204_NO_CONTENT)
         url = default_storage.url
         body = {
-            "assignment": lease.token,
-            "expires_at": lease.expires_at,
+            "assignment": str(lease.token),
+            "expires_at": lease.expires_at.isoformat().replace("+00:00", "Z"),
             "left": {"video": url(lease.left_video), "poster": url(lease.left_poster)},
             "right": {"video": url(lease.right_video), "poster": url(lease.right_poster)},
             "fps": lease.fps,
             "duration_s": lease.duration_s,
             "n_frames": lease.n_frames,
         }
-        return Response(self.OutputSerializer(body).data)
+        return Response(body)
 
 
-class JudgementSubmitApi(APIView):
+class JudgementSubmitApi(AnnotationApi):
     """Answer a leased pair in screen terms; a repeated client_id is a no-op."""
-
-    permission_classes = [IsAuthenticated]
 
     class InputSerializer(serializers.Serializer):
         assignment = serializers.UUIDField()
@@ -80,7 +104,9 @@ class JudgementSubmitApi(APIView):
         request=InputSerializer,
         responses={
             201: OutputSerializer,
-            200: OpenApiResponse(OutputSerializer, description="The same client_id was submitted before: nothing changed."),
+            200: OpenApiResponse(
+                OutputSerializer, description="The same client_id was submitted before: nothing changed."
+            ),
             400: OpenApiResponse(ERROR, description="Bad choice or ids."),
             403: OpenApiResponse(ERROR, description="Not your lease, or you may not work on this project."),
             409: OpenApiResponse(ERROR, description="Already answered, or the lease expired and the pair is full."),
@@ -88,14 +114,18 @@ class JudgementSubmitApi(APIView):
         tags=["annotation"],
     )
     def post(self, request):
-        data = self.InputSerializer(data=request.data)
-        data.is_valid(raise_exception=True)
+        data = request.data
+        if not isinstance(data, dict):
+            raise ClipwiseError("Send a JSON object with assignment, choice and client_id.", code="bad_body")
+        for field in ("assignment", "choice", "client_id"):
+            if data.get(field) in (None, ""):
+                raise ClipwiseError(f"{field} is required.", field=field, code="required")
         result = judgement_submit(
             annotator=request.user,
-            assignment_token=data.validated_data["assignment"],
-            choice=data.validated_data["choice"],
-            client_id=data.validated_data["client_id"],
-            decision_ms=data.validated_data.get("decision_ms"),
+            assignment_token=data["assignment"],
+            choice=data["choice"],
+            client_id=data["client_id"],
+            decision_ms=data.get("decision_ms"),
         )
         if result.created:
             return Response({"status": "stored"}, status=status.HTTP_201_CREATED)

@@ -11,6 +11,9 @@ class AnnotationConfig(AppConfig):
     name = "annotation"
 
     def ready(self) -> None:
+        from annotation.auth_backends import connect_signals
         from annotation.roles import roles_ensure
+
+        connect_signals()
 
         post_migrate.connect(roles_ensure, dispatch_uid="clipwise-roles")

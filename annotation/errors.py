@@ -29,3 +29,12 @@ class Conflict(ClipwiseError):
 
     def __init__(self, message: str, *, code: str = "conflict") -> None:
         super().__init__(message, code=code)
+
+
+class NotFound(ClipwiseError):
+    """The object named in the request does not exist (or is not visible to the caller)."""
+
+    status_code = 404
+
+    def __init__(self, message: str, *, code: str = "not_found") -> None:
+        super().__init__(message, code=code)

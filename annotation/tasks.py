@@ -48,10 +48,13 @@ def trajectory_rollout(project_id: int, policy: str, steps: int, seed: int, poli
 
 @shared_task(acks_late=True, soft_time_limit=60, time_limit=90)
 def leases_expire() -> int:
-    """Free the slots of expired leases (beat, every minute); idempotent."""
+    """Free the slots of expired leases, and finish votes whose follow-up died (beat, every minute); idempotent."""
     from annotation.services.assignment import leases_expire as expire
+    from annotation.services.assignment import pairs_follow_up_due
 
-    return expire()
+    freed = expire()
+    pairs_follow_up_due()
+    return freed
 
 
 @shared_task(acks_late=True, reject_on_worker_lost=True, soft_time_limit=1800, time_limit=1900)

@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 import uuid
+from importlib import import_module
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -46,8 +47,8 @@ def setup_database(n_pairs: int, n_users: int) -> tuple[int, list[tuple[str, str
     import django
 
     django.setup()
+    from django.conf import settings
     from django.contrib.auth import get_user_model
-    from django.contrib.sessions.backends.db import SessionStore
     from django.core.management import call_command
     from django.db import transaction
     from django.utils import timezone
@@ -88,15 +89,16 @@ def setup_database(n_pairs: int, n_users: int) -> tuple[int, list[tuple[str, str
     with connection.cursor() as cur:
         cur.execute("ANALYZE")
     User = get_user_model()
+    SessionStore = import_module(settings.SESSION_ENGINE).SessionStore
     creds = []
     for i in range(n_users):
         user = User.objects.create_user(username=f"bench{i}", password=None)
         Membership.objects.create(project=project, user=user, qualified_at=timezone.now())
-        store = SessionStore()
+        store = SessionStore()  # the configured engine's, so the server reads it back
         store["_auth_user_id"] = str(user.pk)
-        store["_auth_user_backend"] = "django.contrib.auth.backends.ModelBackend"
+        store["_auth_user_backend"] = settings.AUTHENTICATION_BACKENDS[0]
         store["_auth_user_hash"] = user.get_session_auth_hash()
-        store.create()
+        store.save()
         creds.append((store.session_key, secrets.token_hex(16)))
     return project.pk, creds
 
@@ -135,7 +137,12 @@ class Annotator(threading.Thread):
                 errors += 1
                 continue
             body = json.dumps(
-                {"assignment": json.loads(data)["assignment"], "choice": "left", "client_id": str(uuid.uuid4()), "decision_ms": 800}
+                {
+                    "assignment": json.loads(data)["assignment"],
+                    "choice": "left",
+                    "client_id": str(uuid.uuid4()),
+                    "decision_ms": 800,
+                }
             ).encode()
             status, _, dt = self._post(conn, "/api/v1/judgements", body)
             sub.append(dt)
@@ -193,9 +200,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--levels", default="1,5,20,50")
-    parser.add_argument("--workers", type=int, default=3, help="gunicorn sync workers")
+    parser.add_argument("--workers", type=int, default=3, help="gunicorn workers")
+    parser.add_argument("--worker-class", default="sync", help="gunicorn worker class (sync, gthread)")
+    parser.add_argument("--threads", type=int, default=1, help="threads per gthread worker")
     parser.add_argument("--pairs", type=int, default=20000)
     parser.add_argument("--keep-db", action="store_true")
+    parser.add_argument("--session-engine", default=None, help="SESSION_ENGINE for the server (default: the settings')")
     args = parser.parse_args()
     levels = [int(x) for x in args.levels.split(",")]
     env = {
@@ -207,12 +217,15 @@ def main() -> None:
         "LOG_LEVEL": "WARNING",
         "CELERY_BROKER_URL": "redis://127.0.0.1:6379/14",
     }
+    if args.session_engine:
+        env["SESSION_ENGINE"] = args.session_engine
     os.environ.update(env)
     print(f"Setting up {args.pairs} pairs and {max(levels)} annotators ...", flush=True)
     project_id, creds = setup_database(args.pairs, max(levels))
     server = subprocess.Popen(
         [sys.executable, "-m", "gunicorn", "config.wsgi", "-c", str(ROOT / "deploy/gunicorn.conf.py"),
-         "--bind", f"127.0.0.1:{PORT}", "--workers", str(args.workers), "--access-logfile", "/dev/null"],
+         "--bind", f"127.0.0.1:{PORT}", "--workers", str(args.workers), "--worker-class", args.worker_class, "--threads", str(args.threads),
+         "--access-logfile", "/dev/null"],
         cwd=ROOT, env=env, start_new_session=True,
     )  # fmt: skip
     try:
@@ -223,12 +236,19 @@ def main() -> None:
             except OSError:
                 time.sleep(0.2)
         run_level(project_id, creds, 2, 2.0)  # warm up every worker's connections
-        print(f"\ngunicorn sync x{args.workers}, PostgreSQL, {args.seconds:.0f} s per level, keep-alive http.client threads")
-        print(f"{'annotators':>10} {'cycles/s':>9} {'next p50/p95/p99 ms':>22} {'submit p50/p95/p99 ms':>24} {'errors':>7} {'client cores':>13}")
+        print(
+            f"\ngunicorn {args.worker_class} x{args.workers}{f' ({args.threads} threads)' if args.worker_class == 'gthread' else ''}, PostgreSQL, {args.seconds:.0f} s per level, keep-alive http.client threads"
+        )
+        print(
+            f"{'annotators':>10} {'cycles/s':>9} {'next p50/p95/p99 ms':>22} {'submit p50/p95/p99 ms':>24} {'errors':>7} {'client cores':>13}"
+        )
         for n in levels:
             r = run_level(project_id, creds, n, args.seconds)
-            fmt = lambda xs: f"{pct(xs, .5):5.1f}/{pct(xs, .95):5.1f}/{pct(xs, .99):6.1f}"  # noqa: E731
-            print(f"{n:>10} {r['cycles_per_s']:>9.1f} {fmt(r['next']):>22} {fmt(r['submit']):>24} {r['errors']:>7} {r['client_cores']:>13.2f}", flush=True)
+            fmt = lambda xs: f"{pct(xs, 0.5):5.1f}/{pct(xs, 0.95):5.1f}/{pct(xs, 0.99):6.1f}"  # noqa: E731
+            print(
+                f"{n:>10} {r['cycles_per_s']:>9.1f} {fmt(r['next']):>22} {fmt(r['submit']):>24} {r['errors']:>7} {r['client_cores']:>13.2f}",
+                flush=True,
+            )
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=30)

@@ -29,5 +29,6 @@ app.conf.task_routes = {
 app.autodiscover_tasks()
 app.conf.beat_schedule = {
     "leases-expire": {"task": "annotation.tasks.leases_expire", "schedule": 60.0},
+    "honeypot-answers-backfill": {"task": "qualification.tasks.honeypot_answers_backfill", "schedule": 60.0},
     "retrain-check": {"task": "reward_models.tasks.retrain_check", "schedule": 300.0},
 }

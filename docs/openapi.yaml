@@ -167,12 +167,6 @@ paths:
           application/json:
             schema:
               $ref: '#/components/schemas/JudgementSubmitInputRequest'
-          application/x-www-form-urlencoded:
-            schema:
-              $ref: '#/components/schemas/JudgementSubmitInputRequest'
-          multipart/form-data:
-            schema:
-              $ref: '#/components/schemas/JudgementSubmitInputRequest'
         required: true
       security:
       - cookieAuth: []
@@ -529,6 +523,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/Error'
           description: Not admitted, not qualified, paused or removed.
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Error'
+          description: No such project.
   /api/v1/projects/{project_id}/pairs:
     get:
       operationId: projects_pairs_list
@@ -1552,6 +1552,8 @@ components:
         detail:
           type: string
         code:
+          type: string
+        field:
           type: string
       required:
       - code

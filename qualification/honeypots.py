@@ -6,10 +6,12 @@ How the pieces meet, with imports pointing one way (qualification -> annotation)
   annotation's ``pairs_sample`` spread them through a batch as Pair(kind=honeypot) on the gold
   pair's segments, in the same order; a Honeypot row links each to its gold pair. Annotation
   serves them exactly like other pairs.
-- annotation's ``judgement_submit`` sends ``annotation.signals.honeypot_judged`` inside the
-  submitting transaction (the fast SQL path returns the pair's kind, so only honeypot answers
-  pay for it). ``honeypot_answer_record`` (connected in QualificationConfig.ready) scores the
-  answer against the gold pair and checks the annotator's recent honeypot accuracy.
+- annotation's ``judgement_submit`` sends ``annotation.signals.honeypot_judged`` in the vote's
+  follow-up transaction, right after the vote is stored (the fast SQL path returns the pair's
+  kind, so only honeypot answers pay for it). ``honeypot_answer_record`` (connected in
+  QualificationConfig.ready) scores the answer against the gold pair and checks the
+  annotator's recent honeypot accuracy. It is idempotent; ``honeypot_answers_backfill`` (beat,
+  with the lease sweep) scores any honeypot answer whose process died before scoring it.
 - Below ``project.honeypot_min_accuracy`` over the last HONEYPOT_WINDOW honeypots (once they
   have answered ``project.honeypot_min_count``), the membership is paused with a reason, and
   their judgements since their last correct honeypot are flagged for review (kept, not
@@ -82,8 +84,9 @@ def honeypot_answer_record(
 ) -> HoneypotAnswer | None:
     """Score a honeypot judgement against its gold pair, then check the annotator's honeypot accuracy.
 
-    The receiver of annotation.signals.honeypot_judged: it runs inside the submit's
-    transaction. A honeypot pair made without a gold link (by hand) is not scored.
+    The receiver of annotation.signals.honeypot_judged: it runs in the vote's follow-up
+    transaction, with the pair locked. A honeypot pair made without a gold link (by hand) is
+    not scored. Idempotent: an answer already scored is returned as it is.
     """
     honeypot = Honeypot.objects.select_related("gold", "pair__project").filter(pair_id=pair_id).first()
     if honeypot is None:
@@ -101,6 +104,20 @@ def honeypot_answer_record(
     )
     honeypot_standing_check(project=honeypot.pair.project, annotator_id=annotator_id, answer=answer)
     return answer
+
+
+def honeypot_answers_backfill(*, limit: int = 1000) -> int:
+    """Score honeypot judgements that were stored but never scored (their process died); returns how many."""
+    from annotation.services.assignment import pair_vote_follow_up
+
+    missing = list(
+        Judgement.objects.filter(pair__honeypot__isnull=False, honeypot_answer__isnull=True)
+        .order_by("pk")
+        .values_list("pk", "pair_id")[:limit]
+    )
+    for judgement_id, pair_id in missing:
+        pair_vote_follow_up(pair_id=pair_id, judgement_id=judgement_id)
+    return len(missing)
 
 
 @dataclass(frozen=True)

@@ -63,18 +63,20 @@ def pair_aggregate(*, pair: Pair) -> Preference | None:
         outcome = Preference.Outcome.INCOMPARABLE
     else:
         outcome = winner
-    preference, _ = Preference.objects.update_or_create(
-        pair=pair,
-        defaults={
-            "outcome": outcome,
-            "mu_a": MU.get(outcome),
-            "votes_a": counts[Choice.A],
-            "votes_b": counts[Choice.B],
-            "votes_equal": counts[Choice.EQUAL],
-            "votes_cant_tell": counts[Choice.CANT_TELL],
-            "agreement": top / len(choices),
-            "method": Preference.Method.MAJORITY,
-        },
+    # One INSERT ... ON CONFLICT: a pair aggregated again (a split that got its extra vote,
+    # a method switch) keeps its row and creation time.
+    fields = {
+        "outcome": outcome,
+        "mu_a": MU.get(outcome),
+        "votes_a": counts[Choice.A],
+        "votes_b": counts[Choice.B],
+        "votes_equal": counts[Choice.EQUAL],
+        "votes_cant_tell": counts[Choice.CANT_TELL],
+        "agreement": top / len(choices),
+        "method": Preference.Method.MAJORITY,
+    }
+    (preference,) = Preference.objects.bulk_create(
+        [Preference(pair=pair, **fields)], update_conflicts=True, unique_fields=["pair"], update_fields=list(fields)
     )
     pair.state = Pair.State.COMPLETE
     pair.completed_at = timezone.now()

@@ -7,15 +7,18 @@ PostgreSQL the pick, the lock, the re-check and the insert of the lease are one
 statement; other databases (the SQLite demo) take the portable ORM path.
 """
 
+import contextlib
 import secrets
 import uuid
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
+from django.contrib.auth import get_user_model
 from django.db import IntegrityError, connection, transaction
+from django.db.models import F
 from django.utils import timezone
 
-from annotation.errors import ClipwiseError, Conflict, NotAllowed
+from annotation.errors import ClipwiseError, Conflict, NotAllowed, NotFound
 from annotation.models import Assignment, Choice, Clip, Judgement, Membership, Pair, Project, Slot
 from annotation.services.aggregation import pair_aggregate
 from annotation.signals import honeypot_judged
@@ -43,7 +46,14 @@ def screen_to_segment(choice: str, *, left_is_a: bool) -> str:
 def membership_check(*, annotator, project: Project) -> Membership:
     """The annotator's membership, if they may do production work now; else a NotAllowed saying why."""
     if project.status != Project.Status.ACTIVE:
-        raise NotAllowed(f"Project {project.name!r} is {project.status}; no work is being handed out.", code="project_paused")
+        raise NotAllowed(
+            f"Project {project.name!r} is {project.status}; no work is being handed out.", code="project_paused"
+        )
+    # The row itself, not the request's copy (web processes keep users for a few seconds).
+    if not get_user_model().objects.filter(pk=annotator.pk, is_active=True).exists():
+        raise NotAllowed(
+            "Your account is deactivated. Ask your project manager to reactivate it.", code="account_inactive"
+        )
     membership = Membership.objects.filter(project=project, user=annotator).first()
     if membership is None:
         raise NotAllowed(
@@ -89,6 +99,17 @@ class Lease:
 #: The slot conditions: not filled, and not held by a lease that is still running.
 _FREE_SLOT = "NOT s.filled AND (s.holder_id IS NULL OR s.lease_expires_at < now())"
 
+#: The annotator may do production work on the project now: an active account, an active,
+#: qualified membership, and the project handing out work. Checked inside the lease and
+#: submit statements, so a pause or a removal takes effect on the very next request.
+_MAY_WORK = f"""
+    SELECT 1 FROM annotation_membership m
+    JOIN {get_user_model()._meta.db_table} u ON u.id = m.user_id
+    JOIN annotation_project pr ON pr.id = m.project_id
+    WHERE m.project_id = {{project}} AND m.user_id = %(user)s AND m.status = 'active' AND m.qualified_at IS NOT NULL
+      AND u.is_active AND pr.status = 'active'
+"""
+
 #: The pairs an annotator may be given, in serving order. Pairs are tested once each (not
 #: once per slot): never shown to this annotator, a free slot, both clips ready.
 _CANDIDATES = f"""
@@ -99,8 +120,7 @@ _CANDIDATES = f"""
       AND EXISTS (SELECT 1 FROM annotation_slot s WHERE s.pair_id = p.id AND {_FREE_SLOT})
       AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_a_id AND c.status = 'ready')
       AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_b_id AND c.status = 'ready')
-      AND EXISTS (SELECT 1 FROM annotation_membership m WHERE m.project_id = %(project)s AND m.user_id = %(user)s
-                  AND m.status = 'active' AND m.qualified_at IS NOT NULL)
+      AND EXISTS ({_MAY_WORK.format(project="%(project)s")})
     ORDER BY p.priority DESC, p.kind_rank, p.remaining, p.id
 """
 
@@ -115,7 +135,8 @@ def _lease_sql(window: int | None) -> str:
     out why on the slow path.
     """
     limit = f"LIMIT {int(window)}" if window else ""
-    return f"""
+    return (
+        f"""
 WITH cand AS ({_CANDIDATES} {limit}
 ), pick AS (
     SELECT s.id AS slot_id, s.pair_id, s.holder_id AS old_holder
@@ -124,7 +145,9 @@ WITH cand AS ({_CANDIDATES} {limit}
     ORDER BY cand.priority DESC, cand.kind_rank, cand.remaining, cand.id, s.number
     LIMIT 1
     FOR UPDATE OF s SKIP LOCKED
-)""" + _LEASE_TAIL
+)"""
+        + _LEASE_TAIL
+    )
 
 
 #: A small window finds a slot almost always; when every candidate in it is locked by
@@ -136,8 +159,8 @@ _LEASE_TAIL = """, expire AS (
     FROM pick WHERE a.id = pick.old_holder AND a.state = 'live'
 ), lease AS (
     INSERT INTO annotation_assignment (pair_id, annotator_id, token, left_is_a, state, leased_at, expires_at)
-    SELECT pick.pair_id, %(user)s, %(token)s, %(left_is_a)s, 'live', now(), now() + %(lease)s * interval '1 minute'
-    FROM pick
+    SELECT pick.pair_id, %(user)s, %(token)s, %(left_is_a)s, 'live', now(), now() + pr.lease_minutes * interval '1 minute'
+    FROM pick JOIN annotation_project pr ON pr.id = %(project)s
     RETURNING id, pair_id, token, left_is_a, expires_at
 ), hold AS (
     UPDATE annotation_slot s SET holder_id = lease.id, lease_expires_at = lease.expires_at
@@ -154,37 +177,49 @@ _LEASE_SQL_WINDOW = _lease_sql(LEASE_WINDOW)
 _LEASE_SQL_ALL = _lease_sql(None)
 
 
-def pair_next_for(*, annotator, project: Project) -> Lease | None:
+def pair_next_for(*, annotator, project: Project | int) -> Lease | None:
     """Lease the next pair for an annotator, or None when nothing is waiting for them.
 
     Order: highest priority first, overlap pairs first, then the pairs closest to
     their required votes. A pair the annotator was already shown is never offered.
+    ``project`` may be given by id (the API does, so the common case costs one statement).
 
     Raises:
-        NotAllowed: the annotator may not do production work on this project.
+        NotFound: no such project. NotAllowed: the annotator may not do production work on it.
     """
-    if project.status != Project.Status.ACTIVE:
-        membership_check(annotator=annotator, project=project)
-    lease_fn = _lease_postgres if connection.vendor == "postgresql" else _lease_portable
+    postgres = connection.vendor == "postgresql"
+    if not postgres and not isinstance(project, Project):
+        project = _project_get(project)
     for _ in range(3):
         try:
-            lease = lease_fn(annotator=annotator, project=project)
+            if postgres:
+                lease = _lease_postgres(annotator=annotator, project_id=getattr(project, "pk", project))
+            else:
+                lease = _lease_portable(annotator=annotator, project=project)
         except IntegrityError:
             continue  # the same annotator raced themselves onto one pair: pick again
         if lease is None:
-            membership_check(annotator=annotator, project=project)  # raises if that was the reason
+            # Nothing waiting, or they may not work here: say which.
+            project = project if isinstance(project, Project) else _project_get(project)
+            membership_check(annotator=annotator, project=project)
         return lease
     return None
 
 
-def _lease_postgres(*, annotator, project: Project) -> Lease | None:
+def _project_get(project_id: int) -> Project:
+    try:
+        return Project.objects.get(pk=project_id)
+    except Project.DoesNotExist:
+        raise NotFound(f"There is no project {project_id}.", code="project_not_found") from None
+
+
+def _lease_postgres(*, annotator, project_id: int) -> Lease | None:
     params = {
-        "project": project.pk,
+        "project": project_id,
         "kinds": list(SERVED_KINDS),
         "user": annotator.pk,
         "token": uuid.uuid4(),
         "left_is_a": bool(secrets.randbits(1)),
-        "lease": project.lease_minutes,
     }
     # One statement is its own transaction: no BEGIN/COMMIT round trips around it.
     with connection.cursor() as cur:
@@ -215,6 +250,8 @@ def _lease_postgres(*, annotator, project: Project) -> Lease | None:
 def _lease_portable(*, annotator, project: Project) -> Lease | None:
     """The same lease through the ORM, for databases without the one-statement form (SQLite)."""
     now = timezone.now()
+    if project.status != Project.Status.ACTIVE or not annotator.is_active:
+        return None
     if not Membership.objects.filter(
         project=project, user=annotator, status=Membership.Status.ACTIVE, qualified_at__isnull=False
     ).exists():
@@ -241,7 +278,9 @@ def _lease_portable(*, annotator, project: Project) -> Lease | None:
         if slot is None:
             return None
         if slot.holder_id:
-            Assignment.objects.filter(pk=slot.holder_id, state=Assignment.State.LIVE).update(state=Assignment.State.EXPIRED)
+            Assignment.objects.filter(pk=slot.holder_id, state=Assignment.State.LIVE).update(
+                state=Assignment.State.EXPIRED
+            )
         assignment = Assignment.objects.create(
             pair=slot.pair,
             annotator=annotator,
@@ -289,7 +328,7 @@ class SubmitResult:
 #: annotator may work. Fill the slot, insert the judgement (screen answer mapped to segment
 #: terms), close the lease and count the vote. Anything else returns no row and the caller
 #: takes the slow path, which knows how to explain or handle it.
-_SUBMIT_SQL = """
+_SUBMIT_SQL = f"""
 WITH a AS (
     SELECT a.id, a.pair_id, a.left_is_a, a.expires_at
     FROM annotation_assignment a
@@ -297,8 +336,7 @@ WITH a AS (
     JOIN annotation_project pr ON pr.id = p.project_id
     WHERE a.token = %(token)s AND a.annotator_id = %(user)s AND a.state = 'live'
       AND p.state = 'open' AND p.kind = ANY(%(kinds)s) AND pr.status = 'active'
-      AND EXISTS (SELECT 1 FROM annotation_membership m WHERE m.project_id = p.project_id AND m.user_id = %(user)s
-                  AND m.status = 'active' AND m.qualified_at IS NOT NULL)
+      AND EXISTS ({_MAY_WORK.format(project="p.project_id")})
 ), slot AS (
     UPDATE annotation_slot s SET filled = true, holder_id = NULL, lease_expires_at = NULL
     FROM a WHERE s.holder_id = a.id AND NOT s.filled
@@ -323,32 +361,78 @@ SELECT j.id, p.id, p.votes, p.required_votes, p.kind, p.project_id FROM j, p
 """
 
 
-def _submit_fast(*, annotator, token: uuid.UUID, choice: str, client: uuid.UUID, decision_ms: int | None) -> SubmitResult | None:
+def _submit_fast(
+    *, annotator, token: uuid.UUID, choice: str, client: uuid.UUID, decision_ms: int | None
+) -> SubmitResult | None:
+    # Outside a transaction the statement is its own (one round trip, no BEGIN/COMMIT); inside
+    # one (a caller's atomic block) a savepoint keeps a refused insert from aborting it.
+    guard = transaction.atomic() if connection.in_atomic_block else contextlib.nullcontext()
     try:
-        with transaction.atomic(), connection.cursor() as cur:
+        with guard, connection.cursor() as cur:
             cur.execute(
                 _SUBMIT_SQL,
                 {"token": token, "user": annotator.pk, "kinds": list(SERVED_KINDS), "choice": choice,
                  "ms": decision_ms, "client": client},
             )  # fmt: skip
             row = cur.fetchone()
-            if row is None:
-                return None
-            judgement_id, pair_id, votes, required, kind, project_id = row
-            if kind == Pair.Kind.HONEYPOT:
-                _honeypot_judged(judgement_id=judgement_id, pair_id=pair_id, annotator_id=annotator.pk, project_id=project_id)
-            if votes >= required:
-                pair_aggregate(pair=Pair.objects.select_for_update(of=("self",)).select_related("project").get(pk=pair_id))
     except IntegrityError:
         return None  # a replay or a second answer: the slow path says which
+    if row is None:
+        return None
+    judgement_id, pair_id, votes, required, kind, project_id = row
+    if kind == Pair.Kind.HONEYPOT or votes >= required:
+        pair_vote_follow_up(pair_id=pair_id, judgement_id=judgement_id)
     return SubmitResult(judgement_id=judgement_id, created=True)
 
 
+def pair_vote_follow_up(*, pair_id: int, judgement_id: int | None = None) -> None:
+    """After a stored vote: score it if the pair is a honeypot, and aggregate the pair if it has its votes.
+
+    Runs in its own transaction right after the vote's statement, with the pair locked; it
+    is idempotent, and pairs_follow_up_due() (beat) repeats it for any vote whose process
+    died in between.
+    """
+    with transaction.atomic():
+        pair = Pair.objects.select_for_update(of=("self",)).select_related("project").get(pk=pair_id)
+        if pair.kind == Pair.Kind.HONEYPOT and judgement_id is not None:
+            judgement = Judgement.objects.only("annotator_id").get(pk=judgement_id)
+            _honeypot_judged(
+                judgement_id=judgement_id,
+                pair_id=pair_id,
+                annotator_id=judgement.annotator_id,
+                project_id=pair.project_id,
+            )
+        if pair.state == Pair.State.OPEN and pair.votes >= pair.required_votes:
+            pair_aggregate(pair=pair)
+
+
+def pairs_follow_up_due() -> int:
+    """Aggregate open pairs that have all their votes (a vote's follow-up died with its process); returns how many.
+
+    Honeypot scores left undone the same way are backfilled by qualification.honeypots.
+    """
+    due = list(
+        Pair.objects.filter(state=Pair.State.OPEN, votes__gte=F("required_votes")).values_list("pk", flat=True)[:1000]
+    )
+    for pair_id in due:
+        pair_vote_follow_up(pair_id=pair_id)
+    return len(due)
+
+
 def _honeypot_judged(*, judgement_id: int, pair_id: int, annotator_id: int, project_id: int) -> None:
-    """Tell the receivers of annotation.signals.honeypot_judged (inside the submit's transaction)."""
+    """Tell the receivers of annotation.signals.honeypot_judged (in the vote's follow-up transaction)."""
     honeypot_judged.send(
         sender=Judgement, judgement_id=judgement_id, pair_id=pair_id, annotator_id=annotator_id, project_id=project_id
     )
+
+
+def _uuid(value, *, field: str) -> uuid.UUID:
+    if isinstance(value, uuid.UUID):
+        return value
+    try:
+        return uuid.UUID(str(value))
+    except ValueError:
+        raise ClipwiseError(f"{field} must be a UUID, not {str(value)[:40]!r}.", field=field, code="bad_id") from None
 
 
 def judgement_submit(
@@ -364,15 +448,16 @@ def judgement_submit(
         ClipwiseError: bad choice or ids. NotAllowed: not this annotator's lease, or
         they may no longer work here. Conflict: already answered, or no slot left.
     """
-    try:
-        token = uuid.UUID(str(assignment_token))
-        client = uuid.UUID(str(client_id))
-    except ValueError as exc:
-        raise ClipwiseError("assignment and client_id must be UUIDs.", field="assignment", code="bad_id") from exc
+    token = _uuid(assignment_token, field="assignment")
+    client = _uuid(client_id, field="client_id")
     if choice not in SCREEN_CHOICES:
         screen_to_segment(choice, left_is_a=True)  # raises with the message
-    if decision_ms is not None and not (0 <= int(decision_ms) <= 24 * 3600 * 1000):
-        raise ClipwiseError("decision_ms must be between 0 and one day.", field="decision_ms")
+    if decision_ms is not None and (
+        isinstance(decision_ms, bool) or not isinstance(decision_ms, int) or not 0 <= decision_ms <= 24 * 3600 * 1000
+    ):
+        raise ClipwiseError(
+            "decision_ms must be a whole number of milliseconds between 0 and one day, or null.", field="decision_ms"
+        )
     if connection.vendor == "postgresql":
         fast = _submit_fast(annotator=annotator, token=token, choice=choice, client=client, decision_ms=decision_ms)
         if fast is not None:
@@ -380,7 +465,9 @@ def judgement_submit(
     return _submit_slow(annotator=annotator, token=token, choice=choice, client=client, decision_ms=decision_ms)
 
 
-def _submit_slow(*, annotator, token: uuid.UUID, choice: str, client: uuid.UUID, decision_ms: int | None) -> SubmitResult:
+def _submit_slow(
+    *, annotator, token: uuid.UUID, choice: str, client: uuid.UUID, decision_ms: int | None
+) -> SubmitResult:
     """Every case through the ORM: replays, refusals with their reasons, late answers."""
     replay = Judgement.objects.filter(annotator=annotator, client_id=client).values_list("pk", flat=True).first()
     if replay is not None:

@@ -73,16 +73,27 @@ def quality_snapshot_for_page(*, project: Project) -> tuple[QualitySnapshot, int
     return quality_snapshot_refresh(project=project), count
 
 
+#: Per process: when this process last saw a refresh queued for a project (monotonic seconds).
+_refresh_seen: dict[int, float] = {}
+
+
 def quality_refresh_soon(*, project_id: int) -> bool:
     """Queue a refresh of the project's figures in QUALITY_REFRESH_DELAY_S, unless one is queued already.
 
     Called after commit; a broker that cannot be reached is logged, never raised: the votes are
-    stored and the dashboard computes the figures itself when they are too old.
+    stored and the dashboard computes the figures itself when they are too old. A process that
+    queued or saw a queued refresh for the project in the last QUALITY_REFRESH_DELAY_S does not
+    even ask Redis again (the hot path aggregates a pair every third vote).
     """
     from annotation.tasks import project_quality_refresh
 
+    now = time.monotonic()
+    if now - _refresh_seen.get(project_id, -1e9) < QUALITY_REFRESH_DELAY_S:
+        return False
     try:
-        if not cache.add(f"quality-refresh:{project_id}", 1, timeout=QUALITY_REFRESH_DELAY_S):
+        queued = cache.add(f"quality-refresh:{project_id}", 1, timeout=QUALITY_REFRESH_DELAY_S)
+        _refresh_seen[project_id] = now
+        if not queued:
             return False
         project_quality_refresh.apply_async(args=[project_id], countdown=QUALITY_REFRESH_DELAY_S)
     except Exception:  # noqa: BLE001 - the judgement is stored; the figures can wait

@@ -106,6 +106,8 @@ STORAGES = {
     "staticfiles": {"BACKEND": "django.contrib.staticfiles.storage.StaticFilesStorage"},
 }
 
+#: ModelBackend with the user row cached between requests (annotation.auth_backends).
+AUTHENTICATION_BACKENDS = ["annotation.auth_backends.CachedModelBackend"]
 LOGIN_URL = "login"
 LOGIN_REDIRECT_URL = "home"
 LOGOUT_REDIRECT_URL = "login"

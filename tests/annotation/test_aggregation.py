@@ -4,8 +4,10 @@ import uuid
 
 import pytest
 
+from annotation import tasks
 from annotation.models import Pair, Preference, Slot
 from annotation.roles import ANNOTATOR
+from annotation.services import assignment
 from annotation.services.assignment import judgement_submit, pair_next_for
 from annotation.services.pairs import pair_create
 
@@ -80,3 +82,27 @@ def test_split_at_the_vote_limit_is_closed_without_a_majority(setup):
     pair2 = _vote(project2, pair2, ["a", "b", "equal", "cant_tell"])
     pref = Preference.objects.get(pair=pair2)
     assert pair2.state == Pair.State.COMPLETE and pref.outcome == "split" and pref.mu_a is None
+
+
+def _crash(**kwargs):
+    raise RuntimeError("the web process died right after the vote was stored")
+
+
+def test_a_vote_whose_follow_up_died_is_aggregated_by_the_beat_sweep(setup, monkeypatch):
+    project, pair = setup
+    _vote(project, pair, ["a", "a"])
+    monkeypatch.setattr(assignment, "pair_vote_follow_up", _crash)
+    with pytest.raises(RuntimeError):
+        _vote(project, pair, ["b"])
+    monkeypatch.undo()
+    pair.refresh_from_db()
+    assert (pair.votes, pair.state) == (3, Pair.State.OPEN)  # the vote is stored, the pair not yet closed
+    assert not Preference.objects.filter(pair=pair).exists()
+
+    tasks.leases_expire()  # the beat task that also runs the sweep
+    pair.refresh_from_db()
+    preference = Preference.objects.get(pair=pair)
+    assert pair.state == Pair.State.COMPLETE
+    assert (preference.outcome, preference.votes_a, preference.votes_b) == ("a", 2, 1)
+    assert assignment.pairs_follow_up_due() == 0  # nothing left, nothing done twice
+    assert Preference.objects.filter(pair=pair).count() == 1

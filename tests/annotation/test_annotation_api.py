@@ -33,7 +33,11 @@ def test_lease_and_submit_round_trip(setup):
     body = r.json()
     assert set(body) == {"assignment", "expires_at", "left", "right", "fps", "duration_s", "n_frames"}
     assert body["left"]["video"].startswith("/media/")
-    s = client.post("/api/v1/judgements", {"assignment": body["assignment"], "choice": "equal", "client_id": str(uuid.uuid4()), "decision_ms": 700}, content_type="application/json")
+    s = client.post(
+        "/api/v1/judgements",
+        {"assignment": body["assignment"], "choice": "equal", "client_id": str(uuid.uuid4()), "decision_ms": 700},
+        content_type="application/json",
+    )
     assert s.status_code == 201 and s.json() == {"status": "stored"}
     assert Judgement.objects.get().choice == "equal"
 
@@ -57,8 +61,12 @@ def test_replay_is_200_duplicate(setup):
 def test_bad_choice_is_400_naming_the_field(setup):
     project, client = setup
     a = client.post(f"/api/v1/projects/{project.pk}/next-pair").json()["assignment"]
-    r = client.post("/api/v1/judgements", {"assignment": a, "choice": "up", "client_id": str(uuid.uuid4())}, content_type="application/json")
-    assert r.status_code == 400 and "choice" in r.json()
+    r = client.post(
+        "/api/v1/judgements",
+        {"assignment": a, "choice": "up", "client_id": str(uuid.uuid4())},
+        content_type="application/json",
+    )
+    assert r.status_code == 400 and r.json()["field"] == "choice" and "left, right" in r.json()["detail"]
 
 
 def test_someone_elses_lease_is_403(setup):
@@ -68,10 +76,59 @@ def test_someone_elses_lease_is_403(setup):
     make_qualified(bob, project)
     other = Client()
     other.force_login(bob)
-    r = other.post("/api/v1/judgements", {"assignment": a, "choice": "left", "client_id": str(uuid.uuid4())}, content_type="application/json")
+    r = other.post(
+        "/api/v1/judgements",
+        {"assignment": a, "choice": "left", "client_id": str(uuid.uuid4())},
+        content_type="application/json",
+    )
     assert r.status_code == 403 and r.json()["code"] == "not_leased"
 
 
 def test_anonymous_is_refused(setup):
     project, _ = setup
     assert Client().post(f"/api/v1/projects/{project.pk}/next-pair").status_code == 403
+
+
+@pytest.mark.parametrize(
+    "body, field, code",
+    [
+        ({"choice": "left", "client_id": "c1c1c1c1-0000-4000-8000-000000000000"}, "assignment", "required"),
+        ({"assignment": "LEASE", "client_id": "c1c1c1c1-0000-4000-8000-000000000000"}, "choice", "required"),
+        ({"assignment": "LEASE", "choice": "left", "client_id": "not-a-uuid"}, "client_id", "bad_id"),
+        (
+            {"assignment": "LEASE", "choice": "left", "client_id": str(uuid.uuid4()), "decision_ms": "soon"},
+            "decision_ms",
+            "invalid",
+        ),
+        (
+            {"assignment": "LEASE", "choice": "left", "client_id": str(uuid.uuid4()), "decision_ms": -5},
+            "decision_ms",
+            "invalid",
+        ),
+    ],
+    ids=["no-assignment", "no-choice", "bad-client-id", "decision-ms-text", "decision-ms-negative"],
+)
+def test_bad_submissions_name_the_field_and_store_nothing(setup, body, field, code):
+    project, client = setup
+    lease = client.post(f"/api/v1/projects/{project.pk}/next-pair").json()["assignment"]
+    body = {k: (lease if v == "LEASE" else v) for k, v in body.items()}
+    r = client.post("/api/v1/judgements", body, content_type="application/json")
+    assert r.status_code == 400
+    error = r.json()
+    assert (error["field"], error["code"]) == (field, code) and field in error["detail"]
+    assert not Judgement.objects.exists()
+
+
+def test_a_body_that_is_not_an_object_is_refused(setup):
+    _, client = setup
+    r = client.post("/api/v1/judgements", ["left"], content_type="application/json")
+    assert r.status_code == 400 and r.json()["code"] == "bad_body" and "JSON object" in r.json()["detail"]
+
+
+def test_an_unknown_project_is_404_with_a_message(setup):
+    _, client = setup
+    r = client.post("/api/v1/projects/987654321/next-pair")
+    assert r.status_code == 404 and r.json() == {
+        "detail": "There is no project 987654321.",
+        "code": "project_not_found",
+    }

@@ -12,7 +12,12 @@ from annotation.services import assignment
 from annotation.services.assignment import judgement_submit, pair_next_for
 from annotation.services.invitations import membership_set_status
 from annotation.services.pairs import pair_create
-from qualification.honeypots import HONEYPOT_WINDOW, honeypots_for_batch, pairs_sample_with_honeypots
+from qualification.honeypots import (
+    HONEYPOT_WINDOW,
+    honeypot_answers_backfill,
+    honeypots_for_batch,
+    pairs_sample_with_honeypots,
+)
 from qualification.models import Honeypot, HoneypotAnswer
 from qualification.services import gold_pair_create
 
@@ -204,8 +209,38 @@ def test_the_fast_path_stays_one_statement_for_work_that_is_not_a_honeypot(gold_
     make_qualified(user, project)
     lease = pair_next_for(annotator=user, project=project)
     assert lease.pair_id == pair.pk
-    with django_assert_max_num_queries(3):  # savepoint, the submit statement, release
+    with django_assert_max_num_queries(3):  # savepoint, the submit statement, release (outside a test: 1)
         judgement_submit(
             annotator=user, assignment_token=lease.token, choice="left", client_id=uuid.uuid4(), decision_ms=700
         )
     assert not HoneypotAnswer.objects.exists()
+
+
+def test_a_honeypot_answer_left_unscored_by_a_crash_is_scored_by_the_backfill(gold_project, monkeypatch):
+    project, _, _ = gold_project
+    g = project.pairs.filter(kind=Pair.Kind.GOLD).select_related("gold").first().gold
+    honeypot_pair = pair_create(
+        project=project, segment_a=g.pair.segment_a, segment_b=g.pair.segment_b, kind=Pair.Kind.HONEYPOT
+    )
+    Honeypot.objects.create(pair=honeypot_pair, gold=g)
+    user = make_user("crashy", role=ANNOTATOR)
+    make_qualified(user, project)
+    lease = pair_next_for(annotator=user, project=project)
+    assert lease.pair_id == honeypot_pair.pk
+
+    def crash(**kwargs):
+        raise RuntimeError("the web process died right after the vote was stored")
+
+    monkeypatch.setattr(assignment, "pair_vote_follow_up", crash)
+    with pytest.raises(RuntimeError):
+        judgement_submit(
+            annotator=user, assignment_token=lease.token, choice=_screen(g.correct, lease.left_is_a),
+            client_id=uuid.uuid4(), decision_ms=700,
+        )  # fmt: skip
+    monkeypatch.undo()
+    assert Judgement.objects.filter(pair=honeypot_pair).count() == 1 and not HoneypotAnswer.objects.exists()
+
+    assert honeypot_answers_backfill() == 1
+    answer = HoneypotAnswer.objects.get()
+    assert answer.correct and answer.annotator_id == user.pk
+    assert honeypot_answers_backfill() == 0  # scored once

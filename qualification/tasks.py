@@ -1,0 +1,11 @@
+"""Celery tasks of qualification: the backfill of honeypot scores (beat)."""
+
+from celery import shared_task
+
+
+@shared_task(acks_late=True, soft_time_limit=60, time_limit=90)
+def honeypot_answers_backfill() -> int:
+    """Score honeypot answers whose scoring died with its process (beat, every minute); idempotent."""
+    from qualification.honeypots import honeypot_answers_backfill as backfill
+
+    return backfill()
