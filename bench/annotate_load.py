@@ -175,6 +175,20 @@ def run_level(project_id: int, creds, n: int, seconds: float) -> dict:
             "client_cores": client_cpu, **{k: results[k] for k in ("next", "submit")}}  # fmt: skip
 
 
+def vacuum() -> None:
+    """VACUUM ANALYZE the hot tables, standing in for autovacuum between levels.
+
+    A production PostgreSQL vacuums continually; this machine's cluster runs with
+    autovacuum off, so without this each level would inherit the dead row versions of the
+    levels before it (every vote updates a slot twice, its pair and its assignment).
+    """
+    from django.db import connection
+
+    with connection.cursor() as cur:
+        for table in ("annotation_slot", "annotation_pair", "annotation_assignment", "annotation_judgement"):
+            cur.execute(f"VACUUM (ANALYZE) {table}")
+
+
 def check_invariants() -> list[str]:
     """The invariants the load must not break; returns the broken ones."""
     from django.db import connection
@@ -205,6 +219,11 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="threads per gthread worker")
     parser.add_argument("--pairs", type=int, default=20000)
     parser.add_argument("--keep-db", action="store_true")
+    parser.add_argument(
+        "--no-vacuum",
+        action="store_true",
+        help="do not VACUUM between levels (this machine's PostgreSQL runs with autovacuum off)",
+    )
     parser.add_argument("--session-engine", default=None, help="SESSION_ENGINE for the server (default: the settings')")
     args = parser.parse_args()
     levels = [int(x) for x in args.levels.split(",")]

@@ -125,8 +125,14 @@ _CANDIDATES = f"""
 """
 
 
-def _lease_sql(window: int | None) -> str:
+def _lease_sql(window: int | None, *, soft_commit: bool) -> str:
     """The lease statement over the first `window` candidate pairs (None: all of them).
+
+    soft_commit: the statement is its own transaction and commits without waiting for the
+    WAL flush (synchronous_commit off for this transaction only). A lease is soft state: if
+    PostgreSQL crashed in the few hundred milliseconds before the flush, the lease would be
+    gone and its slot free, and the annotator's answer would be refused as not leased. The
+    judgement is committed durably.
 
     Pick the best free slot among the candidates and lock it (SKIP LOCKED: PostgreSQL
     re-checks its conditions under the lock), expire the lease it replaces, insert the
@@ -135,8 +141,7 @@ def _lease_sql(window: int | None) -> str:
     out why on the slow path.
     """
     limit = f"LIMIT {int(window)}" if window else ""
-    return (
-        f"""
+    return f"""
 WITH cand AS ({_CANDIDATES} {limit}
 ), pick AS (
     SELECT s.id AS slot_id, s.pair_id, s.holder_id AS old_holder
@@ -145,9 +150,7 @@ WITH cand AS ({_CANDIDATES} {limit}
     ORDER BY cand.priority DESC, cand.kind_rank, cand.remaining, cand.id, s.number
     LIMIT 1
     FOR UPDATE OF s SKIP LOCKED
-)"""
-        + _LEASE_TAIL
-    )
+)""" + (_LEASE_TAIL.replace("FROM lease\n", "FROM lease\nCROSS JOIN soft\n") if soft_commit else _LEASE_TAIL)
 
 
 #: A small window finds a slot almost always; when every candidate in it is locked by
@@ -165,6 +168,8 @@ _LEASE_TAIL = """, expire AS (
 ), hold AS (
     UPDATE annotation_slot s SET holder_id = lease.id, lease_expires_at = lease.expires_at
     FROM lease, pick WHERE s.id = pick.slot_id
+), soft AS (
+    SELECT set_config('synchronous_commit', 'off', true) AS setting
 )
 SELECT lease.id, lease.token, lease.pair_id, lease.left_is_a, lease.expires_at,
        ca.video, ca.poster, cb.video, cb.poster, ca.fps, ca.duration_s, ca.n_frames
@@ -173,8 +178,10 @@ JOIN annotation_pair p ON p.id = lease.pair_id
 JOIN annotation_clip ca ON ca.segment_id = p.segment_a_id
 JOIN annotation_clip cb ON cb.segment_id = p.segment_b_id
 """
-_LEASE_SQL_WINDOW = _lease_sql(LEASE_WINDOW)
-_LEASE_SQL_ALL = _lease_sql(None)
+#: (window, all) statements, by whether the lease may commit without waiting for the flush.
+_LEASE_SQL = {
+    soft: (_lease_sql(LEASE_WINDOW, soft_commit=soft), _lease_sql(None, soft_commit=soft)) for soft in (True, False)
+}
 
 
 def pair_next_for(*, annotator, project: Project | int) -> Lease | None:
@@ -221,12 +228,14 @@ def _lease_postgres(*, annotator, project_id: int) -> Lease | None:
         "token": uuid.uuid4(),
         "left_is_a": bool(secrets.randbits(1)),
     }
-    # One statement is its own transaction: no BEGIN/COMMIT round trips around it.
+    # One statement is its own transaction: no BEGIN/COMMIT round trips around it. Inside a
+    # caller's transaction the soft commit would spread to the rest of it, so it is not used.
+    window_sql, all_sql = _LEASE_SQL[not connection.in_atomic_block]
     with connection.cursor() as cur:
-        cur.execute(_LEASE_SQL_WINDOW, params)
+        cur.execute(window_sql, params)
         row = cur.fetchone()
         if row is None:
-            cur.execute(_LEASE_SQL_ALL, params)
+            cur.execute(all_sql, params)
             row = cur.fetchone()
     if row is None:
         return None
