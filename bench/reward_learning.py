@@ -286,7 +286,14 @@ def mlp_flops_per_step(obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> i
 
 
 def speed(
-    train_seg: Segments, held: HeldOut, data: PreferenceData, cfg: TrainConfig, *, epochs: int, log
+    train_seg: Segments,
+    held: HeldOut,
+    data: PreferenceData,
+    cfg: TrainConfig,
+    *,
+    epochs: int,
+    log,
+    imitation: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Equal-work timing and time-to-accuracy with early stopping on 3,000 mistake pairs."""
     out: dict[str, Any] = {}
@@ -347,6 +354,23 @@ def speed(
     out["early_stopping"]["time_to_equal_work_minus_0.5pt"] = next((t for t, a in curve if a >= target), None)
     for thr in (0.90, 0.93, PLAIN_LOOP_RECORDED_ACC, IMITATION_RECORDED_ACC):
         out["early_stopping"][f"time_to_{thr:.3f}"] = next((t for t, a in curve if a >= thr), None)
+    if imitation is not None:
+        # The brief's time-to-accuracy: until held-out accuracy is within 0.5 points of the
+        # imitation trainer's 100-epoch result on the same data.
+        goal = imitation["heldout_accuracy"] - 0.005
+        reached = next((t for t, a in curve if a >= goal), None)
+        out["imitation"] = {
+            **imitation,
+            "goal_accuracy": goal,
+            "time_to_goal_s": reached,
+            "speedup": imitation["wall_s"] / reached if reached else None,
+            "equal_work_speedup": imitation["wall_s"] / out["equal_work"]["wall_s"],
+        }
+        log(
+            f"  imitation {imitation['imitation_version']} on the same data: {imitation['wall_s']:.1f} s wall, "
+            f"held-out acc {imitation['heldout_accuracy']:.3f}; Clipwise default within 0.5 pt "
+            f"({goal:.3f}) after {_s(reached)}" + (f": {imitation['wall_s'] / reached:.1f}x faster" if reached else "")
+        )
     log(
         f"  early stopping: {wall:.1f} s wall, {cpu:.1f} CPU s, {len(res2.history)} epochs ({res2.stopped_reason}), "
         f"held-out acc {s2['accuracy']:.3f}, pearson {s2['pearson']:.3f}"
@@ -386,8 +410,21 @@ def markdown_tables(results: dict[str, Any]) -> str:
             f"{es['cpu_s']:.1f} s | {es['heldout_accuracy']:.3f} | within 0.5 pt of equal work after "
             f"{_s(es['time_to_equal_work_minus_0.5pt'])}; 90% after {_s(es['time_to_0.900'])}, "
             f"93% after {_s(es['time_to_0.930'])} (wall) |",
+            *(
+                [
+                    f"| imitation {sp['imitation']['imitation_version']} on the same data "
+                    f"(bench/imitation_baseline.py, {sp['imitation']['threads']} threads, 100 epochs) | "
+                    f"{sp['imitation']['wall_s']:.1f} s | {sp['imitation']['cpu_s']:.1f} s | "
+                    f"{sp['imitation']['heldout_accuracy']:.3f} | Clipwise default within 0.5 pt of it "
+                    f"({sp['imitation']['goal_accuracy']:.3f}) after {_s(sp['imitation']['time_to_goal_s'])}"
+                    + (f": {sp['imitation']['speedup']:.1f}x faster" if sp["imitation"]["speedup"] else "")
+                    + f"; equal work {sp['imitation']['equal_work_speedup']:.1f}x faster |"
+                ]
+                if "imitation" in sp
+                else []
+            ),
             f"| imitation 1.0.1 (recorded figure, PERFORMANCE-NOTES, 2 threads) | {IMITATION_RECORDED_S:.0f} s | | "
-            f"{IMITATION_RECORDED_ACC:.3f} | not re-run here; its own held-out set |",
+            f"{IMITATION_RECORDED_ACC:.3f} | its own held-out set |",
             f"| plain vectorized PyTorch loop (recorded figure, 2 threads) | {PLAIN_LOOP_RECORDED_S:.0f} s | | "
             f"{PLAIN_LOOP_RECORDED_ACC:.3f} | not re-run here |",
         ]
@@ -415,6 +452,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None, help="write all figures to this file")
+    ap.add_argument(
+        "--dump-data",
+        default=None,
+        help="write the segments, the 3,000 speed pairs and the held-out pairs to this .npz and stop "
+        "(input of bench/imitation_baseline.py)",
+    )
+    ap.add_argument(
+        "--imitation-json",
+        default=None,
+        help="figures of bench/imitation_baseline.py on the --dump-data file of the same seed: the speed "
+        "comparison then uses its time and accuracy instead of the recorded ones",
+    )
     args = ap.parse_args(argv)
 
     torch.set_num_threads(args.threads)
@@ -443,6 +492,16 @@ def main(argv: list[str] | None = None) -> int:
     n_cand = max(20000, 4 * max(labels))
     cand_pairs = random_pairs(n_cand, len(train_seg.returns), rng)
     cand_choices = mistake(0.1).judge_pairs(train_seg.rewards, cand_pairs, rng)
+    if args.dump_data:
+        n_speed = 300 if args.quick else 3000
+        np.savez_compressed(
+            args.dump_data,
+            train_obs=train_seg.obs, train_act=train_seg.act, train_rewards=train_seg.rewards,
+            held_obs=held_seg.obs, held_act=held_seg.act, held_rewards=held_seg.rewards,
+            pairs=cand_pairs[:n_speed], choices=cand_choices[:n_speed].astype("U16"), held_pairs=held.pairs,
+        )  # fmt: skip
+        log(f"wrote {args.dump_data}: {n_speed} mistake-teacher pairs, {len(held.pairs)} held-out pairs")
+        return 0
     cfg = TrainConfig(seed=args.seed)  # product defaults: lr 1e-4, batch 64, <=100 epochs, patience 10, K=3
 
     results: dict[str, Any] = {
@@ -465,7 +524,10 @@ def main(argv: list[str] | None = None) -> int:
         n_speed = 300 if args.quick else 3000
         log(f"speed ({n_speed} mistake pairs, 3-member MLP 256-256, batch 64):")
         data = make_data(train_seg, cand_pairs[:n_speed], cand_choices[:n_speed])
-        results["speed"] = speed(train_seg, held, data, cfg, epochs=5 if args.quick else 100, log=log)
+        imitation = json.loads(Path(args.imitation_json).read_text()) if args.imitation_json else None
+        results["speed"] = speed(
+            train_seg, held, data, cfg, epochs=5 if args.quick else 100, log=log, imitation=imitation
+        )
         results["speed"]["pairs"] = n_speed
 
     results["total_s"] = time.perf_counter() - t0
