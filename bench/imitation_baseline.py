@@ -40,6 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("data", help=".npz written by bench/reward_learning.py --dump-data")
     ap.add_argument("--epochs", type=int, default=100)
+    ap.add_argument(
+        "--pairs", type=int, default=None, help="train on the first N pairs only (the label curve's random N)"
+    )
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None, help="write the figures to this file")
@@ -65,9 +68,10 @@ def main(argv: list[str] | None = None) -> int:
         o = np.concatenate([obs[i], obs[i][-1:]], axis=0)
         return TrajectoryWithRew(obs=o, acts=act[i], infos=None, terminal=False, rews=rew[i].astype(np.float32))
 
-    mu = [CHOICE_MU.get(str(c)) for c in d["choices"]]
+    n = args.pairs or len(d["pairs"])
+    mu = [CHOICE_MU.get(str(c)) for c in d["choices"][:n]]
     keep = [k for k, m in enumerate(mu) if m is not None]
-    pairs = d["pairs"][keep]
+    pairs = d["pairs"][:n][keep]
     frag = {int(i): fragment(int(i)) for i in np.unique(pairs)}
     dataset = pc.PreferenceDataset()
     dataset.push([(frag[int(a)], frag[int(b)]) for a, b in pairs], np.array([mu[k] for k in keep], np.float32))
