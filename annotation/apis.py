@@ -3,8 +3,8 @@
 These two endpoints are the hot path of annotation (one of each per comparison, every
 annotator). Their serializers describe the bodies for the OpenAPI schema; at run time the
 views build and read plain dicts, because judgement_submit validates every field itself
-and DRF's serializer machinery was a sixth of the server's work per comparison
-(bench/RESULTS.md, "Annotation load"). Errors are the uniform {"detail", "code", "field"}.
+and DRF's serializer machinery was about a sixth of the request's in-process CPU time in a
+profile of the two endpoints. Errors are the uniform {"detail", "code", "field"}.
 """
 
 from django.core.files.storage import default_storage

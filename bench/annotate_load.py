@@ -3,8 +3,11 @@
 Simulated annotators loop next-pair -> judgement over keep-alive HTTP connections at
 1, 5, 20 and 50 at once, each level for a bounded time. Prints cycles/s and p50/p95/p99
 per endpoint, the load client's own CPU use, then checks the invariants in the database.
+The hot tables are VACUUMed between levels (this machine's PostgreSQL has autovacuum off;
+--no-vacuum skips it).
 
     .venv/bin/python bench/annotate_load.py [--seconds 15] [--levels 1,5,20,50] [--workers 3]
+        [--worker-class sync|gthread --threads N] [--session-engine ENGINE] [--keep-db]
 
 It creates (and at the end drops) the database clipwise_bench on 127.0.0.1:5432.
 Only 127.0.0.1 is contacted.
