@@ -20,6 +20,7 @@ Setup (Christiano et al. 2017 style, synthetic labels):
 Run:  python bench/reward_learning.py            (full, several minutes on 2 cores)
       python bench/reward_learning.py --quick    (100/300 labels, short speed check, ~1 min)
 Flags: --labels 100,300  --skip-active  --skip-speed  --threads 2  --seed 0  --json out.json
+       --train-seeds 1,2 (random curve again with other training seeds: mean and range)  --no-refit
 No Django; uses annotation.sim when importable, else Gymnasium directly.
 """
 
@@ -248,6 +249,8 @@ def label_curve(
             "heldout_accuracy": s["accuracy"],
             "pearson": s["pearson"],
             "epochs": len(result.history),
+            "refit_epochs": len(result.refit_history),
+            "seed": cfg.seed,
             "stopped": result.stopped_reason,
             "train_s": result.elapsed_s,
             "train_cpu_s": result.counters["cpu_s"],
@@ -257,7 +260,9 @@ def label_curve(
         rows.append(row)
         log(
             f"  {row['strategy']:6s} {row['labels']:5d} labels: held-out acc {row['heldout_accuracy']:.3f}  "
-            f"pearson {row['pearson']:.3f}  ({row['epochs']} epochs, {row['stopped']}, {row['train_s']:.1f} s)"
+            f"pearson {row['pearson']:.3f}  ({row['epochs']} epochs, {row['stopped']}"
+            + (f", refit {row['refit_epochs']} epochs on all pairs" if row["refit_epochs"] else "")
+            + f", {row['train_s']:.1f} s; training seed {cfg.seed})"
         )
     assert first_result is not None
     return rows, first_result
@@ -384,16 +389,22 @@ def _s(v: float | None) -> str:
 
 def markdown_tables(results: dict[str, Any]) -> str:
     """The figures as the markdown tables recorded in bench/RESULTS.md."""
+    seeds = results.get("seeds", [results.get("seed", 0)])
     lines = [
-        "| labels | random: held-out acc | random: Pearson | active: held-out acc | active: Pearson |",
-        "|---:|---:|---:|---:|---:|",
+        "| labels | random: held-out acc | random: Pearson | active: held-out acc | active: Pearson |"
+        + (f" random, mean (min-max) over training seeds {','.join(map(str, seeds))} |" if len(seeds) > 1 else ""),
+        "|---:|---:|---:|---:|---:|" + ("---:|" if len(seeds) > 1 else ""),
     ]
-    by = {(r["strategy"], r["labels"]): r for r in results["curve"]}
+    main_seed = seeds[0]
+    by = {(r["strategy"], r["labels"]): r for r in results["curve"] if r.get("seed", main_seed) == main_seed}
     for n in results["labels"]:
         cells = []
         for strategy in ("random", "active"):
             r = by.get((strategy, n))
             cells += [f"{r['heldout_accuracy']:.3f}", f"{r['pearson']:.3f}"] if r else ["-", "-"]
+        if len(seeds) > 1:
+            accs = [r["heldout_accuracy"] for r in results["curve"] if r["strategy"] == "random" and r["labels"] == n]
+            cells.append(f"{np.mean(accs):.3f} ({min(accs):.3f}-{max(accs):.3f})")
         lines.append(f"| {n} | " + " | ".join(cells) + " |")
     if "speed" in results:
         sp = results["speed"]
@@ -450,7 +461,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-active", action="store_true")
     ap.add_argument("--skip-speed", action="store_true")
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="seeds the data, the pairs and the training")
+    ap.add_argument(
+        "--train-seeds",
+        default="",
+        help="comma-separated extra training seeds for the random curve (same data and pairs): the table "
+        "then adds the mean and range over --seed and these, since one run's split and initial weights "
+        "move the accuracy by a few points at 300-700 labels",
+    )
+    ap.add_argument("--no-refit", action="store_true", help="train without the refit on all pairs (TrainConfig.refit)")
     ap.add_argument("--json", default=None, help="write all figures to this file")
     ap.add_argument(
         "--dump-data",
@@ -502,18 +521,25 @@ def main(argv: list[str] | None = None) -> int:
         )  # fmt: skip
         log(f"wrote {args.dump_data}: {n_speed} mistake-teacher pairs, {len(held.pairs)} held-out pairs")
         return 0
-    cfg = TrainConfig(seed=args.seed)  # product defaults: lr 1e-4, batch 64, <=100 epochs, patience 10, K=3
+    # product defaults: lr 1e-4, batch 64, <=100 epochs, patience 10, K=3, refit on all pairs up to 2,000
+    cfg = TrainConfig(seed=args.seed, refit=not args.no_refit)
+    extra_seeds = [int(x) for x in args.train_seeds.split(",") if x.strip()]
 
     results: dict[str, Any] = {
         "machine": machine(),
         "threads": args.threads,
         "loadavg_start": os.getloadavg(),
         "labels": labels,
+        "seeds": [args.seed, *extra_seeds],
+        "refit": cfg.refit,
         "source": source,
         "difficulty": ref,
     }
     log("label curve (product defaults):")
     rows, first = label_curve(train_seg, held, cand_pairs, cand_choices, labels, active=False, cfg=cfg, log=log)
+    for seed in extra_seeds:
+        other = TrainConfig(seed=seed, refit=cfg.refit)
+        rows += label_curve(train_seg, held, cand_pairs, cand_choices, labels, active=False, cfg=other, log=log)[0]
     if not args.skip_active:
         rows += label_curve(
             train_seg, held, cand_pairs, cand_choices, labels, active=True, cfg=cfg, log=log, first=first

@@ -61,6 +61,8 @@ def _runs_context(*, project: Project) -> dict:
     for r in runs:
         r.accuracy = (r.metrics or {}).get("eval/accuracy")
         r.percent = _percent(r)
+        r.progress = _progress_line(r)
+        r.refit = _refit_progress(r)
     finished = [r for r in runs if r.status == RewardModelRun.Status.SUCCEEDED]
     active = next((r for r in runs if not r.finished), None)
     return {
@@ -104,6 +106,7 @@ def project_runs_status(request, pk: int):
                     "epoch": r.epoch,
                     "max_epochs": r.max_epochs,
                     "percent": _percent(r),
+                    "progress": _progress_line(r),
                     "finished": r.finished,
                     "accuracy": (r.metrics or {}).get("eval/accuracy"),
                     "usable": r.usable,
@@ -163,11 +166,14 @@ def run_detail(request, pk: int):
     run = get_object_or_404(
         RewardModelRun.objects.select_related("project", "base_run", "init_from", "created_by"), pk=pk
     )
-    history = run.history or []
+    history = [h for h in run.history or [] if h.get("phase") != "refit"]  # the selection pass
     metrics = run.metrics or {}
     last = history[-1] if history else {}
-    epoch_s = [h.get("time/epoch_s") for h in history if isinstance(h.get("time/epoch_s"), (int, float))]
+    refit = _refit_progress(run)
+    timed = run.history or [] if refit else history
+    epoch_s = [h.get("time/epoch_s") for h in timed if isinstance(h.get("time/epoch_s"), (int, float))]
     per_epoch = sum(epoch_s[-5:]) / len(epoch_s[-5:]) if epoch_s else None
+    to_go = (refit["epochs"] - refit["epoch"]) if refit else (run.max_epochs - run.epoch)
     elapsed = _elapsed(run)
     shown = [(k, metrics[k]) for k in sorted(metrics) if k.startswith(("eval/", "val/", "train/", "data/"))]
     context = {
@@ -181,7 +187,9 @@ def run_detail(request, pk: int):
             "train_loss": last.get("train/loss"),
         },
         "per_epoch": _duration(per_epoch),
-        "eta": _duration(per_epoch * (run.max_epochs - run.epoch)) if per_epoch and not run.finished else None,
+        "eta": _duration(per_epoch * to_go) if per_epoch and not run.finished else None,
+        "refit": refit,
+        "refit_epochs": metrics.get("train/refit_epochs"),
         "percent": _percent(run),
         "eval": {k.split("/", 1)[1]: metrics.get(k) for k in metrics if k.startswith("eval/")},
         "hyperparameters": [(HP_NAMES.get(k, k), v) for k, v in sorted(run.hyperparameters.items())],
@@ -262,7 +270,26 @@ def _duration(seconds: float | None) -> str | None:
 def _percent(run: RewardModelRun) -> int:
     if run.status == RewardModelRun.Status.SUCCEEDED:
         return 100
+    refit = _refit_progress(run)
+    if refit:  # selection done: its epochs plus the refit's, out of both
+        return round(100 * (run.epoch + refit["epoch"]) / max(run.epoch + refit["epochs"], 1))
     return round(100 * min(1.0, run.epoch / max(run.max_epochs, 1)))
+
+
+def _refit_progress(run: RewardModelRun) -> dict | None:
+    """{"epoch", "epochs", "pairs"} while a running run refits on every pair, else None."""
+    last = (run.history or [{}])[-1]
+    if run.finished or last.get("phase") != "refit":
+        return None
+    return {"epoch": last.get("epoch", 0), "epochs": last.get("refit/epochs", 0), "pairs": last.get("refit/pairs")}
+
+
+def _progress_line(run: RewardModelRun) -> str:
+    """One line of where a running run is, for the runs list and its JSON."""
+    refit = _refit_progress(run)
+    if refit:
+        return f"Refitting on all {refit['pairs']} pairs: epoch {refit['epoch']} of {refit['epochs']}."
+    return f"Epoch {run.epoch} of at most {run.max_epochs}."
 
 
 def _elapsed(run: RewardModelRun) -> float | None:

@@ -269,6 +269,15 @@ def _model_card(cfg: dict[str, Any]) -> str:
         "",
         f"Usable (held-out accuracy on decisive pairs > {USABLE_ACCURACY}): **{'yes' if usable else 'no'}**",
         "",
+    ]
+    if metrics.get("train/refit_epochs"):
+        lines += [
+            "The held-out figures are those of the validation pass, trained on the other pairs. The exported",
+            f"model was then trained again on all {_fmt(metrics.get('train/refit_pairs'))} pairs, the held-out ones"
+            f" included, for the {_fmt(metrics['train/refit_epochs'])} epochs that pass chose.",
+            "",
+        ]
+    lines += [
         "| metric | value |",
         "|---|---|",
     ]

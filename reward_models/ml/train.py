@@ -92,6 +92,15 @@ class TrainConfig:
     """torch device, e.g. "cpu" or "cuda"."""
     eval_batch_segments: int = 256
     """Segments per forward pass when evaluating without gradients."""
+    refit: bool = True
+    """After early stopping, train fresh members (same initial weights) on every pair,
+    validation pairs included, for the chosen number of epochs, and return those. The
+    validation figures stay the selection pass's: they are the held-out estimate, and
+    ``TrainResult.selected`` is the model they describe. On the reward bench this gained 1-3
+    points of held-out accuracy at 300-700 labels (bench/RESULTS.md). Needs a validation split."""
+    refit_max_pairs: int = 2000
+    """Refit only up to this many pairs: above it the held-out fifth is large enough that the
+    refit's extra time (up to the selection pass's again) buys little."""
     model: ModelConfig = field(default_factory=ModelConfig)
     """Architecture of fresh members (unused when init_from is given)."""
 
@@ -120,7 +129,8 @@ class TrainResult:
     """Per-epoch metrics: epoch, train/loss, train/accuracy, val/accuracy, val/loss,
     val/member_accuracy, val/member_loss, time/epoch_s, time/elapsed_s."""
     best_states: list[dict[str, Tensor]]
-    """Per-member state_dict at its best validation epoch."""
+    """Per-member state_dict of the returned model (its best validation epoch, or the refit's
+    state at that epoch)."""
     best_epochs: list[int]
     """Per-member epoch (1-based) whose state was restored; 0 means the initial weights."""
     best_metrics: dict[str, Any]
@@ -135,6 +145,11 @@ class TrainResult:
     """Wall time of the run (without time spent in epoch_eval)."""
     counters: dict[str, int] = field(default_factory=dict)
     """Work done: train_segment_steps / eval_segment_steps (per member, forward passes)."""
+    selected: Ensemble | None = None
+    """With a refit: the selection pass's model (trained on train_idx only, restored to its best
+    epoch), which best_metrics and any held-out evaluation on val_idx describe. None otherwise."""
+    refit_history: list[dict[str, Any]] = field(default_factory=list)
+    """Per-epoch metrics of the refit pass (phase "refit", train/... only); empty without one."""
 
 
 def train_reward_model(
@@ -207,25 +222,11 @@ def _train(
     # --- data: split by pair, bootstrap weights per member ------------------------------
     if base_model is None and isinstance(init_from, Ensemble):
         base_model = init_from.base
-    members = _initial_members(config, data, init_from)
-    k = len(members)
     train_idx, val_idx = split_pairs(data.num_pairs, config.val_fraction, rng)
-    n_train = len(train_idx)
-    boot = bootstrap_weights(n_train, k, rng) if config.bootstrap else np.ones((k, n_train), np.float32)
     data = data.to(device)
-    tr_a, tr_b, tr_mu = data.idx_a[train_idx], data.idx_b[train_idx], data.mu_a[train_idx]
     va_a, va_b, va_mu = data.idx_a[val_idx], data.idx_b[val_idx], data.mu_a[val_idx]
-    boot_w = torch.as_tensor(boot, device=device)
     seg_len = data.segment_length
     counters = {"train_segment_steps": 0, "eval_segment_steps": 0}
-
-    # --- model ------------------------------------------------------------------------
-    ensemble = Ensemble(members).to(device)
-    for kind_model in [members[0]] + ([base_model] if base_model is not None else []):
-        if model_input_kind(kind_model) != data.kind:
-            raise ValueError(
-                f"{type(kind_model).__name__} reads {model_input_kind(kind_model)}, data holds {data.kind}"
-            )
     base_returns = torch.zeros(data.num_segments, device=device)
     if base_model is not None:
         base_model.requires_grad_(False)
@@ -237,29 +238,18 @@ def _train(
         )[0]
         counters["eval_segment_steps"] += data.num_segments * seg_len
 
-    head_only = config.head_only or _encoder_frozen(members[0])
-    if isinstance(members[0], VisionHead):
-        head_only = False  # a VisionHead is all head: train it whole on the embeddings
-    if head_only:
-        for m in members:
-            m.requires_grad_(False)
-            m.head.requires_grad_(True)
-        segment_returns = _head_only_scorer(members, data, config, counters)
-    else:
-
-        def segment_returns(seg: Tensor) -> Tensor:
-            return ensemble.member_rewards(*data.segment_inputs(seg)).sum(-1)
-
-    params = [p for p in ensemble.parameters() if p.requires_grad]
-    if not params:
-        raise ValueError("nothing to train: every parameter is frozen")
-    optimizer = torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
+    # --- model ------------------------------------------------------------------------
+    fit = _Fit(config, data, init_from, base_model, base_returns, counters, train_idx, rng)
+    members, ensemble = fit.members, fit.ensemble
+    k = len(members)
 
     def validate() -> dict[str, Any]:
         if len(val_idx) == 0:
             return {}
         ensemble.eval()
-        ra, rb = _pair_returns(segment_returns, base_returns, va_a, va_b, config.eval_batch_segments, counters, seg_len)
+        ra, rb = _pair_returns(
+            fit.segment_returns, base_returns, va_a, va_b, config.eval_batch_segments, counters, seg_len
+        )
         return _pair_metrics(ra, rb, va_mu, noise=config.noise, prefix="val")
 
     # --- loop -------------------------------------------------------------------------
@@ -271,37 +261,11 @@ def _train(
     stopped: StoppedReason = "max_epochs"
     for epoch in range(1, config.max_epochs + 1):
         t_epoch = time.perf_counter()
-        ensemble.train()
-        perm = torch.as_tensor(rng.permutation(n_train), device=device)
-        sums = {"train/loss": 0.0, "train/accuracy": 0.0}
-        seen = decisive_seen = 0
-        for start in range(0, n_train, config.batch_size):
-            if should_stop is not None and should_stop():
-                stopped = "cancelled"
-                break
-            b = perm[start : start + config.batch_size]
-            nb = b.shape[0]
-            seg, inverse = torch.unique(torch.cat([tr_a[b], tr_b[b]]), return_inverse=True)
-            returns = segment_returns(seg) + base_returns[seg]  # (K, U): each unique segment once
-            counters["train_segment_steps"] += int(seg.shape[0]) * seg_len
-            ra, rb = returns[:, inverse[:nb]], returns[:, inverse[nb:]]
-            loss, m = preference_loss(ra, rb, tr_mu[b], noise=config.noise, weights=boot_w[:, b])
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            sums["train/loss"] += m["train/loss"] * nb
-            seen += nb
-            if m["train/decisive_pairs"]:
-                sums["train/accuracy"] += m["train/accuracy"] * m["train/decisive_pairs"]
-                decisive_seen += int(m["train/decisive_pairs"])
-        if stopped == "cancelled":
+        metrics = fit.epoch(should_stop)
+        if metrics is None:
+            stopped = "cancelled"
             break
-
-        metrics: dict[str, Any] = {
-            "epoch": epoch,
-            "train/loss": sums["train/loss"] / max(seen, 1),
-            "train/accuracy": sums["train/accuracy"] / decisive_seen if decisive_seen else float("nan"),
-        }
+        metrics = {"epoch": epoch, **metrics}
         val = validate()
         metrics.update(val)
         if val:
@@ -334,19 +298,55 @@ def _train(
             break
 
     # --- restore best and evaluate --------------------------------------------------------
-    for m, state in zip(members, best_states, strict=True):
-        m.load_state_dict(state)
-        m.requires_grad_(True)
-        if _encoder_frozen(m):
-            m.encoder.requires_grad_(False)  # type: ignore[union-attr]
+    fit.restore(best_states)
     best_metrics = validate()
     if best_metrics:
         best_metrics["val/best_epochs"] = list(best_epochs)
-    final = Ensemble(members, base=base_model).eval()
+    selected = Ensemble(members, base=base_model).eval()
+
+    # --- refit on every pair for the chosen epochs ------------------------------------------
+    refit_epochs = max(best_epochs)
+    final, refit_history = selected, []
+    if (
+        stopped != "cancelled"
+        and config.refit
+        and len(val_idx) > 0
+        and refit_epochs > 0
+        and data.num_pairs <= config.refit_max_pairs
+    ):
+        all_idx = np.sort(np.concatenate([train_idx, val_idx]))
+        refit = _Fit(config, data, init_from, base_model, base_returns, counters, all_idx, rng)
+        states: list[dict[str, Tensor] | None] = [
+            None if e else _clone_state(m) for e, m in zip(best_epochs, refit.members, strict=True)
+        ]
+        for j in range(1, refit_epochs + 1):
+            t_epoch = time.perf_counter()
+            metrics = refit.epoch(should_stop)
+            if metrics is None:
+                stopped = "cancelled"
+                break
+            for i, e in enumerate(best_epochs):  # a member whose best epoch was e stops at e
+                if e == j:
+                    states[i] = _clone_state(refit.members[i])
+            metrics = {
+                "epoch": j,
+                "phase": "refit",
+                "refit/epochs": refit_epochs,
+                "refit/pairs": len(all_idx),
+                **metrics,
+            }
+            metrics["time/epoch_s"] = time.perf_counter() - t_epoch
+            metrics["time/elapsed_s"] = time.perf_counter() - t_start - excluded_s
+            refit_history.append(metrics)
+            if on_epoch is not None:
+                on_epoch(j, metrics)
+        if stopped != "cancelled":
+            refit.restore([st for st in states if st is not None])
+            final = Ensemble(refit.members, base=base_model).eval()
     return TrainResult(
         model=final,
         history=history,
-        best_states=best_states,
+        best_states=[_clone_state(m) for m in final.members],
         best_epochs=best_epochs,
         best_metrics=best_metrics,
         stopped_reason=stopped,
@@ -354,7 +354,101 @@ def _train(
         val_idx=val_idx,
         elapsed_s=time.perf_counter() - t_start - excluded_s,
         counters=counters,
+        selected=selected if final is not selected else None,
+        refit_history=refit_history,
     )
+
+
+class _Fit:
+    """Members, optimizer and one-epoch step over a fixed set of training pairs.
+
+    The selection pass and the refit each make one; the refit's members start from the same
+    initial weights (same seed, or copies of init_from) and see every pair.
+    """
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        data: PreferenceData,
+        init_from: nn.Module | None,
+        base_model: nn.Module | None,
+        base_returns: Tensor,
+        counters: dict[str, int],
+        pair_idx: np.ndarray,
+        rng: np.random.Generator,
+    ) -> None:
+        device = torch.device(config.device)
+        self.config, self.data, self.base_returns, self.counters, self.rng = config, data, base_returns, counters, rng
+        self.members = _initial_members(config, data, init_from)
+        k = len(self.members)
+        for kind_model in [self.members[0]] + ([base_model] if base_model is not None else []):
+            if model_input_kind(kind_model) != data.kind:
+                raise ValueError(
+                    f"{type(kind_model).__name__} reads {model_input_kind(kind_model)}, data holds {data.kind}"
+                )
+        self.ensemble = Ensemble(self.members).to(device)
+        n = len(pair_idx)
+        boot = bootstrap_weights(n, k, rng) if config.bootstrap else np.ones((k, n), np.float32)
+        self.boot_w = torch.as_tensor(boot, device=device)
+        self.pair_a, self.pair_b, self.pair_mu = data.idx_a[pair_idx], data.idx_b[pair_idx], data.mu_a[pair_idx]
+        self.n = n
+        head_only = config.head_only or _encoder_frozen(self.members[0])
+        if isinstance(self.members[0], VisionHead):
+            head_only = False  # a VisionHead is all head: train it whole on the embeddings
+        if head_only:
+            for m in self.members:
+                m.requires_grad_(False)
+                m.head.requires_grad_(True)
+            self.segment_returns = _head_only_scorer(self.members, data, config, counters)
+        else:
+            ensemble = self.ensemble
+
+            def segment_returns(seg: Tensor) -> Tensor:
+                return ensemble.member_rewards(*data.segment_inputs(seg)).sum(-1)
+
+            self.segment_returns = segment_returns
+        params = [p for p in self.ensemble.parameters() if p.requires_grad]
+        if not params:
+            raise ValueError("nothing to train: every parameter is frozen")
+        self.optimizer = torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
+
+    def epoch(self, should_stop: Callable[[], bool] | None) -> dict[str, float] | None:
+        """One shuffled pass; train/loss and train/accuracy, or None when cancelled."""
+        cfg, seg_len = self.config, self.data.segment_length
+        self.ensemble.train()
+        perm = torch.as_tensor(self.rng.permutation(self.n), device=self.boot_w.device)
+        loss_sum = acc_sum = 0.0
+        seen = decisive_seen = 0
+        for start in range(0, self.n, cfg.batch_size):
+            if should_stop is not None and should_stop():
+                return None
+            b = perm[start : start + cfg.batch_size]
+            nb = b.shape[0]
+            seg, inverse = torch.unique(torch.cat([self.pair_a[b], self.pair_b[b]]), return_inverse=True)
+            returns = self.segment_returns(seg) + self.base_returns[seg]  # (K, U): each unique segment once
+            self.counters["train_segment_steps"] += int(seg.shape[0]) * seg_len
+            ra, rb = returns[:, inverse[:nb]], returns[:, inverse[nb:]]
+            loss, m = preference_loss(ra, rb, self.pair_mu[b], noise=cfg.noise, weights=self.boot_w[:, b])
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            loss_sum += m["train/loss"] * nb
+            seen += nb
+            if m["train/decisive_pairs"]:
+                acc_sum += m["train/accuracy"] * m["train/decisive_pairs"]
+                decisive_seen += int(m["train/decisive_pairs"])
+        return {
+            "train/loss": loss_sum / max(seen, 1),
+            "train/accuracy": acc_sum / decisive_seen if decisive_seen else float("nan"),
+        }
+
+    def restore(self, states: list[dict[str, Tensor]]) -> None:
+        """Load each member's chosen state; parameters trainable again (a frozen encoder stays frozen)."""
+        for m, state in zip(self.members, states, strict=True):
+            m.load_state_dict(state)
+            m.requires_grad_(True)
+            if _encoder_frozen(m):
+                m.encoder.requires_grad_(False)  # type: ignore[union-attr]
 
 
 def _initial_members(config: TrainConfig, data: PreferenceData, init_from: nn.Module | None) -> list[nn.Module]:

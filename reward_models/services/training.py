@@ -275,7 +275,9 @@ def _train_and_export(run: RewardModelRun) -> str:
 
     def on_epoch(epoch: int, metrics: dict[str, Any]) -> None:
         history.append({k: v for k, v in metrics.items() if isinstance(v, (int, float, str, bool)) or v is None})
-        RewardModelRun.objects.filter(pk=run.pk).update(epoch=epoch, history=history)
+        # run.epoch counts the selection pass; the refit's progress is in its history entries.
+        counted = {} if metrics.get("phase") == "refit" else {"epoch": epoch}
+        RewardModelRun.objects.filter(pk=run.pk).update(history=history, **counted)
 
     def should_stop() -> bool:
         now = time.monotonic()
@@ -294,9 +296,16 @@ def _train_and_export(run: RewardModelRun) -> str:
         return RewardModelRun.Status.CANCELLED
 
     model = result.model
-    metrics = evaluate_model(model, data, pair_index=result.val_idx, noise=config.noise, prefix="eval")
+    # Held-out figures describe the model that did not see the validation pairs: the selection
+    # pass's when the exported model was refit on every pair.
+    metrics = evaluate_model(
+        result.selected or model, data, pair_index=result.val_idx, noise=config.noise, prefix="eval"
+    )
     metrics.update({k: v for k, v in result.best_metrics.items() if isinstance(v, (int, float))})
     metrics["train/epochs"] = len(result.history)
+    if result.refit_history:
+        metrics["train/refit_epochs"] = len(result.refit_history)
+        metrics["train/refit_pairs"] = int(data.num_pairs)
     metrics["train/stopped_reason"] = str(result.stopped_reason)
     metrics["train/elapsed_s"] = round(result.elapsed_s, 2)
     metrics["data/pairs"] = int(data.num_pairs)

@@ -91,8 +91,17 @@ def test_a_pm_starts_watches_and_downloads_a_run(celery_worker):
     status = pm.get(f"/projects/{project.pk}/runs/status.json").json()
     assert status["runs"][0] == {
         "id": run.pk, "status": "succeeded", "status_display": "Succeeded", "epoch": run.epoch, "max_epochs": 30,
-        "percent": 100, "finished": True, "accuracy": run.metrics["eval/accuracy"], "usable": True,
+        "percent": 100, "progress": f"Epoch {run.epoch} of at most 30.", "finished": True,
+        "accuracy": run.metrics["eval/accuracy"], "usable": True,
     }  # fmt: skip
+    # a small project: after early stopping the exported model was refit on every pair
+    refit = [h for h in run.history if h.get("phase") == "refit"]
+    assert refit and run.metrics["train/refit_epochs"] == len(refit) == refit[-1]["refit/epochs"]
+    assert len(run.history) == run.epoch + len(refit)  # run.epoch counts the selection pass
+    assert f"refit {len(refit)} on all pairs" in done and "then all trained on" in done
+    card = zipfile.ZipFile(io.BytesIO(b"".join(pm.get(f"/runs/{run.pk}/bundle.zip").streaming_content)))
+    readme = card.read(f"run-{run.pk}/README.md").decode()
+    assert f"for the {len(refit)} epochs that pass chose" in readme
 
 
 @pytest.mark.django_db(transaction=True)

@@ -37,7 +37,11 @@ def test_a_run_trains_evaluates_and_exports_a_bundle(celery_worker, project):
     run = run_start(project=project, ensemble_size=2, hyperparameters={"max_epochs": 40, "patience": 8, "seed": 1})
     wait_until(lambda: _finished(run), timeout=300, what="the run to finish")
     assert run.status == RewardModelRun.Status.SUCCEEDED, run.error
-    assert 1 <= run.epoch <= 40 and len(run.history) == run.epoch
+    selection = [h for h in run.history if h.get("phase") != "refit"]
+    assert 1 <= run.epoch <= 40 and len(selection) == run.epoch
+    # then refit on every pair for the epochs the selection chose (at most the epochs it ran)
+    assert 1 <= run.metrics["train/refit_epochs"] <= run.epoch
+    assert len(run.history) == run.epoch + run.metrics["train/refit_epochs"]
     assert {"train/loss", "val/accuracy"} <= set(run.history[0])
     assert run.metrics["eval/accuracy"] > 0.75 and run.usable
     assert run.metrics["eval/return_pearson"] > 0.5  # the trajectories carry true rewards

@@ -56,7 +56,7 @@ def test_a_frozen_resnet18_trains_on_rendered_frames_and_exports_weights_and_con
     )  # fmt: skip
     wait_until(lambda: _finished(run), timeout=300, what="the vision run to finish")
     assert run.status == RewardModelRun.Status.SUCCEEDED, run.error
-    assert run.epoch >= 1 and len(run.history) == run.epoch
+    assert run.epoch >= 1 and len(run.history) == run.epoch + run.metrics.get("train/refit_epochs", 0)
     assert run.n_preferences == 40 and 0.0 <= run.metrics["eval/accuracy"] <= 1.0
     assert len(run.traces) == 12 and all(len(t["rewards"]) == 10 for t in run.traces)  # one reward per frame
 

@@ -26,8 +26,9 @@ if (root) {
         const bar = row.querySelector("[data-run-bar]");
         if (bar) bar.style.width = `${r.percent}%`;
         const epoch = row.querySelector("[data-run-epoch]");
-        if (epoch && row.tagName === "TR") epoch.textContent = `${r.epoch} / ${r.max_epochs} epochs`;
-        else if (epoch) epoch.textContent = r.status === "queued" ? "Waiting for a train worker." : `Epoch ${r.epoch} of at most ${r.max_epochs}.`;
+        const refit = r.progress.startsWith("Refitting");
+        if (epoch && row.tagName === "TR") epoch.textContent = refit ? "refit on all pairs" : `${r.epoch} / ${r.max_epochs} epochs`;
+        else if (epoch) epoch.textContent = r.status === "queued" ? "Waiting for a train worker." : r.progress;
       }
     }
     for (const s of data.synthetic) {

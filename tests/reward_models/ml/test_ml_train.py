@@ -26,7 +26,7 @@ def test_reaches_ninety_percent_on_linear_reward(make_linear_data) -> None:
     epochs: list[int] = []
     result = train_reward_model(_fast(), data, on_epoch=lambda e, m: epochs.append(e))
     assert result.best_metrics["val/accuracy"] > 0.9
-    assert epochs == [m["epoch"] for m in result.history] and epochs[0] == 1
+    assert epochs == [m["epoch"] for m in result.history + result.refit_history] and epochs[0] == 1
     assert {"train/loss", "train/accuracy", "val/accuracy", "val/loss", "time/elapsed_s"} <= set(result.history[0])
     assert result.stopped_reason in {"early_stopping", "max_epochs"}
     assert len(result.val_idx) == round(0.2 * data.num_pairs)
@@ -42,8 +42,8 @@ def test_reaches_ninety_percent_on_linear_reward(make_linear_data) -> None:
 
 def test_same_seed_same_run_and_each_unique_segment_once(make_linear_data) -> None:
     data = make_linear_data(n_pairs=60, n_segments=30)
-    a = train_reward_model(_fast(max_epochs=2), data)
-    b = train_reward_model(_fast(max_epochs=2), data)
+    a = train_reward_model(_fast(max_epochs=2, refit=False), data)
+    b = train_reward_model(_fast(max_epochs=2, refit=False), data)
     assert [h["train/loss"] for h in a.history] == [h["train/loss"] for h in b.history]
     # 48 train pairs in one batch of 64 per epoch over at most 30 segments: each computed once
     assert a.counters["train_segment_steps"] <= 2 * 30 * data.segment_length
@@ -78,6 +78,35 @@ def test_early_stopping_restores_best_epoch_and_cancel(make_linear_data) -> None
     calls = iter(range(1000))
     cancelled = train_reward_model(_fast(max_epochs=50), data, should_stop=lambda: next(calls) >= 3)
     assert cancelled.stopped_reason == "cancelled" and len(cancelled.history) <= 3
+
+
+def test_refit_trains_on_every_pair_for_the_chosen_epochs(make_linear_data) -> None:
+    data = make_linear_data(n_pairs=120, n_segments=60)
+    refit = train_reward_model(_fast(max_epochs=12, patience=100), data)
+    plain = train_reward_model(_fast(max_epochs=12, patience=100, refit=False), data)
+    # the selection pass is the same run with or without the refit, and its figures describe it
+    assert [h["val/loss"] for h in refit.history] == [h["val/loss"] for h in plain.history]
+    assert refit.best_epochs == plain.best_epochs and refit.best_metrics == plain.best_metrics
+    for a, b in zip(refit.selected.state_dict().values(), plain.model.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    # the refit ran the chosen number of epochs over all pairs, validation pairs included
+    chosen = max(refit.best_epochs)
+    assert chosen > 0 and [h["epoch"] for h in refit.refit_history] == list(range(1, chosen + 1))
+    assert all(h["phase"] == "refit" and h["refit/pairs"] == 120 for h in refit.refit_history)
+    assert not any("val/loss" in h for h in refit.refit_history)
+    # so it fits the pairs the selection model never saw better than that model does
+    held = data.subset(refit.val_idx)
+    seen = evaluate_model(refit.model, held)["eval/log_loss"]
+    unseen = evaluate_model(refit.selected, held)["eval/log_loss"]
+    assert seen < unseen
+    assert plain.selected is None and plain.refit_history == []
+
+    big = train_reward_model(_fast(max_epochs=2, refit_max_pairs=119), data)  # over the limit: no refit
+    assert big.selected is None and big.refit_history == []
+    calls = iter(range(10_000))  # cancelled in the refit: nothing half-trained is returned as done
+    n_steps = 12 * 2 + 3  # 96 training pairs = 2 batches per selection epoch, then 3 refit steps
+    cancelled = train_reward_model(_fast(max_epochs=12, patience=100), data, should_stop=lambda: next(calls) >= n_steps)
+    assert cancelled.stopped_reason == "cancelled" and len(cancelled.history) == 12 and cancelled.selected is None
 
 
 def test_epoch_eval_joins_history_and_is_not_timed(make_linear_data) -> None:
