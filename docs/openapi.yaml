@@ -2282,7 +2282,7 @@ components:
           type: object
           additionalProperties: {}
           description: 'Overrides of: lr, batch_size, max_epochs, patience, val_fraction,
-            noise, weight_decay, seed.'
+            noise, weight_decay, seed, refit.'
         base_run:
           type: integer
           maximum: 9223372036854775807

@@ -28,9 +28,20 @@ logger = logging.getLogger(__name__)
 
 #: Fewest usable preferences a run accepts (20% of them are held out).
 MIN_PREFERENCES = 10
+
+
+def boolean(value: Any) -> bool:
+    """true/false (JSON booleans, or the strings a form sends); anything else is a ValueError."""
+    if isinstance(value, bool):
+        return value
+    if str(value).lower() in ("true", "false"):
+        return str(value).lower() == "true"
+    raise ValueError(value)
+
+
 #: Hyperparameters a run may override, with their types.
 TUNABLE = {"lr": float, "batch_size": int, "max_epochs": int, "patience": int, "val_fraction": float,
-           "noise": float, "weight_decay": float, "seed": int}  # fmt: skip
+           "noise": float, "weight_decay": float, "seed": int, "refit": boolean}  # fmt: skip
 
 
 def run_start(

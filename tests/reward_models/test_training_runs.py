@@ -95,9 +95,13 @@ def test_one_run_per_project_at_a_time_even_when_two_start_at_once(project):
 def test_bad_requests_say_what_is_wrong(project):
     with pytest.raises(ClipwiseError, match="unknown hyperparameter 'momentum'"):
         run_start(project=project, hyperparameters={"momentum": 0.9})
+    with pytest.raises(ClipwiseError, match="hyperparameter refit must be a boolean"):
+        run_start(project=project, hyperparameters={"refit": "sometimes"})
     with pytest.raises(ClipwiseError, match="No weights file"):
         run_start(project=project, architecture="resnet18", pretrained_weights="/nonexistent/resnet18.pth")
     empty = make_project(name="No labels")
     with pytest.raises(ClipwiseError, match="0 usable preferences"):
         run_start(project=empty)
     assert not RewardModelRun.objects.exists()
+    off = run_start(project=project, hyperparameters={"refit": "false"})  # as a form or JSON sends it
+    assert off.hyperparameters == {"refit": False}
