@@ -62,8 +62,11 @@ class TrainConfig:
     """Upper bound on passes over the training pairs."""
     val_fraction: float = 0.2
     """Fraction of pairs held out (seeded, by pair) for validation and early stopping."""
-    patience: int = 10
-    """Stop when validation has not improved for this many epochs (see select, stop_metric)."""
+    patience: int = 20
+    """Stop when validation has not improved for this many epochs (see select, stop_metric).
+    With 60-140 validation pairs (300-700 labels) the loss is noisy: patience 10 stopped one of
+    three training seeds at epoch 7 on the reward bench's 300 labels (3-6 points below the others);
+    with the refit, 20 moved their mean from 0.895 to 0.913 (bench/RESULTS.md)."""
     min_delta: float = 0.0
     """The stop metric must improve by more than this to count as an improvement."""
     select: Literal["ensemble", "member"] = "ensemble"
