@@ -10,8 +10,11 @@ worker_class = "sync"
 timeout = 60
 graceful_timeout = 30
 keepalive = 5
-max_requests = 5000
-max_requests_jitter = 500
+# Recycle a worker after this many requests (a guard against slow leaks, not a known one).
+# At 5,000 a worker under annotation load restarted about once a minute, and the requests that
+# met its re-import and cold connection set the p99 (178 vs 81 ms in bench/annotate_load.py).
+max_requests = int(os.environ.get("GUNICORN_MAX_REQUESTS", "100000"))
+max_requests_jitter = max_requests // 10
 accesslog = "-"
 errorlog = "-"
 forwarded_allow_ips = os.environ.get("FORWARDED_ALLOW_IPS", "127.0.0.1")

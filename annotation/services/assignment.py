@@ -401,7 +401,13 @@ def pair_vote_follow_up(*, pair_id: int, judgement_id: int | None = None) -> Non
     is idempotent, and pairs_follow_up_due() (beat) repeats it for any vote whose process
     died in between.
     """
+    soft = connection.vendor == "postgresql" and not connection.in_atomic_block
     with transaction.atomic():
+        if soft:
+            # Derived state, repeated by the sweep if lost: commit without waiting for the WAL
+            # flush (this transaction only; never inside a caller's). The vote itself is durable.
+            with connection.cursor() as cur:
+                cur.execute("SET LOCAL synchronous_commit = off")
         pair = Pair.objects.select_for_update(of=("self",)).select_related("project").get(pk=pair_id)
         if pair.kind == Pair.Kind.HONEYPOT and judgement_id is not None:
             judgement = Judgement.objects.only("annotator_id").get(pk=judgement_id)

@@ -192,3 +192,32 @@ def test_late_submission_is_refused_when_the_pair_filled_up(project, segs):
     with pytest.raises(Conflict, match="expired"):
         _submit(alice, lease)
     assert Judgement.objects.filter(pair=pair).count() == 3
+
+
+@pytest.mark.django_db(transaction=True)
+def test_soft_commits_stay_inside_their_own_statement_or_transaction(project, segs):
+    """The lease and the vote's follow-up commit without waiting for the WAL flush; the
+    connection, and a caller's own transaction, keep synchronous commits."""
+    from django.db import connection, transaction
+
+    def setting() -> str:
+        with connection.cursor() as cur:
+            cur.execute("SHOW synchronous_commit")
+            return cur.fetchone()[0]
+
+    pair = pair_create(project=project, segment_a=segs[0], segment_b=segs[1])
+    voters = [_annotator(f"v{i}", project) for i in range(3)]
+    for user in voters:  # outside any transaction: each lease and follow-up is its own
+        _submit(user, pair_next_for(annotator=user, project=project))
+        assert setting() == "on"
+    pair.refresh_from_db()
+    assert pair.state == Pair.State.COMPLETE and pair.preference.outcome in ("a", "b")
+    other = pair_create(project=project, segment_a=segs[2], segment_b=segs[3])
+    with transaction.atomic():  # inside a caller's transaction nothing changes its commit mode
+        for user in voters:
+            lease = pair_next_for(annotator=user, project=project)
+            assert lease.pair_id == other.pk
+            _submit(user, lease)
+            assert setting() == "on"
+    other.refresh_from_db()
+    assert other.state == Pair.State.COMPLETE
