@@ -96,6 +96,8 @@ def test_pm_starts_a_run_watches_it_train_and_sees_the_result(celery_worker, liv
         assert box["width"] > 300 and box["height"] > 120, chart
         assert page.locator(f"[data-chart={chart}] svg path.series").count() >= 2, chart
     assert page.locator("meta[http-equiv=refresh]").count() == 0
+    refit = run.metrics["train/refit_epochs"]  # a small project: refit on every pair after early stopping
+    assert f"refit {refit} on all pairs" in page.locator(".run-stats").inner_text()
     page.screenshot(path=str(ARTIFACTS / "run_done.png"), full_page=True)
     with page.expect_download() as download:
         page.locator("[data-bundle]").click()

@@ -98,7 +98,7 @@ def test_a_pm_starts_watches_and_downloads_a_run(celery_worker):
     refit = [h for h in run.history if h.get("phase") == "refit"]
     assert refit and run.metrics["train/refit_epochs"] == len(refit) == refit[-1]["refit/epochs"]
     assert len(run.history) == run.epoch + len(refit)  # run.epoch counts the selection pass
-    assert f"refit {len(refit)} on all pairs" in done and "then all trained on" in done
+    assert f"refit {len(refit)} on all pairs" in done and "then the model was refit on all of them" in done
     card = zipfile.ZipFile(io.BytesIO(b"".join(pm.get(f"/runs/{run.pk}/bundle.zip").streaming_content)))
     readme = card.read(f"run-{run.pk}/README.md").decode()
     assert f"for the {len(refit)} epochs that pass chose" in readme
