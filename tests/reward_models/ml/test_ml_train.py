@@ -92,7 +92,7 @@ def test_refit_trains_on_every_pair_for_the_chosen_epochs(make_linear_data) -> N
     # the refit ran the chosen number of epochs over all pairs, validation pairs included
     chosen = max(refit.best_epochs)
     assert chosen > 0 and [h["epoch"] for h in refit.refit_history] == list(range(1, chosen + 1))
-    assert all(h["phase"] == "refit" and h["refit/pairs"] == 120 for h in refit.refit_history)
+    assert all(h["phase"] == "refit" and h["refit/pairs"] == data.num_pairs for h in refit.refit_history)
     assert not any("val/loss" in h for h in refit.refit_history)
     # so it fits the pairs the selection model never saw better than that model does
     held = data.subset(refit.val_idx)
@@ -101,10 +101,10 @@ def test_refit_trains_on_every_pair_for_the_chosen_epochs(make_linear_data) -> N
     assert seen < unseen
     assert plain.selected is None and plain.refit_history == []
 
-    big = train_reward_model(_fast(max_epochs=2, refit_max_pairs=119), data)  # over the limit: no refit
+    big = train_reward_model(_fast(max_epochs=2, refit_max_pairs=data.num_pairs - 1), data)  # over the limit
     assert big.selected is None and big.refit_history == []
     calls = iter(range(10_000))  # cancelled in the refit: nothing half-trained is returned as done
-    n_steps = 12 * 2 + 3  # 96 training pairs = 2 batches per selection epoch, then 3 refit steps
+    n_steps = 12 * 2 + 3  # 94 training pairs = 2 batches per selection epoch, then 3 refit steps
     cancelled = train_reward_model(_fast(max_epochs=12, patience=100), data, should_stop=lambda: next(calls) >= n_steps)
     assert cancelled.stopped_reason == "cancelled" and len(cancelled.history) == 12 and cancelled.selected is None
 
