@@ -4,7 +4,12 @@ Simulated annotators loop next-pair -> judgement over keep-alive HTTP connection
 1, 5, 20 and 50 at once, each level for a bounded time. Prints cycles/s and p50/p95/p99
 per endpoint, the load client's own CPU use, then checks the invariants in the database.
 The hot tables are VACUUMed between levels (this machine's PostgreSQL has autovacuum off;
---no-vacuum skips it).
+--no-vacuum skips it). The server's database connections are renewed every 10 s
+(BENCH_CONN_MAX_AGE; the product default is 60 s): the run starts from empty assignment and
+judgement tables, and a connection's prepared statements keep the generic plans they got while
+those tables were empty (sequential scans) for as long as it lives. Renewing re-plans them as
+the tables grow, which a production cluster's autoanalyze and 60 s connections do over minutes
+on tables that are not empty to begin with. BENCH_CONN_MAX_AGE=600 shows the stale plans.
 
     .venv/bin/python bench/annotate_load.py [--seconds 15] [--levels 1,5,20,50] [--workers 3]
         [--worker-class sync|gthread --threads N] [--session-engine ENGINE] [--keep-db]
@@ -234,7 +239,7 @@ def main() -> None:
         **os.environ,
         "DJANGO_SETTINGS_MODULE": "config.settings.dev",
         "DATABASE_URL": f"postgres://postgres@127.0.0.1:5432/{DB_NAME}",
-        "DB_CONN_MAX_AGE": "600",
+        "DB_CONN_MAX_AGE": os.environ.get("BENCH_CONN_MAX_AGE", "10"),  # see the module docstring
         "DEBUG": "0",
         "LOG_LEVEL": "WARNING",
         "CELERY_BROKER_URL": "redis://127.0.0.1:6379/14",
