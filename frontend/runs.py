@@ -170,7 +170,7 @@ def run_detail(request, pk: int):
     metrics = run.metrics or {}
     last = history[-1] if history else {}
     refit = _refit_progress(run)
-    timed = run.history or [] if refit else history
+    timed = (run.history or []) if refit else history  # during the refit, time its epochs
     epoch_s = [h.get("time/epoch_s") for h in timed if isinstance(h.get("time/epoch_s"), (int, float))]
     per_epoch = sum(epoch_s[-5:]) / len(epoch_s[-5:]) if epoch_s else None
     to_go = (refit["epochs"] - refit["epoch"]) if refit else (run.max_epochs - run.epoch)
