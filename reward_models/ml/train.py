@@ -99,8 +99,9 @@ class TrainConfig:
     """After early stopping, train fresh members (same initial weights) on every pair,
     validation pairs included, for the chosen number of epochs, and return those. The
     validation figures stay the selection pass's: they are the held-out estimate, and
-    ``TrainResult.selected`` is the model they describe. On the reward bench this gained 1-3
-    points of held-out accuracy at 300-700 labels (bench/RESULTS.md). Needs a validation split."""
+    ``TrainResult.selected`` is the model they describe. On the reward bench it gained 1.9
+    points of held-out accuracy at 300 labels and 1.0 at 700 on the mean of three training
+    seeds, and nothing on the bench's own seed (bench/RESULTS.md). Needs a validation split."""
     refit_max_pairs: int = 2000
     """Refit only up to this many pairs: above it the held-out fifth is large enough that the
     refit's extra time (up to the selection pass's again) buys little."""
