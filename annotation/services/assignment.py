@@ -12,6 +12,7 @@ import secrets
 import uuid
 from dataclasses import dataclass
 from datetime import datetime, timedelta
+from functools import partial
 
 from django.contrib.auth import get_user_model
 from django.db import IntegrityError, connection, transaction
@@ -21,6 +22,7 @@ from django.utils import timezone
 from annotation.errors import ClipwiseError, Conflict, NotAllowed, NotFound
 from annotation.models import Assignment, Choice, Clip, Judgement, Membership, Pair, Project, Slot
 from annotation.services.aggregation import pair_aggregate
+from annotation.services.quality import quality_refresh_soon
 from annotation.signals import honeypot_judged
 
 #: Kinds of pair that production work serves (gold pairs are for qualification only).
@@ -333,10 +335,24 @@ class SubmitResult:
         return Judgement.objects.get(pk=self.judgement_id)
 
 
+#: This vote completes the pair, judged on the pair row as updated (the newest version, after
+#: waiting for any vote in flight): a production or overlap pair, still open, that reaches its
+#: required votes with a strict plurality, and whose votes are exactly the judgements counted
+#: (else a vote committed after this statement's snapshot is missing from the tally).
+_COMPLETES = (
+    "w.outcome IS NOT NULL AND x.kind <> 'honeypot' AND x.state = 'open' "
+    "AND x.votes + 1 = w.n AND x.votes + 1 >= x.required_votes"
+)
+
 #: The common case in one round trip: the lease is live and still holds its slot, and the
 #: annotator may work. Fill the slot, insert the judgement (screen answer mapped to segment
-#: terms), close the lease and count the vote. Anything else returns no row and the caller
-#: takes the slow path, which knows how to explain or handle it.
+#: terms), close the lease and count the vote; and when this is the vote
+#: that completes a production or overlap pair with a clear majority, store its Preference
+#: and close the pair in the same statement (the majority rule of aggregation.majority and
+#: aggregation.pair_aggregate, in SQL). Anything else returns no row and the caller takes the
+#: slow path, which knows how to explain or handle it. A split, a honeypot, or a vote that met
+#: another one in flight (see _COMPLETES) is left to pair_vote_follow_up, which reads again
+#: under the pair's lock.
 _SUBMIT_SQL = f"""
 WITH a AS (
     SELECT a.id, a.pair_id, a.left_is_a, a.expires_at
@@ -359,14 +375,42 @@ WITH a AS (
                            ELSE %(choice)s END,
            a.left_is_a, %(ms)s, %(client)s, a.expires_at < now(), false, now()
     FROM slot, a
-    RETURNING id, pair_id, assignment_id
+    RETURNING id, pair_id, assignment_id, choice
 ), done AS (
     UPDATE annotation_assignment x SET state = 'submitted' FROM j WHERE x.id = j.assignment_id
+), tally AS (
+    -- The pair's earlier votes in this statement's snapshot (its own judgement is not visible yet).
+    SELECT count(*) AS n, count(*) FILTER (WHERE t.choice = 'a') AS va, count(*) FILTER (WHERE t.choice = 'b') AS vb,
+           count(*) FILTER (WHERE t.choice = 'equal') AS ve, count(*) FILTER (WHERE t.choice = 'cant_tell') AS vc
+    FROM annotation_judgement t WHERE t.pair_id = (SELECT pair_id FROM a)
+), v AS (
+    SELECT j.pair_id, tally.n + 1 AS n,
+           tally.va + (j.choice = 'a')::int AS va, tally.vb + (j.choice = 'b')::int AS vb,
+           tally.ve + (j.choice = 'equal')::int AS ve, tally.vc + (j.choice = 'cant_tell')::int AS vc
+    FROM j, tally
+), w AS (
+    SELECT v.*, greatest(va, vb, ve, vc) AS top,
+           CASE WHEN va > greatest(vb, ve, vc) THEN 'a' WHEN vb > greatest(va, ve, vc) THEN 'b'
+                WHEN ve > greatest(va, vb, vc) THEN 'equal' WHEN vc > greatest(va, vb, ve) THEN 'incomparable'
+           END AS outcome
+    FROM v
 ), p AS (
-    UPDATE annotation_pair x SET votes = x.votes + 1 FROM j WHERE x.id = j.pair_id
-    RETURNING x.id, x.votes, x.required_votes, x.kind, x.project_id
+    UPDATE annotation_pair x SET votes = x.votes + 1,
+        state = CASE WHEN {_COMPLETES} THEN 'complete' ELSE x.state END,
+        completed_at = CASE WHEN {_COMPLETES} THEN now() ELSE x.completed_at END
+    FROM w WHERE x.id = w.pair_id
+    RETURNING x.id, x.votes, x.required_votes, x.kind, x.project_id, x.state, w.*
+), pref AS (
+    INSERT INTO annotation_preference (pair_id, outcome, mu_a, votes_a, votes_b, votes_equal, votes_cant_tell,
+                                       agreement, method, created_at)
+    SELECT p.id, p.outcome, CASE p.outcome WHEN 'a' THEN 1.0 WHEN 'b' THEN 0.0 WHEN 'equal' THEN 0.5 END,
+           p.va, p.vb, p.ve, p.vc, p.top::float8 / p.n, 'majority', now()
+    FROM p WHERE p.state = 'complete' AND p.outcome IS NOT NULL AND p.votes = p.n AND p.kind <> 'honeypot'
+    ON CONFLICT (pair_id) DO UPDATE SET outcome = EXCLUDED.outcome, mu_a = EXCLUDED.mu_a,
+        votes_a = EXCLUDED.votes_a, votes_b = EXCLUDED.votes_b, votes_equal = EXCLUDED.votes_equal,
+        votes_cant_tell = EXCLUDED.votes_cant_tell, agreement = EXCLUDED.agreement, method = EXCLUDED.method
 )
-SELECT j.id, p.id, p.votes, p.required_votes, p.kind, p.project_id FROM j, p
+SELECT j.id, p.id, p.votes, p.required_votes, p.kind, p.project_id, p.state FROM j, p
 """
 
 
@@ -388,8 +432,10 @@ def _submit_fast(
         return None  # a replay or a second answer: the slow path says which
     if row is None:
         return None
-    judgement_id, pair_id, votes, required, kind, project_id = row
-    if kind == Pair.Kind.HONEYPOT or votes >= required:
+    judgement_id, pair_id, votes, required, kind, project_id, state = row
+    if state == Pair.State.COMPLETE:  # aggregated by the statement
+        transaction.on_commit(partial(quality_refresh_soon, project_id=project_id))
+    elif kind == Pair.Kind.HONEYPOT or votes >= required:
         pair_vote_follow_up(pair_id=pair_id, judgement_id=judgement_id)
     return SubmitResult(judgement_id=judgement_id, created=True)
 

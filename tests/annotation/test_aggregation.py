@@ -1,5 +1,6 @@
 """Majority vote: mu and agreement, more votes on a 1-1-1 split, can't-tell majorities kept aside."""
 
+import time
 import uuid
 
 import pytest
@@ -88,21 +89,121 @@ def _crash(**kwargs):
     raise RuntimeError("the web process died right after the vote was stored")
 
 
+def test_the_vote_that_completes_a_pair_aggregates_it_in_the_same_statement(setup, monkeypatch):
+    project, pair = setup
+    monkeypatch.setattr(assignment, "pair_vote_follow_up", _crash)  # not needed for a clear majority
+    pair = _vote(project, pair, ["a", "b", "a"])
+    preference = Preference.objects.get(pair=pair)
+    assert pair.state == Pair.State.COMPLETE and pair.completed_at is not None
+    assert (preference.outcome, preference.votes_a, preference.votes_b, preference.method) == ("a", 2, 1, "majority")
+
+
+@pytest.mark.parametrize(
+    "votes", [["a", "a", "a"], ["b", "a", "b"], ["equal", "equal", "a"], ["cant_tell", "cant_tell", "a"],
+              ["cant_tell", "equal", "equal"]],
+)  # fmt: skip
+def test_the_statement_and_the_orm_follow_up_store_the_same_preference(setup, votes):
+    """The submit statement's majority (SQL) and pair_aggregate (Python) agree field by field."""
+    project, pair = setup
+    pair = _vote(project, pair, votes)
+    fields = ("outcome", "mu_a", "votes_a", "votes_b", "votes_equal", "votes_cant_tell", "agreement", "method")
+    by_statement = Preference.objects.filter(pair=pair).values(*fields).get()
+    Preference.objects.filter(pair=pair).delete()
+    Pair.objects.filter(pk=pair.pk).update(state=Pair.State.OPEN, completed_at=None)
+    assignment.pair_vote_follow_up(pair_id=pair.pk)
+    assert Preference.objects.filter(pair=pair).values(*fields).get() == by_statement
+    pair.refresh_from_db()
+    assert pair.state == Pair.State.COMPLETE
+
+
 def test_a_vote_whose_follow_up_died_is_aggregated_by_the_beat_sweep(setup, monkeypatch):
     project, pair = setup
-    _vote(project, pair, ["a", "a"])
+    _vote(project, pair, ["a", "b"])
     monkeypatch.setattr(assignment, "pair_vote_follow_up", _crash)
     with pytest.raises(RuntimeError):
-        _vote(project, pair, ["b"])
+        _vote(project, pair, ["equal"])  # a 1-1-1 split is the follow-up's to handle
     monkeypatch.undo()
     pair.refresh_from_db()
-    assert (pair.votes, pair.state) == (3, Pair.State.OPEN)  # the vote is stored, the pair not yet closed
-    assert not Preference.objects.filter(pair=pair).exists()
+    assert (pair.votes, pair.required_votes, pair.state) == (3, 3, Pair.State.OPEN)  # stored, not yet handled
 
     tasks.leases_expire()  # the beat task that also runs the sweep
     pair.refresh_from_db()
-    preference = Preference.objects.get(pair=pair)
-    assert pair.state == Pair.State.COMPLETE
-    assert (preference.outcome, preference.votes_a, preference.votes_b) == ("a", 2, 1)
+    assert (pair.required_votes, pair.state) == (4, Pair.State.OPEN)  # one more vote asked for
+    assert Slot.objects.filter(pair=pair).count() == 4
     assert assignment.pairs_follow_up_due() == 0  # nothing left, nothing done twice
+    pair = _vote(project, pair, ["b"])
+    preference = Preference.objects.get(pair=pair)
+    assert (pair.state, preference.outcome, preference.votes_b, preference.n_votes) == (Pair.State.COMPLETE, "b", 2, 4)
     assert Preference.objects.filter(pair=pair).count() == 1
+
+
+@pytest.mark.django_db(transaction=True)
+def test_a_completing_vote_that_waited_for_another_vote_counts_it(setup):
+    """Two votes race on a pair: the last one waits for the pair's row lock while the second commits.
+
+    The last vote's statement took its snapshot before the second vote committed, so it must
+    not aggregate from that snapshot; the follow-up reads again under the lock, and the
+    Preference counts all three votes."""
+    import threading
+
+    from django.db import connection, connections, transaction
+
+    project, pair = setup
+    voters = []
+    for i in range(3):
+        user = make_user(f"racer{i}", role=ANNOTATOR)
+        make_qualified(user, project)
+        voters.append((user, pair_next_for(annotator=user, project=project)))
+    assert {lease.pair_id for _, lease in voters} == {pair.pk}
+
+    def vote_a(user, lease):
+        judgement_submit(
+            annotator=user, assignment_token=lease.token, choice="left" if lease.left_is_a else "right",
+            client_id=uuid.uuid4(), decision_ms=500,
+        )  # fmt: skip
+
+    vote_a(*voters[0])
+    second_in, release, errors = threading.Event(), threading.Event(), []
+
+    def second():
+        try:
+            with transaction.atomic():  # holds the pair's row lock until released
+                vote_a(*voters[1])
+                second_in.set()
+                release.wait(30)
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+        finally:
+            second_in.set()
+            connections.close_all()
+
+    def third():
+        try:
+            vote_a(*voters[2])
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+        finally:
+            connections.close_all()
+
+    t2 = threading.Thread(target=second)
+    t2.start()
+    assert second_in.wait(30)
+    t3 = threading.Thread(target=third)
+    t3.start()
+    deadline = time.monotonic() + 30
+    with connection.cursor() as cur:  # wait until the third vote waits on the lock (its snapshot is taken)
+        while time.monotonic() < deadline:
+            cur.execute("SELECT count(*) FROM pg_stat_activity WHERE wait_event_type = 'Lock'")
+            if cur.fetchone()[0]:
+                break
+            time.sleep(0.02)
+        else:
+            pytest.fail("the third vote never waited for the pair's lock")
+    release.set()
+    t2.join(30)
+    t3.join(30)
+    assert not errors, errors
+    pair.refresh_from_db()
+    preference = Preference.objects.get(pair=pair)
+    assert (pair.votes, pair.state) == (3, Pair.State.COMPLETE)
+    assert (preference.outcome, preference.votes_a, preference.n_votes, preference.agreement) == ("a", 3, 3, 1.0)
