@@ -1,18 +1,26 @@
 """REST endpoints of annotation work: lease the next pair, submit a judgement. Annotators only.
 
 These two endpoints are the hot path of annotation (one of each per comparison, every
-annotator). Their serializers describe the bodies for the OpenAPI schema; at run time the
-views build and read plain dicts, because judgement_submit validates every field itself
-and DRF's serializer machinery was about a sixth of the request's in-process CPU time in a
-profile of the two endpoints. Errors are the uniform {"detail", "code", "field"}.
+annotator). They are DRF views, and their serializers describe the bodies for the OpenAPI
+schema; at run time a POST takes a shorter road (AnnotationApi.dispatch) with the same
+contract: signed in by session, CSRF checked, a JSON body, the uniform error body
+{"detail", "code", "field"}. The views build and read plain dicts, because judgement_submit
+validates every field itself and DRF's serializer machinery was about a sixth of the
+request's in-process CPU time in a profile of the two endpoints; DRF's request wrapping,
+content negotiation and renderer were another sixth (bench/RESULTS.md, "Annotation load").
 """
 
+import json
+
 from django.core.files.storage import default_storage
+from django.http import HttpResponse
 from drf_spectacular.utils import OpenApiResponse, extend_schema, inline_serializer
-from rest_framework import serializers, status
+from rest_framework import exceptions, serializers, status
+from rest_framework.authentication import SessionAuthentication
 from rest_framework.parsers import JSONParser
 from rest_framework.permissions import IsAuthenticated
 from rest_framework.renderers import JSONRenderer
+from rest_framework.request import Request
 from rest_framework.response import Response
 from rest_framework.views import APIView
 
@@ -31,7 +39,16 @@ ERROR = inline_serializer(
 
 
 class AnnotationApi(APIView):
-    """An annotator's endpoint: signed in (session), errors as {"detail", "code", "field"}."""
+    """An annotator's endpoint: signed in (session), errors as {"detail", "code", "field"}.
+
+    A POST is dispatched without DRF's Request, negotiation and renderer, doing what DRF
+    would for this configuration, in its order: a signed-out caller gets 403
+    not_authenticated, a signed-in one without a valid CSRF token 403 "CSRF Failed: ...";
+    a body that is not JSON is 415 (another media type) or 400 parse_error; errors are
+    rendered by uniform_exception_handler. Handlers read the body with self.body(request)
+    and return a DRF Response, whose data is written out as JSON. Other methods take DRF's
+    own dispatch (405, OPTIONS).
+    """
 
     permission_classes = [IsAuthenticated]
     # JSON only: no content negotiation over the browsable API on the hot path.
@@ -40,6 +57,54 @@ class AnnotationApi(APIView):
 
     def get_exception_handler(self):
         return uniform_exception_handler
+
+    def dispatch(self, request, *args, **kwargs):
+        if request.method != "POST":
+            return super().dispatch(request, *args, **kwargs)
+        self.args, self.kwargs, self.request = args, kwargs, request
+        try:
+            if not request.user.is_authenticated:
+                raise exceptions.NotAuthenticated()
+            SessionAuthentication().enforce_csrf(request)  # raises PermissionDenied("CSRF Failed: ...")
+            response = self.post(request, *args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - what the handler does not know is re-raised below
+            if isinstance(exc, exceptions.NotAuthenticated):
+                exc.status_code = status.HTTP_403_FORBIDDEN  # as DRF does for session authentication
+            response = uniform_exception_handler(
+                exc, {"view": self, "args": args, "kwargs": kwargs, "request": request}
+            )
+            if response is None:
+                raise
+        return _json_response(response)
+
+    def body(self, request):
+        """The request's JSON body ({} when empty), or a 415/400 the uniform handler renders."""
+        if isinstance(request, Request):
+            return request.data  # DRF's own dispatch
+        if not request.body:
+            return {}
+        if request.content_type != "application/json":
+            raise exceptions.UnsupportedMediaType(request.content_type)
+        try:
+            return json.loads(request.body)
+        except ValueError as exc:
+            raise exceptions.ParseError(f"JSON parse error - {exc}") from None
+
+
+def _json_response(response: Response) -> HttpResponse:
+    """A DRF Response's status, headers and data as a plain JSON HttpResponse."""
+    if response.data is None:
+        out = HttpResponse(status=response.status_code)
+    else:
+        out = HttpResponse(
+            json.dumps(response.data, ensure_ascii=False, separators=(",", ":")),
+            content_type="application/json",
+            status=response.status_code,
+        )
+    for header, value in response.items():
+        if header.lower() != "content-type":
+            out[header] = value
+    return out
 
 
 class ClipMediaSerializer(serializers.Serializer):
@@ -114,7 +179,7 @@ class JudgementSubmitApi(AnnotationApi):
         tags=["annotation"],
     )
     def post(self, request):
-        data = request.data
+        data = self.body(request)
         if not isinstance(data, dict):
             raise ClipwiseError("Send a JSON object with assignment, choice and client_id.", code="bad_body")
         for field in ("assignment", "choice", "client_id"):

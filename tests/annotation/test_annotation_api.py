@@ -132,3 +132,31 @@ def test_an_unknown_project_is_404_with_a_message(setup):
         "detail": "There is no project 987654321.",
         "code": "project_not_found",
     }
+
+
+def test_the_hot_endpoints_refuse_bad_requests_with_the_uniform_error_body(setup):
+    """What a client that gets the request itself wrong is told (before any work is looked at)."""
+    project, client = setup
+    anonymous = Client().post("/api/v1/judgements", {}, content_type="application/json")
+    assert anonymous.status_code == 403 and anonymous.json()["code"] == "not_authenticated"
+    broken = client.post("/api/v1/judgements", b"{not json", content_type="application/json")
+    assert broken.status_code == 400 and broken.json()["code"] == "parse_error" and "JSON" in broken.json()["detail"]
+    form = client.post("/api/v1/judgements", {"choice": "left"})  # a form post, not JSON
+    assert form.status_code == 415 and form.json()["code"] == "unsupported_media_type"
+    wrong_method = client.get(f"/api/v1/projects/{project.pk}/next-pair")
+    assert wrong_method.status_code == 405 and wrong_method.json()["code"] == "method_not_allowed"
+    assert not Judgement.objects.exists()
+
+
+def test_the_hot_endpoints_check_csrf_for_signed_in_browsers(setup):
+    project, _ = setup
+    carol = make_user("carol", role=ANNOTATOR)
+    make_qualified(carol, project)
+    client = Client(enforce_csrf_checks=True)
+    client.force_login(carol)
+    url = f"/api/v1/projects/{project.pk}/next-pair"
+    refused = client.post(url, content_type="application/json")
+    assert refused.status_code == 403 and "CSRF" in refused.json()["detail"]
+    client.get("/accounts/login/")  # any page sets the csrftoken cookie
+    token = client.cookies["csrftoken"].value
+    assert client.post(url, content_type="application/json", HTTP_X_CSRFTOKEN=token).status_code == 200
