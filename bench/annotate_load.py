@@ -2,8 +2,11 @@
 
 Simulated annotators loop next-pair -> judgement over keep-alive HTTP connections at
 1, 5, 20 and 50 at once, each level for a bounded time. Prints cycles/s and p50/p95/p99
-per endpoint, the load client's own CPU use, then checks the invariants in the database.
-The hot tables are VACUUMed between levels (this machine's PostgreSQL has autovacuum off;
+per endpoint, the load client's own CPU use, the CPU the server used per cycle (gunicorn's
+processes, PostgreSQL's) and how many of the machine's cores were busy, then checks the
+invariants in the database. The load client is a minimal HTTP/1.1 keep-alive client
+(KeepAliveConnection), because http.client's header parsing took twice its CPU from the
+server on these shared cores. The hot tables are VACUUMed before each level (this machine's PostgreSQL has autovacuum off;
 --no-vacuum skips it). The server's database connections are renewed every 10 s
 (BENCH_CONN_MAX_AGE; the product default is 60 s): the run starts from empty assignment and
 judgement tables, and a connection's prepared statements keep the generic plans they got while
@@ -25,6 +28,7 @@ import os
 import resource
 import secrets
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -111,6 +115,70 @@ def setup_database(n_pairs: int, n_users: int) -> tuple[int, list[tuple[str, str
     return project.pk, creds
 
 
+class KeepAliveConnection:
+    """A minimal HTTP/1.1 keep-alive client for this bench's two JSON endpoints.
+
+    http.client parses every response's headers with the email package; at a few hundred
+    requests a second that is most of the load client's CPU, which it takes from the server on
+    these two shared cores. This sends the same requests and reads the status line,
+    Content-Length and body (what the loop needs), and opens a new connection when the server
+    closes one.
+    """
+
+    def __init__(self, host: str, port: int, headers: dict[str, str], timeout: float = 30.0) -> None:
+        self.address, self.timeout, self.sock, self.buf = (host, port), timeout, None, b""
+        self.head = "".join(f"{k}: {v}\r\n" for k, v in headers.items())
+
+    def _connect(self) -> None:
+        self.sock = socket.create_connection(self.address, timeout=self.timeout)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.buf = b""
+
+    def post(self, path: str, body: bytes) -> tuple[int, bytes]:
+        """POST body to path; returns (status, response body)."""
+        request = f"POST {path} HTTP/1.1\r\n{self.head}Content-Length: {len(body)}\r\n\r\n".encode() + body
+        for attempt in (0, 1):
+            if self.sock is None:
+                self._connect()
+            try:
+                self.sock.sendall(request)
+                return self._response()
+            except (ConnectionError, OSError):
+                self.close()  # the server closed an idle connection: one retry on a new one
+                if attempt:
+                    raise
+        raise AssertionError("unreachable")
+
+    def _response(self) -> tuple[int, bytes]:
+        buf = self.buf
+        while (end := buf.find(b"\r\n\r\n")) < 0:
+            chunk = self.sock.recv(65536)
+            if not chunk:
+                raise ConnectionError("the server closed the connection")
+            buf += chunk
+        head = buf[:end].lower()
+        status = int(head[9:12])
+        start = head.find(b"\r\ncontent-length:")
+        length = int(head[start + 17 : head.find(b"\r\n", start + 2)]) if start >= 0 else 0
+        if start < 0 and status not in (204, 304):
+            raise ValueError(f"response without Content-Length: {head[:200]!r}")
+        total = end + 4 + length
+        while len(buf) < total:
+            chunk = self.sock.recv(65536)
+            if not chunk:
+                raise ConnectionError("the server closed the connection mid-response")
+            buf += chunk
+        self.buf = buf[total:]
+        if b"\r\nconnection: close" in head:
+            self.close()
+        return status, buf[end + 4 : total]
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+        self.sock, self.buf = None, b""
+
+
 class Annotator(threading.Thread):
     """One simulated annotator: next-pair, then judgement, over one keep-alive connection."""
 
@@ -122,18 +190,16 @@ class Annotator(threading.Thread):
             "X-CSRFToken": csrf,
             "Content-Type": "application/json",
             "Accept": "application/json",
-            "Host": "127.0.0.1",
+            "Host": f"127.0.0.1:{PORT}",
         }
 
     def _post(self, conn, path: str, body: bytes) -> tuple[int, bytes, float]:
         t0 = time.perf_counter()
-        conn.request("POST", path, body=body, headers=self.headers)
-        resp = conn.getresponse()
-        data = resp.read()
-        return resp.status, data, time.perf_counter() - t0
+        status, data = conn.post(path, body)
+        return status, data, time.perf_counter() - t0
 
     def run(self) -> None:
-        conn = http.client.HTTPConnection("127.0.0.1", PORT, timeout=30)
+        conn = KeepAliveConnection("127.0.0.1", PORT, self.headers)
         nxt, sub, errors = [], [], 0
         cycles = 0
         while time.perf_counter() < self.stop_at:
@@ -166,10 +232,45 @@ class Annotator(threading.Thread):
             self.results["errors"] += errors
 
 
-def run_level(project_id: int, creds, n: int, seconds: float) -> dict:
-    """n annotators for `seconds`; returns throughput, latencies and client CPU."""
+def server_cpu_seconds(server_pgid: int) -> tuple[float, float]:
+    """CPU seconds used so far by (the gunicorn processes, all PostgreSQL processes), from /proc.
+
+    A process's own time plus its reaped children's: backends that exit (connections are
+    renewed) and recycled workers are counted in their parent, the postmaster or gunicorn's master.
+    """
+    tick = os.sysconf("SC_CLK_TCK")
+    web = db = 0.0
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry.name}/stat") as f:
+                stat = f.read()
+        except OSError:
+            continue
+        comm = stat[stat.index("(") + 1 : stat.rindex(")")]
+        fields = stat[stat.rindex(")") + 2 :].split()
+        used = sum(int(x) for x in fields[11:15]) / tick  # utime, stime, cutime, cstime
+        if comm.startswith("postgres"):
+            db += used
+        elif int(fields[2]) == server_pgid:  # the process group gunicorn was started in
+            web += used
+    return web, db
+
+
+def machine_busy_seconds() -> float:
+    """CPU seconds all cores have spent busy (not idle or waiting on I/O) since boot, from /proc/stat."""
+    with open("/proc/stat") as f:
+        fields = [int(x) for x in f.readline().split()[1:]]
+    return (sum(fields[:8]) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")
+
+
+def run_level(project_id: int, creds, n: int, seconds: float, server_pgid: int | None = None) -> dict:
+    """n annotators for `seconds`; returns throughput, latencies and the CPU used per cycle."""
     results = {"next": [], "submit": [], "cycles": 0, "errors": 0}
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+    srv0 = server_cpu_seconds(server_pgid) if server_pgid else (0.0, 0.0)
+    busy0 = machine_busy_seconds()
     t0 = time.perf_counter()
     threads = [Annotator(project_id, s, c, t0 + seconds, results) for s, c in creds[:n]]
     for t in threads:
@@ -178,9 +279,13 @@ def run_level(project_id: int, creds, n: int, seconds: float) -> dict:
         t.join()
     wall = time.perf_counter() - t0
     cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+    srv1 = server_cpu_seconds(server_pgid) if server_pgid else (0.0, 0.0)
+    busy = (machine_busy_seconds() - busy0) / wall
     client_cpu = (cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime) / wall
+    per_cycle = 1000 / max(1, results["cycles"])  # ms of CPU per completed cycle
     return {"n": n, "wall": wall, "cycles_per_s": results["cycles"] / wall, "errors": results["errors"],
-            "client_cores": client_cpu, **{k: results[k] for k in ("next", "submit")}}  # fmt: skip
+            "client_cores": client_cpu, "web_ms": (srv1[0] - srv0[0]) * per_cycle,
+            "db_ms": (srv1[1] - srv0[1]) * per_cycle, "busy_cores": busy, **{k: results[k] for k in ("next", "submit")}}  # fmt: skip
 
 
 def vacuum() -> None:
@@ -264,16 +369,18 @@ def main() -> None:
                 time.sleep(0.2)
         run_level(project_id, creds, 2, 2.0)  # warm up every worker's connections
         print(
-            f"\ngunicorn {args.worker_class} x{args.workers}{f' ({args.threads} threads)' if args.worker_class == 'gthread' else ''}, PostgreSQL, {args.seconds:.0f} s per level, keep-alive http.client threads"
+            f"\ngunicorn {args.worker_class} x{args.workers}{f' ({args.threads} threads)' if args.worker_class == 'gthread' else ''}, PostgreSQL, {args.seconds:.0f} s per level, keep-alive HTTP/1.1 client threads"
         )
         print(
-            f"{'annotators':>10} {'cycles/s':>9} {'next p50/p95/p99 ms':>22} {'submit p50/p95/p99 ms':>24} {'errors':>7} {'client cores':>13}"
+            f"{'annotators':>10} {'cycles/s':>9} {'next p50/p95/p99 ms':>22} {'submit p50/p95/p99 ms':>24} {'errors':>7} {'client cores':>13} {'CPU ms/cycle web+db':>20} {'busy cores':>10}"
         )
         for n in levels:
-            r = run_level(project_id, creds, n, args.seconds)
+            if not args.no_vacuum:
+                vacuum()
+            r = run_level(project_id, creds, n, args.seconds, server.pid)
             fmt = lambda xs: f"{pct(xs, 0.5):5.1f}/{pct(xs, 0.95):5.1f}/{pct(xs, 0.99):6.1f}"  # noqa: E731
             print(
-                f"{n:>10} {r['cycles_per_s']:>9.1f} {fmt(r['next']):>22} {fmt(r['submit']):>24} {r['errors']:>7} {r['client_cores']:>13.2f}",
+                f"{n:>10} {r['cycles_per_s']:>9.1f} {fmt(r['next']):>22} {fmt(r['submit']):>24} {r['errors']:>7} {r['client_cores']:>13.2f} {r['web_ms']:>11.2f} + {r['db_ms']:4.2f} {r['busy_cores']:>10.2f}",
                 flush=True,
             )
     finally:
