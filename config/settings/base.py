@@ -152,11 +152,11 @@ if CLIPWISE_CACHE_URL:
 else:
     CACHES = {"default": {"BACKEND": "django.core.cache.backends.locmem.LocMemCache", "LOCATION": "clipwise"}}
 
-#: Sessions are read on every request: from Redis when there is one (falling back to the
-#: database, where they are also written), from the database in the demo.
+#: Sessions are read on every request: where there is Redis, from process memory for up to
+#: 3 s (annotation.session_store), then from Redis, falling back to the database, where they
+#: are also written; from the database in the demo.
 SESSION_ENGINE = os.environ.get(
-    "SESSION_ENGINE",
-    "django.contrib.sessions.backends.cached_db" if CLIPWISE_CACHE_URL else "django.contrib.sessions.backends.db",
+    "SESSION_ENGINE", "annotation.session_store" if CLIPWISE_CACHE_URL else "django.contrib.sessions.backends.db"
 )
 
 # --- REST framework ---------------------------------------------------------------
