@@ -306,7 +306,12 @@ class Pair(models.Model):
         ]
         indexes = [
             # The lease walks this index in order and stops at the first pair with a free slot.
-            models.Index(fields=["project", "state", "-priority", "kind_rank", "remaining", "id"], name="pair_serving_idx")
+            models.Index(fields=["project", "state", "-priority", "kind_rank", "remaining", "id"], name="pair_serving_idx"),
+            # The beat sweep's "open with all its votes" pairs: a vote whose follow-up is pending
+            # (a split, a honeypot, a race) or died. Nearly always empty, so the sweep reads nothing.
+            models.Index(
+                fields=["id"], condition=Q(state="open", votes__gte=models.F("required_votes")), name="pair_follow_up_due_idx"
+            ),
         ]
 
     def __str__(self) -> str:

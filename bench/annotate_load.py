@@ -312,6 +312,12 @@ def check_invariants() -> list[str]:
         "annotator twice on a pair": "SELECT count(*) FROM (SELECT 1 FROM annotation_judgement GROUP BY pair_id, annotator_id HAVING count(*) > 1) t",
         "slot with two judgements": "SELECT count(*) FROM (SELECT 1 FROM annotation_judgement GROUP BY slot_id HAVING count(*) > 1) t",
         "filled slot still held": "SELECT count(*) FROM annotation_slot WHERE filled AND holder_id IS NOT NULL",
+        "open pair with all its votes": "SELECT count(*) FROM annotation_pair WHERE state = 'open' AND votes >= required_votes",
+        "complete pair without a preference": "SELECT count(*) FROM annotation_pair p WHERE state = 'complete' AND NOT EXISTS (SELECT 1 FROM annotation_preference f WHERE f.pair_id = p.id)",
+        "preference counts disagree with judgements": """SELECT count(*) FROM annotation_preference f WHERE (f.votes_a, f.votes_b, f.votes_equal, f.votes_cant_tell) <> (
+            SELECT count(*) FILTER (WHERE j.choice = 'a'), count(*) FILTER (WHERE j.choice = 'b'),
+                   count(*) FILTER (WHERE j.choice = 'equal'), count(*) FILTER (WHERE j.choice = 'cant_tell')
+            FROM annotation_judgement j WHERE j.pair_id = f.pair_id)""",
     }
     broken = []
     with connection.cursor() as cur:

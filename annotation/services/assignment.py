@@ -335,6 +335,25 @@ class SubmitResult:
         return Judgement.objects.get(pk=self.judgement_id)
 
 
+#: The top count and the strict plurality of a pair's vote counts va, vb, ve, vc (NULL on a
+#: tie at the top): aggregation.majority in SQL, can't tell winning as 'incomparable'.
+_PLURALITY = """greatest(va, vb, ve, vc) AS top,
+    CASE WHEN va > greatest(vb, ve, vc) THEN 'a' WHEN vb > greatest(va, ve, vc) THEN 'b'
+         WHEN ve > greatest(va, vb, vc) THEN 'equal' WHEN vc > greatest(va, vb, ve) THEN 'incomparable'
+    END AS outcome"""
+
+#: Store the Preference of the pairs in {src} (id, outcome, va, vb, ve, vc, top, n) that this
+#: statement closed, as pair_aggregate does (a pair aggregated again keeps its row).
+_PREFERENCE_UPSERT = """INSERT INTO annotation_preference (pair_id, outcome, mu_a, votes_a, votes_b, votes_equal,
+                                       votes_cant_tell, agreement, method, created_at)
+    SELECT {src}.id, {src}.outcome, CASE {src}.outcome WHEN 'a' THEN 1.0 WHEN 'b' THEN 0.0 WHEN 'equal' THEN 0.5 END,
+           {src}.va, {src}.vb, {src}.ve, {src}.vc, {src}.top::float8 / {src}.n, 'majority', now()
+    FROM {src} WHERE {src}.state = 'complete' AND {src}.outcome IS NOT NULL AND {src}.votes = {src}.n
+      AND {src}.kind <> 'honeypot'
+    ON CONFLICT (pair_id) DO UPDATE SET outcome = EXCLUDED.outcome, mu_a = EXCLUDED.mu_a,
+        votes_a = EXCLUDED.votes_a, votes_b = EXCLUDED.votes_b, votes_equal = EXCLUDED.votes_equal,
+        votes_cant_tell = EXCLUDED.votes_cant_tell, agreement = EXCLUDED.agreement, method = EXCLUDED.method"""
+
 #: This vote completes the pair, judged on the pair row as updated (the newest version, after
 #: waiting for any vote in flight): a production or overlap pair, still open, that reaches its
 #: required votes with a strict plurality, and whose votes are exactly the judgements counted
@@ -389,11 +408,7 @@ WITH a AS (
            tally.ve + (j.choice = 'equal')::int AS ve, tally.vc + (j.choice = 'cant_tell')::int AS vc
     FROM j, tally
 ), w AS (
-    SELECT v.*, greatest(va, vb, ve, vc) AS top,
-           CASE WHEN va > greatest(vb, ve, vc) THEN 'a' WHEN vb > greatest(va, ve, vc) THEN 'b'
-                WHEN ve > greatest(va, vb, vc) THEN 'equal' WHEN vc > greatest(va, vb, ve) THEN 'incomparable'
-           END AS outcome
-    FROM v
+    SELECT v.*, {_PLURALITY} FROM v
 ), p AS (
     UPDATE annotation_pair x SET votes = x.votes + 1,
         state = CASE WHEN {_COMPLETES} THEN 'complete' ELSE x.state END,
@@ -401,16 +416,34 @@ WITH a AS (
     FROM w WHERE x.id = w.pair_id
     RETURNING x.id, x.votes, x.required_votes, x.kind, x.project_id, x.state, w.*
 ), pref AS (
-    INSERT INTO annotation_preference (pair_id, outcome, mu_a, votes_a, votes_b, votes_equal, votes_cant_tell,
-                                       agreement, method, created_at)
-    SELECT p.id, p.outcome, CASE p.outcome WHEN 'a' THEN 1.0 WHEN 'b' THEN 0.0 WHEN 'equal' THEN 0.5 END,
-           p.va, p.vb, p.ve, p.vc, p.top::float8 / p.n, 'majority', now()
-    FROM p WHERE p.state = 'complete' AND p.outcome IS NOT NULL AND p.votes = p.n AND p.kind <> 'honeypot'
-    ON CONFLICT (pair_id) DO UPDATE SET outcome = EXCLUDED.outcome, mu_a = EXCLUDED.mu_a,
-        votes_a = EXCLUDED.votes_a, votes_b = EXCLUDED.votes_b, votes_equal = EXCLUDED.votes_equal,
-        votes_cant_tell = EXCLUDED.votes_cant_tell, agreement = EXCLUDED.agreement, method = EXCLUDED.method
+    {_PREFERENCE_UPSERT.format(src="p")}
 )
 SELECT j.id, p.id, p.votes, p.required_votes, p.kind, p.project_id, p.state FROM j, p
+"""
+
+
+#: Aggregate a pair that has all its votes in one statement, with a fresh snapshot: what the
+#: submit statement leaves to pair_vote_follow_up when its tally missed a vote committed while
+#: it waited for the pair (votes in flight on one pair are common: its slots are leased together).
+#: Closes the pair only under the same conditions as the submit statement, judged on the pair row
+#: as updated; a split or a honeypot returns no row and goes to pair_vote_follow_up.
+_AGGREGATE_SQL = f"""
+WITH v AS (
+    SELECT %(pair)s::bigint AS pair_id, count(*) AS n, count(*) FILTER (WHERE t.choice = 'a') AS va,
+           count(*) FILTER (WHERE t.choice = 'b') AS vb, count(*) FILTER (WHERE t.choice = 'equal') AS ve,
+           count(*) FILTER (WHERE t.choice = 'cant_tell') AS vc
+    FROM annotation_judgement t WHERE t.pair_id = %(pair)s
+), w AS (
+    SELECT v.*, {_PLURALITY} FROM v
+), p AS (
+    UPDATE annotation_pair x SET state = 'complete', completed_at = now()
+    FROM w WHERE x.id = w.pair_id AND w.outcome IS NOT NULL AND x.kind <> 'honeypot' AND x.state = 'open'
+      AND x.votes = w.n AND x.votes >= x.required_votes
+    RETURNING x.id, x.votes, x.kind, x.state, x.project_id, w.n, w.va, w.vb, w.ve, w.vc, w.top, w.outcome
+), pref AS (
+    {_PREFERENCE_UPSERT.format(src="p")}
+)
+SELECT p.project_id FROM p
 """
 
 
@@ -433,11 +466,19 @@ def _submit_fast(
     if row is None:
         return None
     judgement_id, pair_id, votes, required, kind, project_id, state = row
-    if state == Pair.State.COMPLETE:  # aggregated by the statement
+    if state == Pair.State.COMPLETE or (kind != Pair.Kind.HONEYPOT and votes >= required and _aggregate_fast(pair_id)):
         transaction.on_commit(partial(quality_refresh_soon, project_id=project_id))
     elif kind == Pair.Kind.HONEYPOT or votes >= required:
         pair_vote_follow_up(pair_id=pair_id, judgement_id=judgement_id)
     return SubmitResult(judgement_id=judgement_id, created=True)
+
+
+def _aggregate_fast(pair_id: int) -> bool:
+    """Close a pair with a clear majority in one statement (see _AGGREGATE_SQL); False when it did not."""
+    guard = transaction.atomic() if connection.in_atomic_block else contextlib.nullcontext()
+    with guard, connection.cursor() as cur:
+        cur.execute(_AGGREGATE_SQL, {"pair": pair_id})
+        return cur.fetchone() is not None
 
 
 def pair_vote_follow_up(*, pair_id: int, judgement_id: int | None = None) -> None:

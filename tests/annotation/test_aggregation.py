@@ -138,12 +138,12 @@ def test_a_vote_whose_follow_up_died_is_aggregated_by_the_beat_sweep(setup, monk
 
 
 @pytest.mark.django_db(transaction=True)
-def test_a_completing_vote_that_waited_for_another_vote_counts_it(setup):
+def test_a_completing_vote_that_waited_for_another_vote_counts_it(setup, monkeypatch):
     """Two votes race on a pair: the last one waits for the pair's row lock while the second commits.
 
     The last vote's statement took its snapshot before the second vote committed, so it must
-    not aggregate from that snapshot; the follow-up reads again under the lock, and the
-    Preference counts all three votes."""
+    not aggregate from that snapshot; a second statement with a fresh snapshot does (not the
+    ORM follow-up), and the Preference counts all three votes."""
     import threading
 
     from django.db import connection, connections, transaction
@@ -163,6 +163,7 @@ def test_a_completing_vote_that_waited_for_another_vote_counts_it(setup):
         )  # fmt: skip
 
     vote_a(*voters[0])
+    monkeypatch.setattr(assignment, "pair_vote_follow_up", _crash)  # a clear majority never needs it
     second_in, release, errors = threading.Event(), threading.Event(), []
 
     def second():

@@ -2,6 +2,7 @@
 
 import threading
 import uuid
+from collections import Counter
 
 import pytest
 from django.db import connection
@@ -81,3 +82,10 @@ def test_thirty_annotators_at_once_keep_every_invariant():
     # No expired lease is still holding a slot.
     assert not Slot.objects.filter(holder__isnull=False, lease_expires_at__lt=timezone.now()).exists()
     assert not Slot.objects.filter(holder__isnull=False, filled=True).exists()
+    # Every pair became one Preference, whose counts are its judgements (votes raced on every pair).
+    for pair in Pair.objects.filter(pk__in=[p.pk for p in pairs]).select_related("preference"):
+        choices = Counter(Judgement.objects.filter(pair=pair).values_list("choice", flat=True))
+        pref = pair.preference
+        counted = (pref.votes_a, pref.votes_b, pref.votes_equal, pref.votes_cant_tell)
+        assert counted == (choices["a"], choices["b"], choices["equal"], choices["cant_tell"])
+        assert pref.outcome == choices.most_common(1)[0][0] and pref.agreement == max(choices.values()) / pair.votes
