@@ -21,6 +21,7 @@ Run:  python bench/reward_learning.py            (full, several minutes on 2 cor
       python bench/reward_learning.py --quick    (100/300 labels, short speed check, ~1 min)
 Flags: --labels 100,300  --skip-active  --skip-speed  --threads 2  --seed 0  --json out.json
        --train-seeds 1,2 (random curve again with other training seeds: mean and range)  --no-refit
+       --max-epochs N (the label curves' epoch cap; the product's is 100)
 No Django; uses annotation.sim when importable, else Gymnasium directly.
 """
 
@@ -470,6 +471,12 @@ def main(argv: list[str] | None = None) -> int:
         "move the accuracy by a few points at 300-700 labels",
     )
     ap.add_argument("--no-refit", action="store_true", help="train without the refit on all pairs (TrainConfig.refit)")
+    ap.add_argument(
+        "--max-epochs",
+        type=int,
+        default=None,
+        help="TrainConfig.max_epochs for the label curves (default: the product's)",
+    )
     ap.add_argument("--json", default=None, help="write all figures to this file")
     ap.add_argument(
         "--dump-data",
@@ -522,7 +529,8 @@ def main(argv: list[str] | None = None) -> int:
         log(f"wrote {args.dump_data}: {n_speed} mistake-teacher pairs, {len(held.pairs)} held-out pairs")
         return 0
     # product defaults: lr 1e-4, batch 64, <=100 epochs, patience 20, K=3, refit on all pairs up to 2,000
-    cfg = TrainConfig(seed=args.seed, refit=not args.no_refit)
+    epochs = {} if args.max_epochs is None else {"max_epochs": args.max_epochs}
+    cfg = TrainConfig(seed=args.seed, refit=not args.no_refit, **epochs)
     extra_seeds = [int(x) for x in args.train_seeds.split(",") if x.strip()]
 
     results: dict[str, Any] = {
@@ -532,13 +540,14 @@ def main(argv: list[str] | None = None) -> int:
         "labels": labels,
         "seeds": [args.seed, *extra_seeds],
         "refit": cfg.refit,
+        "max_epochs": cfg.max_epochs,
         "source": source,
         "difficulty": ref,
     }
-    log("label curve (product defaults):")
+    log(f"label curve ({'product defaults' if args.max_epochs is None else f'max_epochs {args.max_epochs}'}):")
     rows, first = label_curve(train_seg, held, cand_pairs, cand_choices, labels, active=False, cfg=cfg, log=log)
     for seed in extra_seeds:
-        other = TrainConfig(seed=seed, refit=cfg.refit)
+        other = TrainConfig(seed=seed, refit=cfg.refit, max_epochs=cfg.max_epochs)
         rows += label_curve(train_seg, held, cand_pairs, cand_choices, labels, active=False, cfg=other, log=log)[0]
     if not args.skip_active:
         rows += label_curve(
