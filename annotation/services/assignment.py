@@ -114,11 +114,17 @@ _MAY_WORK = f"""
 
 #: The pairs an annotator may be given, in serving order. Pairs are tested once each (not
 #: once per slot): never shown to this annotator, a free slot, both clips ready.
+#: "Never shown" is a probe of the pair's few assignments for each candidate, whatever the
+#: statistics say: OFFSET 0 keeps it a per-candidate subquery and "+ 0" keeps it off the
+#: annotator index. With statistics that still counted an empty assignment table (a new
+#: deployment before autoanalyze, or this box with autovacuum off), PostgreSQL instead held the
+#: annotator's whole history in memory and compared every candidate with all of it: 55 ms a
+#: lease for an annotator alone with 900 half-voted pairs ahead of the next new one, 3.5 ms now.
 _CANDIDATES = f"""
     SELECT p.id, p.priority, p.kind_rank, p.remaining
     FROM annotation_pair p
     WHERE p.project_id = %(project)s AND p.state = 'open' AND p.kind = ANY(%(kinds)s)
-      AND NOT EXISTS (SELECT 1 FROM annotation_assignment a WHERE a.pair_id = p.id AND a.annotator_id = %(user)s)
+      AND NOT EXISTS (SELECT 1 FROM annotation_assignment a WHERE a.pair_id = p.id AND a.annotator_id + 0 = %(user)s OFFSET 0)
       AND EXISTS (SELECT 1 FROM annotation_slot s WHERE s.pair_id = p.id AND {_FREE_SLOT})
       AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_a_id AND c.status = 'ready')
       AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_b_id AND c.status = 'ready')
