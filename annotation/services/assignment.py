@@ -375,9 +375,9 @@ _COMPLETES = (
 #: that completes a production or overlap pair with a clear majority, store its Preference
 #: and close the pair in the same statement (the majority rule of aggregation.majority and
 #: aggregation.pair_aggregate, in SQL). Anything else returns no row and the caller takes the
-#: slow path, which knows how to explain or handle it. A split, a honeypot, or a vote that met
-#: another one in flight (see _COMPLETES) is left to pair_vote_follow_up, which reads again
-#: under the pair's lock.
+#: slow path, which knows how to explain or handle it. A vote that met another one in flight
+#: (see _COMPLETES) is aggregated by _AGGREGATE_SQL right after; a split or a honeypot is left to
+#: pair_vote_follow_up, which reads again under the pair's lock.
 _SUBMIT_SQL = f"""
 WITH a AS (
     SELECT a.id, a.pair_id, a.left_is_a, a.expires_at
