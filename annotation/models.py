@@ -3,6 +3,7 @@
 import uuid
 
 from django.conf import settings
+from django.core.exceptions import ValidationError
 from django.db import models
 from django.db.models import Q
 
@@ -39,7 +40,10 @@ class Project(models.Model):
         help_text="Gymnasium MuJoCo environment the trajectories come from.",
     )
     mjcf_model = models.FileField(
-        upload_to="models/", blank=True, help_text="Optional MJCF file that replaces the environment's model for rendering."
+        upload_to="models/",
+        blank=True,
+        help_text="Optional self-contained MJCF file that replaces the environment's model in clips rendered after "
+        "the upload: the same joints with other looks (colours, lights, floor). Checked when uploaded.",
     )
     segment_seconds = models.FloatField(default=1.5, help_text="Length of a segment in simulated seconds.")
     fps = models.PositiveSmallIntegerField(default=30, help_text="Frames per second of rendered clips.")
@@ -103,6 +107,28 @@ class Project(models.Model):
 
     def __str__(self) -> str:
         return self.name
+
+    def clean(self) -> None:
+        """Refuse an MJCF model the render workers could not use for this environment's states."""
+        super().clean()
+        if not self.mjcf_model or self.environment not in SUPPORTED_ENVS:
+            return
+        from annotation.rendering.mjcf import MAX_MJCF_BYTES, MjcfError, check_mjcf
+
+        field = self.mjcf_model
+        try:
+            if field._committed:  # already stored: read it back from the storage
+                with field.storage.open(field.name, "rb") as fh:
+                    xml = fh.read(MAX_MJCF_BYTES + 1)
+            else:  # a new upload, not saved yet; the storage rewinds it when it saves
+                field.file.seek(0)
+                xml = field.file.read(MAX_MJCF_BYTES + 1)
+        except OSError as exc:
+            raise ValidationError({"mjcf_model": f"The MJCF file cannot be read ({exc}); upload it again."}) from exc
+        try:
+            check_mjcf(xml, self.environment)
+        except MjcfError as exc:
+            raise ValidationError({"mjcf_model": str(exc)}) from exc
 
 
 class Trajectory(models.Model):

@@ -38,6 +38,26 @@ def render_config_for(project: Project) -> RenderConfig:
     return RenderConfig(width=project.render_width, height=project.render_height, fps=project.fps)
 
 
+def mjcf_path_for(project: Project) -> str | None:
+    """A local path of the project's uploaded MJCF model, or None to render the environment's own."""
+    if not project.mjcf_model:
+        return None
+    return _local_copy(project.mjcf_model.name)
+
+
+@lru_cache(maxsize=16)
+def _local_copy(name: str) -> str:
+    """The stored file's path on this machine; files of a remote storage are copied once per name."""
+    try:
+        return default_storage.path(name)
+    except NotImplementedError:  # not a file-system storage
+        target = Path(tempfile.gettempdir()) / "clipwise-mjcf" / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with default_storage.open(name, "rb") as src, open(target, "wb") as dst:
+            dst.write(src.read())
+        return str(target)
+
+
 @lru_cache(maxsize=16)
 def _trajectory_arrays(path: str, mtime: float):
     with default_storage.open(path, "rb") as fh:
@@ -77,7 +97,7 @@ def clip_render(*, clip_id: int) -> str:
         arrays = _trajectory_arrays(trajectory.data.name, trajectory.created_at.timestamp())
         window = slice(segment.start, segment.start + segment.length)
         config = render_config_for(project)
-        renderer = get_renderer(project.environment, config)
+        renderer = get_renderer(project.environment, config, xml_path=mjcf_path_for(project))
         with tempfile.TemporaryDirectory(prefix="clipwise-render-") as tmp:
             result = renderer.render_segment(
                 arrays.qpos[window], arrays.qvel[window], src_dt=env_spec(project.environment).dt, out_dir=Path(tmp)
