@@ -32,6 +32,7 @@ from annotation.selectors_ml import (
 )
 from annotation.services.datasets import (
     AGREEMENT_LEVELS,
+    VOTER_KINDS,
     annotator_anon_id,
     dataset_filters_parse,
     preference_rows,
@@ -521,12 +522,18 @@ class JudgementListApi(MlListApi):
         return self.paginate(qs, to_data)
 
 
+def _one_of(choices) -> str:
+    """A ChoiceField's refusal that names the choices."""
+    return '"{input}" is not a valid choice; use one of ' + ", ".join(choices) + "."
+
+
 class DatasetFilterSerializer(serializers.Serializer):
     """Which preferences a dataset holds (the same filters for the list and for exports)."""
 
     agreement = serializers.ChoiceField(
         choices=AGREEMENT_LEVELS,
         default="majority",
+        error_messages={"invalid_choice": _one_of(AGREEMENT_LEVELS)},
         help_text="majority: every plurality outcome; unanimous: only pairs where every vote agreed.",
     )
     include_equal = serializers.BooleanField(default=True, help_text="Keep 'about equal' outcomes (mu [0.5, 0.5]).")
@@ -543,8 +550,16 @@ class DatasetFilterSerializer(serializers.Serializer):
     quality_metric = serializers.ChoiceField(
         choices=quality_metrics(),
         default="agreement",
+        error_messages={"invalid_choice": _one_of(quality_metrics())},
         help_text="agreement: share of the annotator's votes matching the pair's outcome (as of the snapshot); "
         "loo_agreement: the dashboard's agreement with the other voters' majority; honeypot: honeypot accuracy.",
+    )
+    voters = serializers.ChoiceField(
+        choices=VOTER_KINDS,
+        default="all",
+        error_messages={"invalid_choice": _one_of(VOTER_KINDS)},
+        help_text="all: every pair; human: only pairs no synthetic annotator voted on; "
+        "synthetic: only pairs labelled by synthetic annotators alone.",
     )
     created_after = serializers.DateTimeField(
         required=False, allow_null=True, help_text="Preferences aggregated at or after this."

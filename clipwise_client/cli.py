@@ -76,6 +76,8 @@ def _filters(args) -> dict:
         out["include_incomparable"] = True
     if args.min_quality is not None:
         out["min_annotator_quality"] = args.min_quality
+    if args.voters != "all":
+        out["voters"] = args.voters
     if args.after:
         out["created_after"] = args.after
     if args.before:
@@ -162,6 +164,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--include-incomparable", action="store_true", help="keep can't-tell and split pairs (analysis only)"
     )
     p.add_argument("--min-quality", type=float, help="minimum annotator agreement with the majority, 0..1")
+    p.add_argument(
+        "--voters",
+        default="all",
+        choices=["all", "human", "synthetic"],
+        help="human: only pairs no synthetic annotator voted on; synthetic: only pairs they alone labelled",
+    )
     p.add_argument("--after", help="only preferences aggregated at or after this ISO time")
     p.add_argument("--before", help="only preferences aggregated before this ISO time")
     p.set_defaults(func=_cmd_export)

@@ -204,7 +204,7 @@ class Client:
         return self.paginate(f"projects/{project_id}/judgements", {"pair": pair, "created_after": created_after})
 
     def preferences(self, project_id: int, **filters) -> Iterator[dict]:
-        """Aggregated preferences, with the export filters (agreement, include_equal, min_annotator_quality …)."""
+        """Aggregated preferences, with the export filters (agreement, include_equal, min_annotator_quality, voters …)."""
         return self.paginate(f"projects/{project_id}/preferences", filters)
 
     def next_queries(self, project_id: int, n: int = 50) -> list[dict]:

@@ -708,6 +708,22 @@ paths:
           * `agreement` - agreement
           * `loo_agreement` - loo_agreement
           * `honeypot` - honeypot
+      - in: query
+        name: voters
+        schema:
+          enum:
+          - all
+          - human
+          - synthetic
+          type: string
+          default: all
+          minLength: 1
+        description: |-
+          all: every pair; human: only pairs no synthetic annotator voted on; synthetic: only pairs labelled by synthetic annotators alone.
+
+          * `all` - all
+          * `human` - human
+          * `synthetic` - synthetic
       tags:
       - labels
       security:
@@ -1669,6 +1685,16 @@ components:
             * `agreement` - agreement
             * `loo_agreement` - loo_agreement
             * `honeypot` - honeypot
+        voters:
+          allOf:
+          - $ref: '#/components/schemas/VotersEnum'
+          default: all
+          description: |-
+            all: every pair; human: only pairs no synthetic annotator voted on; synthetic: only pairs labelled by synthetic annotators alone.
+
+            * `all` - all
+            * `human` - human
+            * `synthetic` - synthetic
         created_after:
           type: string
           format: date-time
@@ -2472,6 +2498,16 @@ components:
           description: A JSON object, sent as a string.
       required:
       - file
+    VotersEnum:
+      enum:
+      - all
+      - human
+      - synthetic
+      type: string
+      description: |-
+        * `all` - all
+        * `human` - human
+        * `synthetic` - synthetic
     Votes:
       type: object
       description: Votes by answer, in segment terms.

@@ -8,3 +8,10 @@ class RewardModelsConfig(AppConfig):
 
     default_auto_field = "django.db.models.BigAutoField"
     name = "reward_models"
+
+    def ready(self) -> None:
+        from annotation.services.datasets import synthetic_accounts_register
+        from reward_models.models import SyntheticAnnotator
+
+        # Datasets and exports can then keep or drop the pairs its accounts voted on (voters filter).
+        synthetic_accounts_register(fn=lambda: SyntheticAnnotator.objects.values("user_id"))

@@ -19,6 +19,8 @@ LABELLED_OUTCOMES = (Preference.Outcome.A, Preference.Outcome.B, Preference.Outc
 #: Outcomes without one: a can't-tell majority, or no majority at the vote limit.
 UNLABELLED_OUTCOMES = (Preference.Outcome.INCOMPARABLE, Preference.Outcome.SPLIT)
 AGREEMENT_LEVELS = ("majority", "unanimous")
+#: Whose votes a dataset keeps: every pair, pairs only people voted on, pairs only synthetic annotators voted on.
+VOTER_KINDS = ("all", "human", "synthetic")
 #: An annotator quality measure: (project=, as_of=) -> {user id: quality in 0..1}.
 QualityFn = Callable[..., dict[int, float]]
 _QUALITY_METRICS: dict[str, QualityFn] = {}
@@ -27,6 +29,15 @@ _QUALITY_METRICS: dict[str, QualityFn] = {}
 def quality_metric_register(*, name: str, fn: QualityFn) -> None:
     """Offer another annotator quality measure to the min_annotator_quality filter (qualification adds "honeypot")."""
     _QUALITY_METRICS[name] = fn
+
+
+#: () -> a queryset of the user ids of synthetic annotator accounts (reward_models registers its own).
+_SYNTHETIC_ACCOUNTS: list[Callable[[], QuerySet]] = []
+
+
+def synthetic_accounts_register(*, fn: Callable[[], QuerySet]) -> None:
+    """Tell the voters filter which accounts are synthetic annotators; the last registration wins."""
+    _SYNTHETIC_ACCOUNTS[:] = [fn]
 
 
 def quality_metrics() -> tuple[str, ...]:
@@ -49,6 +60,9 @@ class DatasetFilters:
     quality_metric: str = "agreement"
     """"agreement": share of the annotator's votes matching the outcome (SQL, as of the snapshot);
     "loo_agreement": the dashboard's agreement with the other voters' majority; "honeypot": honeypot accuracy."""
+    voters: str = "all"
+    """"all": every pair; "human": only pairs no synthetic annotator voted on; "synthetic": only pairs
+    labelled by synthetic annotators alone. A pair with both kinds of voter is in "all" only."""
     created_after: datetime | None = None
     """Keep preferences aggregated at or after this instant."""
     created_before: datetime | None = None
@@ -83,6 +97,10 @@ def dataset_filters_parse(*, data: dict | None) -> DatasetFilters:
             f"agreement: must be one of {', '.join(AGREEMENT_LEVELS)}, not {agreement!r}.", field="agreement"
         )
     values["agreement"] = agreement
+    voters = data.get("voters", "all")
+    if voters not in VOTER_KINDS:
+        raise ClipwiseError(f"voters: must be one of {', '.join(VOTER_KINDS)}, not {voters!r}.", field="voters")
+    values["voters"] = voters
     for key in ("include_equal", "include_incomparable"):
         if key in data:
             if not isinstance(data[key], bool):
@@ -184,6 +202,13 @@ def preferences_filtered(
         qs = qs.filter(created_at__gte=filters.created_after)
     if filters.created_before is not None:
         qs = qs.filter(created_at__lt=filters.created_before)
+    if filters.voters != "all":
+        synthetic = _SYNTHETIC_ACCOUNTS[0]() if _SYNTHETIC_ACCOUNTS else []
+        voters = Judgement.objects.filter(pair_id=OuterRef("pair_id"))
+        if filters.voters == "human":
+            qs = qs.filter(~Exists(voters.filter(annotator_id__in=synthetic)))
+        else:
+            qs = qs.filter(~Exists(voters.exclude(annotator_id__in=synthetic)))
     if filters.min_annotator_quality is not None:
         if quality is None:
             quality = annotator_quality(project=project, metric=filters.quality_metric, as_of=as_of)

@@ -337,6 +337,8 @@ def test_export_versions_count_up_and_bad_filters_are_400(world):
     )
     r = client.post(url, {"min_annotator_quality": 2}, content_type="application/json")
     assert r.status_code == 400 and r.json()["field"] == "min_annotator_quality"
+    r = client.post(url, {"voters": "robots"}, content_type="application/json")
+    assert r.status_code == 400 and r.json()["field"] == "voters" and "human" in r.json()["detail"]
     r = client.post(
         url,
         {"created_after": "2026-12-02T00:00:00Z", "created_before": "2026-12-01T00:00:00Z"},

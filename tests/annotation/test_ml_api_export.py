@@ -18,6 +18,7 @@ from annotation.services.datasets import DatasetFilters, dataset_filters_parse
 from annotation.services.exports import export_build, export_create, write_dataset
 from annotation.services.tokens import token_create
 from annotation.sim.rollout import from_npz
+from reward_models.models import SyntheticAnnotator
 
 from factories import make_judged_pairs, make_project, make_ready_segments, make_user, wait_until
 
@@ -87,6 +88,8 @@ def _expected_pairs(
     min_quality=None,
     metric="agreement",
     keep=None,
+    voters="all",
+    synthetic=frozenset(),
 ):
     """Pair ids a filter must keep, computed in plain Python from the votes that were cast."""
     outcomes = {p.pk: _expected_outcome([c for _, c in votes]) for p, votes in zip(pairs, plan, strict=True)}
@@ -104,6 +107,9 @@ def _expected_pairs(
             continue
         if keep is not None and pair.pk not in keep:
             continue
+        is_synthetic = {a.pk in synthetic for a, _ in votes}
+        if (voters == "human" and True in is_synthetic) or (voters == "synthetic" and False in is_synthetic):
+            continue
         kept.add(pair.pk)
     return kept
 
@@ -113,11 +119,21 @@ def dataset(db):
     project = make_project()
     segments = make_ready_segments(project, 16, seed=3)
     annotators = [make_user(f"a{i}", role=ANNOTATOR) for i in range(6)]
+    for annotator in annotators[3:]:  # half of them are scripted teachers
+        SyntheticAnnotator.objects.create(user=annotator, teacher=SyntheticAnnotator.Teacher.ORACLE)
     plan = _votes_plan(annotators, 90, np.random.default_rng(7))
     pairs = make_judged_pairs(project, segments, plan)
     old = [p.pk for p in pairs[:30]]
     Preference.objects.filter(pair_id__in=old).update(created_at=timezone.now() - timedelta(days=3))
-    return {"project": project, "pairs": pairs, "plan": plan, "old": set(old), "segments": segments}
+    synthetic = {a.pk for a in annotators[3:]}
+    return {
+        "project": project,
+        "pairs": pairs,
+        "plan": plan,
+        "old": set(old),
+        "segments": segments,
+        "synthetic": synthetic,
+    }
 
 
 def _build(project, filters: dict, fmt="jsonl") -> tuple[DatasetExport, zipfile.ZipFile]:
@@ -142,12 +158,15 @@ FILTER_CASES = [
      {"min_quality": 0.3, "metric": "loo_agreement"}),
     ("unanimous, no equal, quality 0.5", {"agreement": "unanimous", "include_equal": False, "min_annotator_quality": 0.5},
      {"unanimous": True, "include_equal": False, "min_quality": 0.5}),
+    ("people's votes only", {"voters": "human"}, {"voters": "human"}),
+    ("synthetic votes only", {"voters": "synthetic"}, {"voters": "synthetic"}),
+    ("people only, unanimous", {"voters": "human", "agreement": "unanimous"}, {"voters": "human", "unanimous": True}),
 ]  # fmt: skip
 
 
 @pytest.mark.parametrize(("label", "filters", "expect"), FILTER_CASES, ids=[c[0] for c in FILTER_CASES])
 def test_filters_keep_exactly_the_pairs_the_votes_call_for(dataset, label, filters, expect):
-    expected = _expected_pairs(dataset["pairs"], dataset["plan"], **expect)
+    expected = _expected_pairs(dataset["pairs"], dataset["plan"], synthetic=dataset["synthetic"], **expect)
     assert 0 < len(expected) < len(dataset["pairs"]) or label == "with incomparable"
     export, zf = _build(dataset["project"], filters)
     rows = _jsonl(zf, "preferences.jsonl")

@@ -14,6 +14,7 @@ from annotation.sim.envs import env_spec
 from annotation.sim.validation import validate_npz
 from clipwise_client import Client, ClipwiseApiError, trajectory_npz
 from clipwise_client.cli import main as cli_main
+from reward_models.models import SyntheticAnnotator
 
 from factories import make_judged_pairs, make_project, make_ready_segments, make_user, trajectory_arrays
 
@@ -74,14 +75,18 @@ def test_export_through_the_client_and_the_cli(live_server, celery_worker, tmp_p
     votes = [[(a, Choice.A) for a in annotators]] * 5 + [
         [(annotators[0], Choice.A), (annotators[1], Choice.B), (annotators[2], Choice.A)]
     ] * 4
+    teachers = [make_user(f"teacher{i}", role=ANNOTATOR) for i in range(3)]
+    for user in teachers:
+        SyntheticAnnotator.objects.create(user=user, teacher=SyntheticAnnotator.Teacher.ORACLE)
+    votes += [[(t, Choice.A) for t in teachers]] * 2
     make_judged_pairs(project, segments, votes)
     client = _client(live_server)
     seen = []
     path = client.export_dataset(project.pk, tmp_path / "d.zip", agreement="unanimous", progress=seen.append)
-    assert seen[-1]["status"] == "ready" and seen[-1]["counts"]["preferences"] == 5
+    assert seen[-1]["status"] == "ready" and seen[-1]["counts"]["preferences"] == 7
     with zipfile.ZipFile(path) as zf:
         rows = [json.loads(line) for line in zf.read("preferences.jsonl").splitlines()]
-        assert len(rows) == 5 and all(r["mu"] == [1.0, 0.0] for r in rows)
+        assert len(rows) == 7 and all(r["mu"] == [1.0, 0.0] for r in rows)
         seg = json.loads(zf.read("segments.jsonl").splitlines()[0])
         with np.load(io.BytesIO(zf.read(seg["file"]))) as npz:
             assert npz["observations"].shape == (seg["length"], 17)
@@ -91,7 +96,10 @@ def test_export_through_the_client_and_the_cli(live_server, celery_worker, tmp_p
     out = tmp_path / "cli.zip"
     assert cli_main(["export", str(project.pk), "--format", "parquet", "-o", str(out)]) == 0
     printed = json.loads(capsys.readouterr().out)
-    assert printed["format"] == "parquet" and printed["counts"]["preferences"] == 9 and out.exists()
+    assert printed["format"] == "parquet" and printed["counts"]["preferences"] == 11 and out.exists()
+    assert cli_main(["export", str(project.pk), "--voters", "human", "-o", str(tmp_path / "people.zip")]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["filters"]["voters"] == "human" and printed["counts"]["preferences"] == 9
     assert cli_main(["upload", str(project.pk), str(_write_npz(tmp_path, project))]) == 0
     assert cli_main(["upload", str(project.pk), str(_write_npz(tmp_path, project))]) == 2  # duplicate: refused
     assert "already in project" in capsys.readouterr().err
