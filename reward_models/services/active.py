@@ -45,14 +45,15 @@ def project_in_random_phase(*, project: Project) -> bool:
 def project_rescore(*, run: RewardModelRun, pool: int = POOL_SIZE, batch: int = BATCH_SIZE, seed: int = 0) -> int:
     """Score a candidate pool with the run's ensemble and queue the top pairs; returns how many were queued.
 
+    State models score the segments' observations and actions; vision models (ResNet-18,
+    frozen or fine-tuned) score the frames of the segments' rendered clips, one clip at a time.
     Does nothing for projects in their random phase, for runs that are not the project's
-    newest finished run, for single-model runs (no disagreement to rank by) and for vision
-    runs (their candidates would need frame embeddings of every segment; state models only
-    for now). Idempotent: a run re-scores the project once (``rescored_at``), in one
-    transaction with the pairs it queues.
+    newest finished run and for single-model runs (no disagreement to rank by). Idempotent:
+    a run re-scores the project once (``rescored_at``), in one transaction with the pairs it
+    queues.
     """
     project = run.project
-    if run.status != RewardModelRun.Status.SUCCEEDED or run.architecture != RewardModelRun.Architecture.MLP:
+    if run.status != RewardModelRun.Status.SUCCEEDED:
         return 0
     if run.ensemble_size < 2:
         logger.info("run %s has one model: no disagreement to select pairs by", run.pk)
@@ -79,7 +80,12 @@ def project_rescore(*, run: RewardModelRun, pool: int = POOL_SIZE, batch: int = 
 
 
 def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, seed: int) -> int:
-    from reward_models.ml.active import disagreement_scores, segment_features, select_queries
+    from reward_models.ml.active import (
+        disagreement_from_probs,
+        member_preference_probs,
+        segment_features,
+        select_queries,
+    )
     from reward_models.ml.bundle import load_bundle
     from reward_models.services.training import _bundle_dir
 
@@ -94,8 +100,12 @@ def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, se
     index = {sid: i for i, sid in enumerate(ids)}
     obs = torch.as_tensor(np.stack([arrays[s].observations for s in ids]))
     act = torch.as_tensor(np.stack([arrays[s].actions for s in ids]))
-    ensemble = load_bundle(_bundle_dir(run)).model
+    bundle = load_bundle(_bundle_dir(run))
+    returns = _member_returns(bundle, segments=segments, obs=obs, act=act)  # (K, S): each segment once
     noise = float(run.hyperparameters.get("noise", 0.1))
+
+    def disagreement(pairs: np.ndarray) -> np.ndarray:
+        return disagreement_from_probs(member_preference_probs(returns, pairs, noise=noise))
 
     existing = {
         (index[a], index[b])
@@ -110,7 +120,7 @@ def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, se
     else:
         cand = rng.integers(0, n, size=(pool, 2))
         cand = cand[cand[:, 0] != cand[:, 1]]
-    scores = disagreement_scores(ensemble, (obs, act), cand, noise=noise)
+    scores = disagreement(cand)
     # Two clips closer than MIN_PAIR_DISTANCE show the same thing (their comparison says nothing),
     # and two candidates that close to each other would ask the same question twice.
     chosen = select_queries(
@@ -126,7 +136,7 @@ def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, se
     known = [(pk, index[a], index[b]) for pk, a, b in open_pairs if a in index and b in index]
     rescored: dict[int, float] = {}
     if known:
-        known_scores = disagreement_scores(ensemble, (obs, act), np.array([[a, b] for _, a, b in known]), noise=noise)
+        known_scores = disagreement(np.array([[a, b] for _, a, b in known]))
         rescored = {pk: float(s) for (pk, _, _), s in zip(known, known_scores, strict=True)}
     top = max(
         [float(x) for x in scores if np.isfinite(x)] + [v for v in rescored.values() if np.isfinite(v)], default=0.0
@@ -153,6 +163,31 @@ def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, se
         run.pk, len(rescored), len(chosen), spread, project,
     )  # fmt: skip
     return len(chosen)
+
+
+def _member_returns(bundle, *, segments: list, obs: torch.Tensor, act: torch.Tensor) -> np.ndarray:
+    """Each member's predicted return of every segment, (K, S), base model included.
+
+    Vision bundles read each segment's rendered frames: a frozen-encoder bundle embeds them with
+    its encoder first. One clip at a time, so memory does not grow with the project.
+    """
+    from annotation.models import Clip
+    from annotation.services.clips import clip_frames
+    from reward_models.ml.evaluate import segment_returns
+    from reward_models.ml.models import precompute_embeddings
+
+    kind = bundle.config["input_kind"]
+    if kind == "state":
+        return segment_returns(bundle.model, (obs, act))
+    if kind == "embeddings" and bundle.encoder is None:
+        raise ValueError("this vision bundle has no encoder to embed clip frames with")
+    clips = {c.segment_id: c for c in Clip.objects.filter(segment__in=segments, status=Clip.Status.READY)}
+    columns = []
+    for segment in segments:
+        frames = torch.as_tensor(clip_frames(clip=clips[segment.pk]))
+        x = precompute_embeddings(bundle.encoder, frames) if kind == "embeddings" else frames
+        columns.append(segment_returns(bundle.model, (x.unsqueeze(0),), batch_size=1))
+    return np.concatenate(columns, axis=1)
 
 
 def _spread_quality_pairs(*, project: Project, priorities: list[float]) -> int:

@@ -1,5 +1,6 @@
 """Active selection after a run: disagreement first, near-duplicates out, the random phase respected, retraining."""
 
+import io
 import secrets
 from pathlib import Path
 
@@ -259,3 +260,65 @@ def test_the_beat_checks_for_retraining_every_few_minutes():
 
     entry = next(e for e in app.conf.beat_schedule.values() if e["task"] == "reward_models.tasks.retrain_check")
     assert entry["schedule"] <= 600
+
+
+def _vision_run(project, segments) -> tuple[RewardModelRun, dict]:
+    """A finished frozen-encoder ResNet-18 run of two members, and each segment's clip frames.
+
+    Every clip gets frames of its own (a colour and a bar at a segment-specific place), so the
+    members' returns differ from segment to segment; which pairs they disagree on is whatever
+    the random heads make of the embeddings, computed again by the test.
+    """
+    from django.core.files.base import ContentFile
+    from django.core.files.storage import default_storage
+
+    from annotation.models import Clip
+    from reward_models.ml.models import ResNetEncoder, VisionHead
+
+    frames = {}
+    for i, seg in enumerate(segments):
+        f = np.zeros((4, 32, 32, 3), np.uint8)
+        f[..., i % 3] = 40 + 25 * i
+        f[:, 4 * i : 4 * i + 3, :, :] = 255
+        buf = io.BytesIO()
+        np.save(buf, f)
+        name = default_storage.save(f"test-frames/{seg.pk}.npy", ContentFile(buf.getvalue()))
+        Clip.objects.filter(segment=seg).update(frames=name, n_frames=4, width=32, height=32)
+        frames[seg.pk] = f
+    torch.manual_seed(5)
+    encoder, members = ResNetEncoder().eval(), [VisionHead(hidden=16), VisionHead(hidden=16)]
+    rel = Path("bundles") / f"test-active-vision-{secrets.token_hex(4)}"
+    save_bundle(
+        Path(settings.MEDIA_ROOT) / rel, model=Ensemble(members), normalization=RewardNormalization(0.0, 1.0, 1),
+        encoder=encoder,
+    )  # fmt: skip
+    run = RewardModelRun.objects.create(
+        project=project, architecture="resnet18", encoder_mode="frozen", ensemble_size=2,
+        status=RewardModelRun.Status.SUCCEEDED, bundle_path=str(rel), finished_at=timezone.now(), usable=True,
+    )  # fmt: skip
+    with torch.no_grad():
+        returns = {pk: [float(m(encoder(torch.as_tensor(f))).sum()) for m in members] for pk, f in frames.items()}
+    return run, returns
+
+
+def test_a_vision_run_reorders_the_queue_by_its_members_disagreement_on_the_clip_frames(active_project):
+    project, s = active_project
+    segments = list(s.values())
+    run, returns = _vision_run(project, segments)
+
+    def variance(pair) -> float:
+        ra, rb = returns[pair.segment_a_id], returns[pair.segment_b_id]
+        p = [0.05 + 0.9 / (1 + np.exp(-(a - b))) for a, b in zip(ra, rb, strict=True)]
+        return float(np.var(p))
+
+    before = set(Pair.objects.filter(project=project).values_list("pk", flat=True))
+    assert project_rescore(run=_fresh(run)) > 0
+    queued = list(Pair.objects.filter(project=project).exclude(pk__in=before))
+    assert len(queued) >= 3 and all(p.priority >= 1.0 for p in queued)
+    # The queue's order is the members' disagreement on those frames, computed here independently.
+    by_priority = sorted(queued, key=lambda p: -p.priority)
+    assert [p.pk for p in by_priority] == [p.pk for p in sorted(queued, key=lambda p: -variance(p))]
+    assert max(queued, key=variance).priority == pytest.approx(2.0)  # the top candidate is the most contested
+    ada = make_user("ada")
+    make_qualified(ada, project)
+    assert pair_next_for(annotator=ada, project=project).pair_id == by_priority[0].pk

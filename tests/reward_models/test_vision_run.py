@@ -10,7 +10,7 @@ from django.conf import settings
 from safetensors.torch import load_file
 
 from annotation.errors import ClipwiseError
-from annotation.models import Clip
+from annotation.models import Clip, Pair
 from annotation.services.clips import clip_frames
 from annotation.services.trajectories import trajectory_rollout
 from reward_models.ml.bundle import load_bundle
@@ -40,7 +40,10 @@ def _finished(run):
 
 def test_a_frozen_resnet18_trains_on_rendered_frames_and_exports_weights_and_config(celery_worker, weights):
     # Short clips at 10 fps: 1 s segments of 20 steps, 10 frames each; 12 clips rendered by the worker.
-    project = make_project(name="Vision", fps=10, segment_seconds=1.0, render_width=96, render_height=96)
+    project = make_project(
+        name="Vision", fps=10, segment_seconds=1.0, render_width=96, render_height=96,
+        selection_strategy="active", random_phase_pairs=10,
+    )  # fmt: skip
     for seed in range(2):
         trajectory_rollout(project=project, policy="random", steps=60, seed=seed)
         trajectory_rollout(project=project, policy="gait", steps=60, seed=seed)
@@ -79,6 +82,10 @@ def test_a_frozen_resnet18_trains_on_rendered_frames_and_exports_weights_and_con
     frames = clip_frames(clip=Clip.objects.filter(segment__project=project).first())
     rewards = bundle.reward_frames(frames)
     assert rewards.shape == (10,) and np.isfinite(rewards).all()
+    # The project selects actively: the run's members re-score the queue from the clips' frames.
+    wait_until(lambda: RewardModelRun.objects.get(pk=run.pk).rescored_at is not None, timeout=60, what="re-scoring")
+    active = Pair.objects.filter(project=project, kind=Pair.Kind.PRODUCTION, priority__gte=1.0)
+    assert active.count() > 0 and not active.filter(preference__isnull=False).exists()
 
 
 @pytest.mark.django_db  # not transactional: nothing reaches a worker (no clip renders, no run starts)
