@@ -2202,6 +2202,9 @@ components:
           additionalProperties: {}
         label_filter:
           type: string
+        voters:
+          type: string
+          description: 'all, human or synthetic: whose labels the run trains on.'
         base_run:
           type: integer
           nullable: true
@@ -2284,6 +2287,7 @@ components:
       - started_at
       - status
       - usable
+      - voters
     RunStartInputRequest:
       type: object
       properties:
@@ -2300,6 +2304,16 @@ components:
           allOf:
           - $ref: '#/components/schemas/AgreementEnum'
           default: majority
+        voters:
+          allOf:
+          - $ref: '#/components/schemas/VotersEnum'
+          default: all
+          description: |-
+            Train on pairs labelled by anyone (all), only by people (human), or only by synthetic annotators (synthetic).
+
+            * `all` - all
+            * `human` - human
+            * `synthetic` - synthetic
         encoder_mode:
           allOf:
           - $ref: '#/components/schemas/EncoderModeEnum'

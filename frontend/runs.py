@@ -45,7 +45,8 @@ def project_runs(request, pk: int):
             run = run_start(
                 project=project, architecture=form.get("architecture", "mlp"), user=request.user,
                 ensemble_size=_int(form.get("ensemble_size"), default=3, name="Ensemble members"), hyperparameters=hp,
-                label_filter=form.get("label_filter", "majority"), encoder_mode=form.get("encoder_mode", "frozen"),
+                label_filter=form.get("label_filter", "majority"), voters=form.get("voters", "all"),
+                encoder_mode=form.get("encoder_mode", "frozen"),
                 pretrained_weights=form.get("pretrained_weights", ""), base_run=base, init_from=start,
             )  # fmt: skip
         except ClipwiseError as exc:

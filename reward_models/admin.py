@@ -43,7 +43,7 @@ class RewardModelRunAdmin(admin.ModelAdmin):
         try:
             run = run_start(
                 project=obj.project, architecture=obj.architecture, user=request.user, ensemble_size=obj.ensemble_size,
-                hyperparameters=obj.hyperparameters, label_filter=obj.label_filter, encoder_mode=obj.encoder_mode,
+                hyperparameters=obj.hyperparameters, label_filter=obj.label_filter, voters=obj.voters, encoder_mode=obj.encoder_mode,
                 pretrained_weights=obj.pretrained_weights, base_run=obj.base_run, init_from=obj.init_from,
             )  # fmt: skip
         except ClipwiseError as exc:

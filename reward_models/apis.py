@@ -22,6 +22,7 @@ from annotation.api_auth import MlWrite
 from annotation.errors import Conflict
 from annotation.ml_apis import READ_ERRORS, DownloadApi, MlApi, MlListApi
 from annotation.models import Project
+from annotation.services.datasets import VOTER_KINDS
 from reward_models.models import RewardModelRun
 from reward_models.services.training import TUNABLE, run_cancel, run_start
 
@@ -39,6 +40,7 @@ class RunSerializer(serializers.Serializer):
     ensemble_size = serializers.IntegerField()
     hyperparameters = serializers.DictField()
     label_filter = serializers.CharField()
+    voters = serializers.CharField(help_text="all, human or synthetic: whose labels the run trains on.")
     base_run = serializers.IntegerField(allow_null=True)
     init_from = serializers.IntegerField(allow_null=True)
     status = serializers.ChoiceField(choices=RewardModelRun.Status.choices)
@@ -74,6 +76,7 @@ def _run_data(request, run: RewardModelRun) -> dict:
                 "ensemble_size",
                 "hyperparameters",
                 "label_filter",
+                "voters",
                 "status",
             )
         },
@@ -121,6 +124,12 @@ class RunStartApi(MlApi):
         )
         ensemble_size = serializers.IntegerField(min_value=1, max_value=16, default=3)
         label_filter = serializers.ChoiceField(choices=["majority", "unanimous"], default="majority")
+        voters = serializers.ChoiceField(
+            choices=VOTER_KINDS,
+            default="all",
+            help_text="Train on pairs labelled by anyone (all), only by people (human), or only by synthetic "
+            "annotators (synthetic).",
+        )
         encoder_mode = serializers.ChoiceField(
             choices=RewardModelRun.EncoderMode.choices, default=RewardModelRun.EncoderMode.FROZEN
         )

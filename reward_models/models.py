@@ -40,6 +40,12 @@ class RewardModelRun(models.Model):
     label_filter = models.CharField(
         max_length=16, choices=[("majority", "Majority"), ("unanimous", "Unanimous only")], default="majority"
     )
+    voters = models.CharField(
+        max_length=16,
+        choices=[("all", "Everyone's labels"), ("human", "People's labels only"), ("synthetic", "Synthetic labels only")],
+        default="all",
+        help_text="Train on pairs labelled by anyone, only by people, or only by synthetic annotators.",
+    )
     base_run = models.ForeignKey(
         "self", null=True, blank=True, on_delete=models.PROTECT, related_name="+",
         help_text="Frozen base model whose reward is added as a bias (composite reward).",

@@ -9,6 +9,7 @@ from django.core.files.storage import default_storage
 from django.db.models import QuerySet
 
 from annotation.models import Clip, Pair, Preference, Project, Segment
+from annotation.services.datasets import preferences_by_voters
 from annotation.sim.rollout import from_npz
 
 #: Pairs whose preferences may train a model (gold and honeypot pairs test people, not robots).
@@ -55,9 +56,15 @@ def project_segments(*, project: Project, ready_only: bool = False) -> QuerySet[
     return qs
 
 
-def training_preferences(*, project: Project, label_filter: str = "majority") -> list[tuple[int, int, float | None]]:
-    """(segment_a_id, segment_b_id, mu_a) of the project's aggregated pairs; mu None when unusable."""
+def training_preferences(
+    *, project: Project, label_filter: str = "majority", voters: str = "all"
+) -> list[tuple[int, int, float | None]]:
+    """(segment_a_id, segment_b_id, mu_a) of the project's aggregated pairs; mu None when unusable.
+
+    voters: "all", or only pairs labelled by people ("human") or by synthetic annotators ("synthetic").
+    """
     qs = Preference.objects.filter(pair__project=project, pair__kind__in=TRAINING_KINDS)
     if label_filter == "unanimous":
         qs = qs.filter(agreement__gte=1.0)
+    qs = preferences_by_voters(qs, voters=voters)
     return list(qs.order_by("pk").values_list("pair__segment_a_id", "pair__segment_b_id", "mu_a"))

@@ -180,6 +180,21 @@ quality_metric_register(name="agreement", fn=agreement_with_outcome)
 quality_metric_register(name="loo_agreement", fn=agreement_with_others)
 
 
+def preferences_by_voters(preferences: QuerySet[Preference], *, voters: str) -> QuerySet[Preference]:
+    """The preferences whose voters are all people ("human"), all synthetic ("synthetic"), or any ("all")."""
+    if voters not in VOTER_KINDS:
+        raise ValueError(f"voters must be one of {', '.join(VOTER_KINDS)}, not {voters!r}")
+    if voters == "all":
+        return preferences
+    synthetic = _SYNTHETIC_ACCOUNTS[0]() if _SYNTHETIC_ACCOUNTS else []
+    judgements = Judgement.objects.filter(pair_id=OuterRef("pair_id"))
+    if voters == "human":
+        return preferences.filter(~Exists(judgements.filter(annotator_id__in=synthetic)))
+    return preferences.filter(
+        Exists(judgements.filter(annotator_id__in=synthetic)) & ~Exists(judgements.exclude(annotator_id__in=synthetic))
+    )
+
+
 def preferences_filtered(
     *, project: Project, filters: DatasetFilters, as_of: datetime | None = None, quality: dict[int, float] | None = None
 ) -> QuerySet[Preference]:
@@ -202,13 +217,7 @@ def preferences_filtered(
         qs = qs.filter(created_at__gte=filters.created_after)
     if filters.created_before is not None:
         qs = qs.filter(created_at__lt=filters.created_before)
-    if filters.voters != "all":
-        synthetic = _SYNTHETIC_ACCOUNTS[0]() if _SYNTHETIC_ACCOUNTS else []
-        voters = Judgement.objects.filter(pair_id=OuterRef("pair_id"))
-        if filters.voters == "human":
-            qs = qs.filter(~Exists(voters.filter(annotator_id__in=synthetic)))
-        else:
-            qs = qs.filter(~Exists(voters.exclude(annotator_id__in=synthetic)))
+    qs = preferences_by_voters(qs, voters=filters.voters)
     if filters.min_annotator_quality is not None:
         if quality is None:
             quality = annotator_quality(project=project, metric=filters.quality_metric, as_of=as_of)

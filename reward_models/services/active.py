@@ -238,9 +238,8 @@ def projects_due_for_retraining() -> list[tuple[Project, RewardModelRun]]:
         if template is None:
             continue
         latest = runs.order_by("-created_at", "-pk").first()
-        usable = sum(
-            1 for *_, mu in training_preferences(project=project, label_filter=template.label_filter) if mu is not None
-        )
+        labels = training_preferences(project=project, label_filter=template.label_filter, voters=template.voters)
+        usable = sum(1 for *_, mu in labels if mu is not None)
         if usable - latest.n_preferences >= project.retrain_every:
             due.append((project, template))
     return due
@@ -256,7 +255,7 @@ def retrain_due_projects() -> int:
         try:
             run_start(
                 project=project, architecture=last.architecture, ensemble_size=last.ensemble_size,
-                hyperparameters=last.hyperparameters, label_filter=last.label_filter, encoder_mode=last.encoder_mode,
+                hyperparameters=last.hyperparameters, label_filter=last.label_filter, voters=last.voters, encoder_mode=last.encoder_mode,
                 pretrained_weights=last.pretrained_weights, base_run=last.base_run,
             )  # fmt: skip
             started += 1

@@ -21,6 +21,7 @@ from django.utils import timezone
 from annotation.errors import ClipwiseError, Conflict
 from annotation.models import Clip, Project
 from annotation.services.clips import clip_frames
+from annotation.services.datasets import VOTER_KINDS
 from reward_models.models import RewardModelRun
 from reward_models.selectors import project_segments, segment_arrays, training_preferences
 
@@ -52,6 +53,7 @@ def run_start(
     ensemble_size: int = 3,
     hyperparameters: dict[str, Any] | None = None,
     label_filter: str = "majority",
+    voters: str = "all",
     encoder_mode: str = RewardModelRun.EncoderMode.FROZEN,
     pretrained_weights: str = "",
     base_run: RewardModelRun | None = None,
@@ -71,6 +73,8 @@ def run_start(
         raise ClipwiseError("encoder_mode must be frozen or finetune.", field="encoder_mode")
     if label_filter not in ("majority", "unanimous"):
         raise ClipwiseError("label_filter must be majority or unanimous.", field="label_filter")
+    if voters not in VOTER_KINDS:
+        raise ClipwiseError(f"voters must be one of {', '.join(VOTER_KINDS)}.", field="voters")
     if not 1 <= int(ensemble_size) <= 16:
         raise ClipwiseError("ensemble_size must be between 1 and 16.", field="ensemble_size")
     params = {}
@@ -115,11 +119,12 @@ def run_start(
             )
     if init_from is not None:
         ensemble_size = init_from.ensemble_size  # a fine-tune keeps the start model's members
-    usable = usable_preference_count(project=project, label_filter=label_filter, vision=vision)
+    usable = usable_preference_count(project=project, label_filter=label_filter, voters=voters, vision=vision)
     if usable < MIN_PREFERENCES:
         clips = " with both clips rendered" if vision else ""
+        who = {"all": "", "human": ", labelled by people only", "synthetic": ", labelled by synthetic annotators only"}
         raise ClipwiseError(
-            f"The project has {usable} usable preferences ({label_filter}{clips}); a run needs at least "
+            f"The project has {usable} usable preferences ({label_filter}{who[voters]}{clips}); a run needs at least "
             f"{MIN_PREFERENCES}. Collect more labels first.",
             code="too_few_preferences",
         )
@@ -134,6 +139,7 @@ def run_start(
                 ensemble_size=ensemble_size,
                 hyperparameters=params,
                 label_filter=label_filter,
+                voters=voters,
                 base_run=base_run,
                 init_from=init_from,
                 max_epochs=max_epochs,
@@ -151,9 +157,13 @@ def run_start(
     return run
 
 
-def usable_preference_count(*, project: Project, label_filter: str = "majority", vision: bool = False) -> int:
+def usable_preference_count(
+    *, project: Project, label_filter: str = "majority", voters: str = "all", vision: bool = False
+) -> int:
     """Preferences a run could train on: decisive or equal; for vision runs only pairs whose clips are ready."""
-    triples = [t for t in training_preferences(project=project, label_filter=label_filter) if t[2] is not None]
+    triples = [
+        t for t in training_preferences(project=project, label_filter=label_filter, voters=voters) if t[2] is not None
+    ]
     if not vision or not triples:
         return len(triples)
     ready = set(
@@ -232,7 +242,7 @@ def _train_and_export(run: RewardModelRun) -> str:
 
     torch.set_num_threads(int(os.environ.get("CLIPWISE_TRAIN_THREADS", os.cpu_count() or 1)))
     project = run.project
-    triples = training_preferences(project=project, label_filter=run.label_filter)
+    triples = training_preferences(project=project, label_filter=run.label_filter, voters=run.voters)
     segment_ids = {s for a, b, mu in triples if mu is not None for s in (a, b)}
     all_segments = list(project_segments(project=project, ready_only=run.architecture == "resnet18"))
     arrays = segment_arrays(segments=all_segments)
@@ -352,7 +362,7 @@ def _train_and_export(run: RewardModelRun) -> str:
         model=model,
         normalization=normalization,
         config={"train": config.to_dict(), "run": run.pk, "project": project.name, "environment": project.environment,
-                "label_filter": run.label_filter, "base_run": run.base_run_id, "init_from": run.init_from_id},
+                "label_filter": run.label_filter, "voters": run.voters, "base_run": run.base_run_id, "init_from": run.init_from_id},
         metrics=metrics,
         label_counts=counts,
         data_hash=digest,

@@ -402,12 +402,13 @@ def test_runs_start_status_cancel_and_bundle(world):
     project = world["project"]
     started = client.post(
         f"/api/v1/projects/{project.pk}/runs/start",
-        {"ensemble_size": 2, "hyperparameters": {"max_epochs": 5}},
+        {"ensemble_size": 2, "hyperparameters": {"max_epochs": 5}, "voters": "human"},
         content_type="application/json",
     )
     assert started.status_code == 202
     run = started.json()
     assert run["status"] == "queued" and run["max_epochs"] == 5 and run["progress"] == 0 and run["bundle"] is None
+    assert run["voters"] == "human"
     again = client.post(f"/api/v1/projects/{project.pk}/runs/start", {}, content_type="application/json")
     assert again.status_code == 409 and again.json()["code"] == "run_active"
     bad = client.post(

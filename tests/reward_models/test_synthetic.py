@@ -1,6 +1,7 @@
 """Synthetic annotators: B-Pref teachers answer through leasing and the judgement service, in segment terms."""
 
 import re
+import uuid
 
 import numpy as np
 import pytest
@@ -8,19 +9,21 @@ from django.db import transaction
 from django.test import Client
 
 from annotation.errors import ClipwiseError
-from annotation.models import Assignment, Judgement, Membership, Segment
+from annotation.models import Assignment, Judgement, Membership, Pair, Preference, Segment
 from annotation.roles import PROJECT_MANAGER
+from annotation.services.assignment import judgement_submit, pair_next_for
 from annotation.services.pairs import pairs_sample
 from annotation.services.trajectories import trajectory_create_from_upload, trajectory_rollout
 from reward_models.ml import teachers
 from reward_models.models import SyntheticAnnotator
-from reward_models.selectors import segment_arrays
+from reward_models.selectors import segment_arrays, training_preferences
 from reward_models.services.synthetic import (
     SYNTHETIC_GROUP,
     synthetic_annotator_create,
     synthetic_label,
     synthetic_labeling_start,
 )
+from reward_models.services.training import run_start, usable_preference_count
 
 from factories import (
     make_project,
@@ -202,3 +205,42 @@ def test_queued_labeling_runs_in_the_worker(celery_worker):
     wait_until(done, timeout=120, what="two synthetic annotators to give 15 labels each")
     assert Judgement.objects.filter(annotator__synthetic__in=made).count() == 30
     assert not any(s.busy for s in SyntheticAnnotator.objects.all())
+
+
+def test_a_run_can_train_on_peoples_labels_or_on_the_synthetic_ones_only(project):
+    """Three oracles label 20 pairs; three people (through the same leasing) label 15 others."""
+    for _ in range(3):
+        assert (
+            synthetic_label(
+                synthetic=synthetic_annotator_create(project=project, teacher="oracle"), project=project, n=20
+            )
+            == 20
+        )
+    people = [make_user(f"person{i}") for i in range(3)]
+    for person in people:
+        make_qualified(person, project)
+        for _ in range(15):
+            lease = pair_next_for(annotator=person, project=project)
+            judgement_submit(
+                annotator=person, assignment_token=lease.token, choice="left", client_id=uuid.uuid4(), decision_ms=700
+            )
+    synthetic_pairs = set(
+        Judgement.objects.filter(annotator__synthetic__isnull=False).values_list("pair_id", flat=True)
+    )
+    people_pairs = set(Judgement.objects.filter(annotator__in=people).values_list("pair_id", flat=True))
+    assert len(synthetic_pairs) == 20 and len(people_pairs) == 15 and not synthetic_pairs & people_pairs
+    assert Preference.objects.filter(pair__project=project).count() == 35
+
+    def segment_pairs(ids):
+        return {(a, b) for a, b, _ in training_preferences(project=project, voters=ids)}
+
+    by_pk = {p.pk: (p.segment_a_id, p.segment_b_id) for p in Pair.objects.filter(project=project)}
+    assert segment_pairs("human") == {by_pk[pk] for pk in people_pairs}
+    assert segment_pairs("synthetic") == {by_pk[pk] for pk in synthetic_pairs}
+    assert len(segment_pairs("all")) == 35
+    assert usable_preference_count(project=project, voters="human") == 15
+    run = run_start(project=project, voters="human")
+    assert run.voters == "human" and run.n_preferences == 15
+    run.delete()
+    with pytest.raises(ClipwiseError, match="voters must be one of all, human, synthetic"):
+        run_start(project=project, voters="robots")
