@@ -40,6 +40,7 @@ class Project(models.Model):
         help_text="Gymnasium MuJoCo environment the trajectories come from.",
     )
     mjcf_model = models.FileField(
+        "MJCF model",
         upload_to="models/",
         blank=True,
         help_text="Optional self-contained MJCF file that replaces the environment's model in clips rendered after "
@@ -161,6 +162,7 @@ class Trajectory(models.Model):
 
     class Meta:
         ordering = ["id"]
+        verbose_name_plural = "trajectories"
         constraints = [
             models.CheckConstraint(condition=Q(length__gte=1), name="trajectory_length_positive"),
             models.UniqueConstraint(fields=["project", "sha256"], name="trajectory_unique_content_per_project"),
@@ -490,6 +492,7 @@ class ApiToken(models.Model):
 
     class Meta:
         ordering = ["-created_at"]
+        verbose_name = "API token"
         constraints = [models.CheckConstraint(condition=Q(can_read=True) | Q(can_write=True), name="api_token_has_scope")]
 
     def __str__(self) -> str:

@@ -8,6 +8,7 @@ class RewardModelsConfig(AppConfig):
 
     default_auto_field = "django.db.models.BigAutoField"
     name = "reward_models"
+    verbose_name = "Reward models"
 
     def ready(self) -> None:
         from annotation.services.datasets import synthetic_accounts_register
