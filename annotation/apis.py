@@ -1,6 +1,6 @@
-"""REST endpoints of annotation work: lease the next pair, submit a judgement. Annotators only.
+"""REST endpoints of annotation work: lease the next pair, submit a judgement, give leases back. Annotators only.
 
-These two endpoints are the hot path of annotation (one of each per comparison, every
+The first two endpoints are the hot path of annotation (one of each per comparison, every
 annotator). They are DRF views, and their serializers describe the bodies for the OpenAPI
 schema; at run time a POST takes a shorter road (AnnotationApi.dispatch) with the same
 contract: signed in by session, CSRF checked, a JSON body, the uniform error body
@@ -26,7 +26,7 @@ from rest_framework.views import APIView
 
 from annotation.api import uniform_exception_handler
 from annotation.errors import ClipwiseError
-from annotation.services.assignment import SCREEN_CHOICES, judgement_submit, pair_next_for
+from annotation.services.assignment import SCREEN_CHOICES, judgement_submit, leases_release, pair_next_for
 
 ERROR = inline_serializer(
     "Error",
@@ -195,3 +195,24 @@ class JudgementSubmitApi(AnnotationApi):
         if result.created:
             return Response({"status": "stored"}, status=status.HTTP_201_CREATED)
         return Response({"status": "duplicate"}, status=status.HTTP_200_OK)
+
+
+class LeaseReleaseApi(AnnotationApi):
+    """Give back leases not answered, e.g. when the annotator leaves the page: their slots are free at once."""
+
+    class InputSerializer(serializers.Serializer):
+        assignments = serializers.ListField(child=serializers.UUIDField(), max_length=20)
+
+    class OutputSerializer(serializers.Serializer):
+        released = serializers.IntegerField(help_text="Leases given back; answered, expired or others' are skipped.")
+
+    @extend_schema(
+        request=InputSerializer,
+        responses={200: OutputSerializer, 400: OpenApiResponse(ERROR, description="Not a list of lease ids.")},
+        tags=["annotation"],
+    )
+    def post(self, request):
+        data = self.body(request)
+        if not isinstance(data, dict) or "assignments" not in data:
+            raise ClipwiseError("Send a JSON object with assignments, a list of lease ids.", code="bad_body")
+        return Response({"released": leases_release(annotator=request.user, tokens=data["assignments"])})

@@ -4,13 +4,14 @@ from django.urls import path
 from drf_spectacular.views import SpectacularAPIView, SpectacularRedocView, SpectacularSwaggerView
 
 from annotation import ml_apis
-from annotation.apis import JudgementSubmitApi, PairNextApi
+from annotation.apis import JudgementSubmitApi, LeaseReleaseApi, PairNextApi
 from qualification.apis import ItemAnswerApi
 from reward_models import apis as run_apis
 
 urlpatterns = [
     path("projects/<int:project_id>/next-pair", PairNextApi.as_view(), name="api-pair-next"),
     path("judgements", JudgementSubmitApi.as_view(), name="api-judgement-submit"),
+    path("leases/release", LeaseReleaseApi.as_view(), name="api-lease-release"),
     path("qualification/items/<uuid:token>/answer", ItemAnswerApi.as_view(), name="api-qualification-answer"),
     path("schema", SpectacularAPIView.as_view(), name="api-schema"),
     path("docs", SpectacularSwaggerView.as_view(url_name="api-schema"), name="api-docs"),

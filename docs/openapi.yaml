@@ -201,6 +201,34 @@ paths:
               schema:
                 $ref: '#/components/schemas/Error'
           description: Already answered, or the lease expired and the pair is full.
+  /api/v1/leases/release:
+    post:
+      operationId: leases_release_create
+      description: 'Give back leases not answered, e.g. when the annotator leaves
+        the page: their slots are free at once.'
+      tags:
+      - annotation
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/LeaseReleaseInputRequest'
+        required: true
+      security:
+      - cookieAuth: []
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/LeaseReleaseOutput'
+          description: ''
+        '400':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Error'
+          description: Not a list of lease ids.
   /api/v1/projects:
     get:
       operationId: projects_list
@@ -1825,6 +1853,25 @@ components:
       description: |-
         * `stored` - stored
         * `duplicate` - duplicate
+    LeaseReleaseInputRequest:
+      type: object
+      properties:
+        assignments:
+          type: array
+          items:
+            type: string
+            format: uuid
+          maxItems: 20
+      required:
+      - assignments
+    LeaseReleaseOutput:
+      type: object
+      properties:
+        released:
+          type: integer
+          description: Leases given back; answered, expired or others' are skipped.
+      required:
+      - released
     PaginatedExportList:
       type: object
       required:

@@ -118,6 +118,7 @@ def label(request, pk: int):
             "instructions_html": render_instructions(project.instructions),
             "next_url": reverse("api-pair-next", args=[project.pk]),
             "submit_url": reverse("api-judgement-submit"),
+            "release_url": reverse("api-lease-release"),
             "home_url": reverse("work", args=[project.pk]),
             "qualification_url": reverse("qualification-start", args=[project.pk]),
         },

@@ -646,6 +646,38 @@ def _submit_slow(
     return SubmitResult(judgement_id=judgement.pk, created=True)
 
 
+#: Most leases one release request may name (a page holds two: the pair on screen and the next).
+MAX_RELEASE = 20
+
+
+def leases_release(*, annotator, tokens) -> int:
+    """Give back the annotator's unanswered leases with these tokens (they left the page); returns how many.
+
+    Their slots are free at once instead of after the lease time. A released lease counts as
+    expired: its pair is never offered to this annotator again, and an answer that arrives
+    after all is kept if the pair still has a free slot, as for any expired lease. Leases that
+    are answered, expired or someone else's are left as they are, so a release racing the
+    answer to the same lease changes nothing the answer did.
+
+    Raises:
+        ClipwiseError: tokens is not a list of at most MAX_RELEASE UUIDs.
+    """
+    if not isinstance(tokens, list) or len(tokens) > MAX_RELEASE:
+        raise ClipwiseError(
+            f"assignments must be a list of at most {MAX_RELEASE} lease ids.", field="assignments", code="bad_body"
+        )
+    ids = [_uuid(t, field="assignments") for t in tokens]
+    if not ids:
+        return 0
+    live = Assignment.objects.filter(annotator=annotator, token__in=ids, state=Assignment.State.LIVE)
+    # Slots first, then assignments: the order the submit statement takes its locks in. Locking the
+    # assignments first deadlocked against an answer to the same lease (the test of that race).
+    # A slot the answer filled meanwhile no longer matches, and that lease is no longer live.
+    with transaction.atomic():
+        Slot.objects.filter(holder__in=live, filled=False).update(holder=None, lease_expires_at=None)
+        return live.update(state=Assignment.State.EXPIRED)
+
+
 def leases_expire() -> int:
     """Free the slots of leases that ran out and mark those leases expired; returns how many."""
     now = timezone.now()

@@ -3,21 +3,16 @@
 import os
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from annotation.models import Clip
 from annotation.roles import ANNOTATOR
-from annotation.services.pairs import pairs_sample
-from annotation.services.trajectories import trajectory_rollout
 
-from e2e_helpers import login
-from factories import make_project, make_qualified, make_user, wait_until
+from e2e_helpers import login, project_with_rendered_pairs
+from factories import make_qualified, make_user
 
 pytestmark = [pytest.mark.django_db(transaction=True), pytest.mark.browser, pytest.mark.worker, pytest.mark.slow]
 
 ARTIFACTS = Path(os.environ.get("TEST_ARTIFACTS", Path(__file__).resolve().parents[2] / "test-artifacts"))
-
 
 
 #: Samples both videos' clock every `ms` milliseconds inside the page, `n` times.
@@ -62,15 +57,7 @@ def _analyse(result, fps: int) -> dict:
 
 
 def test_pair_plays_in_lockstep_loops_pauses_and_slows_together(celery_worker, live_server, page):
-    project = make_project(name="Lockstep project")
-    trajectory_rollout(project=project, policy="gait", steps=60, seed=0)
-    trajectory_rollout(project=project, policy="random", steps=60, seed=1)
-    wait_until(
-        lambda: Clip.objects.filter(segment__project=project, status=Clip.Status.READY).count() == 4,
-        timeout=180,
-        what="4 clips rendered",
-    )
-    pairs_sample(project=project, n=2, rng=np.random.default_rng(0))
+    project = project_with_rendered_pairs("Lockstep project", 2)
     user = make_user("stepper", role=ANNOTATOR)
     make_qualified(user, project)
     fps = project.fps

@@ -48,6 +48,7 @@ class LabelPage {
     this.urls = {
       next: root.dataset.nextUrl,
       submit: root.dataset.submitUrl,
+      release: root.dataset.releaseUrl,
       home: root.dataset.homeUrl,
       site: root.dataset.siteUrl || "/",
       qualification: root.dataset.qualificationUrl,
@@ -62,6 +63,7 @@ class LabelPage {
     this.player = new PairPlayer(this.playerRoot, { autoplay: true });
     this.current = null; // the lease on screen
     this.next = null; // Promise of the one lease ahead
+    this.held = new Set(); // tokens of leases not answered yet: given back when the page goes away
     this.count = 0;
     this.sending = 0;
     this.state = null;
@@ -84,6 +86,12 @@ class LabelPage {
     });
     window.addEventListener("beforeunload", (e) => {
       if (this.sending > 0) e.preventDefault();
+    });
+    // Leaving the page (or closing the tab) frees its leases at once instead of after the lease time.
+    window.addEventListener("pagehide", () => this.release([...this.held]));
+    // Back on a page restored from the back-forward cache, its leases were given back: start afresh.
+    window.addEventListener("pageshow", (e) => {
+      if (e.persisted) window.location.reload();
     });
   }
 
@@ -115,6 +123,7 @@ class LabelPage {
     if (res.status === 204) return { kind: "empty" };
     const data = await res.json().catch(() => ({}));
     if (res.ok && data.assignment) {
+      this.held.add(data.assignment);
       const ttl = Date.parse(data.expires_at) - Date.parse(res.headers.get("Date") || new Date().toUTCString());
       return {
         kind: "work",
@@ -177,6 +186,7 @@ class LabelPage {
     if (this.state !== "ready" || !this.current) return;
     const decision_ms = Math.max(0, Math.round(performance.now() - this.player.readyAt));
     const body = { assignment: this.current.assignment, choice, client_id: uuid4(), decision_ms };
+    this.held.delete(body.assignment);
     this.count += 1;
     this.counter.textContent = String(this.count);
     this.setState("submitting", "Loading the next pair…");
@@ -191,11 +201,25 @@ class LabelPage {
     this.playerRoot.dataset.next = "none";
     if (outcome.kind === "work" && performance.now() > outcome.expiresAt - LEASE_MARGIN_MS) {
       outcome.preload.discard(); // its lease ran out while the previous pair was on screen
+      this.release([outcome.lease.assignment]);
       outcome = await this.lease();
     } else if (outcome.kind === "empty" || outcome.kind === "error") {
       outcome = await this.lease(); // there may be work again since we last asked, or the network is back
     }
     this.show(outcome);
+  }
+
+  /** Give leases back (best effort: keepalive lets the request outlive the page). */
+  release(tokens) {
+    if (!tokens.length || !this.urls.release) return;
+    for (const t of tokens) this.held.delete(t);
+    fetch(this.urls.release, {
+      method: "POST",
+      keepalive: true,
+      credentials: "same-origin",
+      headers: { "Content-Type": "application/json", Accept: "application/json", "X-CSRFToken": csrfToken() },
+      body: JSON.stringify({ assignments: tokens }),
+    }).catch(() => {}); // an unreleased lease still frees itself when it expires
   }
 
   /** Send one answer; retry network failures and server errors with the same client id. */
