@@ -32,7 +32,10 @@ class ProjectAdmin(admin.ModelAdmin):
     fieldsets = (
         (None, {"fields": ("name", "status", "environment", "mjcf_model", "instructions")}),
         ("Clips", {"fields": ("segment_seconds", "fps", "render_width", "render_height")}),
-        ("Votes and overlap", {"fields": ("votes_per_pair", "max_votes_per_pair", "overlap_fraction", "overlap_votes")}),
+        (
+            "Votes and overlap",
+            {"fields": ("votes_per_pair", "max_votes_per_pair", "overlap_fraction", "overlap_votes")},
+        ),
         (
             "Qualification and honeypots",
             {
@@ -63,9 +66,13 @@ class ProjectAdmin(admin.ModelAdmin):
     )
 
     def get_queryset(self, request):
-        return super().get_queryset(request).annotate(
-            _ready=Count("segments__clip", filter=Q(segments__clip__status=Clip.Status.READY)),
-            _total=Count("segments__clip"),
+        return (
+            super()
+            .get_queryset(request)
+            .annotate(
+                _ready=Count("segments__clip", filter=Q(segments__clip__status=Clip.Status.READY)),
+                _total=Count("segments__clip"),
+            )
         )
 
     @admin.display(description="clips ready")
@@ -136,7 +143,9 @@ class TrajectoryAdmin(admin.ModelAdmin):
         if change:
             super().save_model(request, obj, form, change)
         else:
-            messages.info(request, f"Stored {obj.length} steps in {obj.segments.count()} segments; clips are rendering.")
+            messages.info(
+                request, f"Stored {obj.length} steps in {obj.segments.count()} segments; clips are rendering."
+            )
 
 
 @admin.register(Segment)
@@ -276,7 +285,17 @@ class JudgementAdmin(admin.ModelAdmin):
 class PreferenceAdmin(admin.ModelAdmin):
     """Aggregated preferences."""
 
-    list_display = ("pair", "outcome", "mu_a", "votes_a", "votes_b", "votes_equal", "votes_cant_tell", "agreement", "method")
+    list_display = (
+        "pair",
+        "outcome",
+        "mu_a",
+        "votes_a",
+        "votes_b",
+        "votes_equal",
+        "votes_cant_tell",
+        "agreement",
+        "method",
+    )
     list_filter = ("pair__project", "outcome", "method")
     raw_id_fields = ("pair",)
 
@@ -330,10 +349,30 @@ def revoke_tokens(modeladmin, request, queryset):
 class ApiTokenAdmin(admin.ModelAdmin):
     """REST API tokens of PMs and ML engineers: only a hash is stored; the secret is shown once, on creation."""
 
-    list_display = ("prefix", "name", "user", "can_read", "can_write", "created_at", "last_used_at", "expires_at", "revoked_at")
+    list_display = (
+        "prefix",
+        "name",
+        "user",
+        "can_read",
+        "can_write",
+        "created_at",
+        "last_used_at",
+        "expires_at",
+        "revoked_at",
+    )
     list_filter = ("can_write", "revoked_at")
     search_fields = ("name", "prefix", "user__username")
-    readonly_fields = ("user", "prefix", "key_hash", "can_read", "can_write", "created_at", "last_used_at", "expires_at", "revoked_at")
+    readonly_fields = (
+        "user",
+        "prefix",
+        "key_hash",
+        "can_read",
+        "can_write",
+        "created_at",
+        "last_used_at",
+        "expires_at",
+        "revoked_at",
+    )
     actions = [revoke_tokens]
 
     def get_form(self, request, obj=None, change=False, **kwargs):

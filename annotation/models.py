@@ -31,7 +31,8 @@ class Project(models.Model):
 
     name = models.CharField(max_length=200, unique=True)
     instructions = models.TextField(
-        blank=True, help_text="Markdown shown to annotators before the qualification test and one click away while labeling."
+        blank=True,
+        help_text="Markdown shown to annotators before the qualification test and one click away while labeling.",
     )
     environment = models.CharField(
         max_length=64,
@@ -99,9 +100,14 @@ class Project(models.Model):
             models.CheckConstraint(
                 condition=Q(overlap_fraction__gte=0) & Q(overlap_fraction__lte=1), name="project_overlap_fraction_range"
             ),
-            models.CheckConstraint(condition=Q(honeypot_rate__gte=0) & Q(honeypot_rate__lte=1), name="project_honeypot_range"),
             models.CheckConstraint(
-                condition=Q(render_width__gte=16) & Q(render_height__gte=16) & Q(render_width__lte=1920) & Q(render_height__lte=1920),
+                condition=Q(honeypot_rate__gte=0) & Q(honeypot_rate__lte=1), name="project_honeypot_range"
+            ),
+            models.CheckConstraint(
+                condition=Q(render_width__gte=16)
+                & Q(render_height__gte=16)
+                & Q(render_width__lte=1920)
+                & Q(render_height__lte=1920),
                 name="project_render_size_range",
             ),
         ]
@@ -144,7 +150,9 @@ class Trajectory(models.Model):
 
     project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="trajectories")
     source = models.CharField(max_length=16, choices=Source.choices)
-    data = models.FileField(upload_to="trajectories/", help_text="qpos, qvel, observations, actions (+ rewards, successes).")
+    data = models.FileField(
+        upload_to="trajectories/", help_text="qpos, qvel, observations, actions (+ rewards, successes)."
+    )
     sha256 = models.CharField(max_length=64)
     length = models.PositiveIntegerField(help_text="Number of steps (actions).")
     obs_dim = models.PositiveIntegerField()
@@ -179,8 +187,12 @@ class Segment(models.Model):
     project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="segments")
     start = models.PositiveIntegerField()
     length = models.PositiveIntegerField()
-    true_return = models.FloatField(null=True, blank=True, help_text="Sum of true rewards over the segment, when known.")
-    success = models.BooleanField(null=True, blank=True, help_text="Whether any step of the segment succeeded, when known.")
+    true_return = models.FloatField(
+        null=True, blank=True, help_text="Sum of true rewards over the segment, when known."
+    )
+    success = models.BooleanField(
+        null=True, blank=True, help_text="Whether any step of the segment succeeded, when known."
+    )
 
     class Meta:
         ordering = ["trajectory_id", "start"]
@@ -207,7 +219,9 @@ class Clip(models.Model):
     status = models.CharField(max_length=16, choices=Status.choices, default=Status.PENDING, db_index=True)
     video = models.FileField(upload_to="clips/", blank=True)
     poster = models.FileField(upload_to="clips/", blank=True)
-    frames = models.FileField(upload_to="clips/", blank=True, help_text="uint8 (N, 96, 96, 3) frames for vision models.")
+    frames = models.FileField(
+        upload_to="clips/", blank=True, help_text="uint8 (N, 96, 96, 3) frames for vision models."
+    )
     n_frames = models.PositiveIntegerField(null=True, blank=True)
     duration_s = models.FloatField(null=True, blank=True)
     width = models.PositiveSmallIntegerField(null=True, blank=True)
@@ -243,7 +257,9 @@ class Membership(models.Model):
     user = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="memberships")
     status = models.CharField(max_length=16, choices=Status.choices, default=Status.ACTIVE)
     status_reason = models.CharField(max_length=300, blank=True)
-    qualified_at = models.DateTimeField(null=True, blank=True, help_text="When the annotator passed the qualification test.")
+    qualified_at = models.DateTimeField(
+        null=True, blank=True, help_text="When the annotator passed the qualification test."
+    )
     admitted_at = models.DateTimeField(auto_now_add=True)
 
     class Meta:
@@ -272,7 +288,10 @@ class Invitation(models.Model):
 
     class Meta:
         constraints = [
-            models.CheckConstraint(condition=Q(max_uses__isnull=True) | Q(uses__lte=models.F("max_uses")), name="invitation_uses_within_max")
+            models.CheckConstraint(
+                condition=Q(max_uses__isnull=True) | Q(uses__lte=models.F("max_uses")),
+                name="invitation_uses_within_max",
+            )
         ]
 
     def __str__(self) -> str:
@@ -326,19 +345,27 @@ class Pair(models.Model):
     class Meta:
         constraints = [
             models.CheckConstraint(condition=~Q(segment_a=models.F("segment_b")), name="pair_distinct_segments"),
-            models.CheckConstraint(condition=Q(votes__lte=models.F("required_votes")), name="pair_votes_within_required"),
+            models.CheckConstraint(
+                condition=Q(votes__lte=models.F("required_votes")), name="pair_votes_within_required"
+            ),
             # Honeypots repeat their gold pair's segments, once per batch they are mixed into.
             models.UniqueConstraint(
-                fields=["project", "segment_a", "segment_b", "kind"], condition=~Q(kind="honeypot"), name="pair_unique_segments"
+                fields=["project", "segment_a", "segment_b", "kind"],
+                condition=~Q(kind="honeypot"),
+                name="pair_unique_segments",
             ),
         ]
         indexes = [
             # The lease walks this index in order and stops at the first pair with a free slot.
-            models.Index(fields=["project", "state", "-priority", "kind_rank", "remaining", "id"], name="pair_serving_idx"),
+            models.Index(
+                fields=["project", "state", "-priority", "kind_rank", "remaining", "id"], name="pair_serving_idx"
+            ),
             # The beat sweep's "open with all its votes" pairs: a vote whose follow-up is pending
             # (a split, a honeypot, a race) or died. Nearly always empty, so the sweep reads nothing.
             models.Index(
-                fields=["id"], condition=Q(state="open", votes__gte=models.F("required_votes")), name="pair_follow_up_due_idx"
+                fields=["id"],
+                condition=Q(state="open", votes__gte=models.F("required_votes")),
+                name="pair_follow_up_due_idx",
             ),
         ]
 
@@ -364,7 +391,9 @@ class Slot(models.Model):
     class Meta:
         constraints = [
             models.UniqueConstraint(fields=["pair", "number"], name="slot_unique_number"),
-            models.CheckConstraint(condition=Q(holder__isnull=True) | Q(lease_expires_at__isnull=False), name="slot_lease_has_expiry"),
+            models.CheckConstraint(
+                condition=Q(holder__isnull=True) | Q(lease_expires_at__isnull=False), name="slot_lease_has_expiry"
+            ),
         ]
 
     def __str__(self) -> str:
@@ -440,7 +469,9 @@ class Preference(models.Model):
 
     pair = models.OneToOneField(Pair, on_delete=models.CASCADE, related_name="preference")
     outcome = models.CharField(max_length=16, choices=Outcome.choices)
-    mu_a = models.FloatField(null=True, blank=True, help_text="mu for A: 1, 0 or 0.5; empty when not usable for training.")
+    mu_a = models.FloatField(
+        null=True, blank=True, help_text="mu for A: 1, 0 or 0.5; empty when not usable for training."
+    )
     votes_a = models.PositiveSmallIntegerField(default=0)
     votes_b = models.PositiveSmallIntegerField(default=0)
     votes_equal = models.PositiveSmallIntegerField(default=0)
@@ -481,7 +512,9 @@ class ApiToken(models.Model):
 
     user = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="api_tokens")
     name = models.CharField(max_length=100, help_text="What the token is for, e.g. 'PPO cluster run 7'.")
-    prefix = models.CharField(max_length=16, db_index=True, help_text="The first characters of the secret, for display.")
+    prefix = models.CharField(
+        max_length=16, db_index=True, help_text="The first characters of the secret, for display."
+    )
     key_hash = models.CharField(max_length=64, unique=True, help_text="sha256 (hex) of the secret.")
     can_read = models.BooleanField(default=True)
     can_write = models.BooleanField(default=False)
@@ -493,7 +526,9 @@ class ApiToken(models.Model):
     class Meta:
         ordering = ["-created_at"]
         verbose_name = "API token"
-        constraints = [models.CheckConstraint(condition=Q(can_read=True) | Q(can_write=True), name="api_token_has_scope")]
+        constraints = [
+            models.CheckConstraint(condition=Q(can_read=True) | Q(can_write=True), name="api_token_has_scope")
+        ]
 
     def __str__(self) -> str:
         return f"{self.prefix}… ({self.name}, {self.user})"
@@ -534,7 +569,9 @@ class DatasetExport(models.Model):
     file = models.FileField(upload_to="exports/", blank=True)
     size_bytes = models.BigIntegerField(null=True, blank=True)
     error = models.TextField(blank=True)
-    created_by = models.ForeignKey(settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+")
+    created_by = models.ForeignKey(
+        settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+"
+    )
     created_at = models.DateTimeField(auto_now_add=True)
     started_at = models.DateTimeField(null=True, blank=True)
     finished_at = models.DateTimeField(null=True, blank=True)
@@ -543,7 +580,9 @@ class DatasetExport(models.Model):
         ordering = ["project_id", "-version"]
         constraints = [
             models.UniqueConstraint(fields=["project", "version"], name="dataset_export_unique_version"),
-            models.CheckConstraint(condition=Q(progress__gte=0) & Q(progress__lte=1), name="dataset_export_progress_range"),
+            models.CheckConstraint(
+                condition=Q(progress__gte=0) & Q(progress__lte=1), name="dataset_export_progress_range"
+            ),
             models.CheckConstraint(
                 condition=~Q(status="ready") | (~Q(file="") & ~Q(sha256="")), name="dataset_export_ready_has_file"
             ),

@@ -3,7 +3,24 @@
 import markdown as md
 import nh3
 
-ALLOWED_TAGS = {"p", "ul", "ol", "li", "strong", "em", "code", "pre", "a", "h2", "h3", "h4", "blockquote", "br", "hr", "kbd"}
+ALLOWED_TAGS = {
+    "p",
+    "ul",
+    "ol",
+    "li",
+    "strong",
+    "em",
+    "code",
+    "pre",
+    "a",
+    "h2",
+    "h3",
+    "h4",
+    "blockquote",
+    "br",
+    "hr",
+    "kbd",
+}
 
 
 def render_instructions(text: str) -> str:

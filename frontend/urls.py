@@ -13,8 +13,16 @@ urlpatterns = [
     path("projects/<int:pk>/label/", views.label, name="label"),
     path("projects/<int:pk>/qualification/", views.qualification_start, name="qualification-start"),
     path("projects/<int:pk>/qualification/<int:attempt_id>/", views.qualification_take, name="qualification-take"),
-    path("projects/<int:pk>/qualification/<int:attempt_id>/submit", views.qualification_submit, name="qualification-submit"),
-    path("projects/<int:pk>/qualification/<int:attempt_id>/result", views.qualification_result, name="qualification-result"),
+    path(
+        "projects/<int:pk>/qualification/<int:attempt_id>/submit",
+        views.qualification_submit,
+        name="qualification-submit",
+    ),
+    path(
+        "projects/<int:pk>/qualification/<int:attempt_id>/result",
+        views.qualification_result,
+        name="qualification-result",
+    ),
     path("account/api-tokens/", tokens.api_tokens, name="api-tokens"),
     path("account/api-tokens/<int:pk>/revoke", tokens.api_token_revoke, name="api-token-revoke"),
 ]
@@ -27,7 +35,9 @@ urlpatterns += [
     path("projects/<int:pk>/dashboard/settings", dashboard.dashboard_settings, name="dashboard-settings"),
     path("projects/<int:pk>/dashboard/refresh", dashboard.dashboard_refresh, name="dashboard-refresh"),
     path(
-        "projects/<int:pk>/dashboard/members/<int:membership_id>", dashboard.dashboard_membership, name="dashboard-membership"
+        "projects/<int:pk>/dashboard/members/<int:membership_id>",
+        dashboard.dashboard_membership,
+        name="dashboard-membership",
     ),
 ]
 

@@ -75,7 +75,9 @@ def join(request, token: str):
             errors["password2"] = "The two passwords differ; type the same password twice."
         else:
             try:
-                user = annotator_sign_up(token=token, username=values["username"], password=password, email=values["email"])
+                user = annotator_sign_up(
+                    token=token, username=values["username"], password=password, email=values["email"]
+                )
             except ClipwiseError as exc:
                 errors[exc.field or "form"] = exc.message
             else:
@@ -86,7 +88,9 @@ def join(request, token: str):
 
 
 def _membership_or_404(request, project: Project) -> Membership:
-    membership = Membership.objects.filter(project=project, user=request.user).exclude(status=Membership.Status.REMOVED).first()
+    membership = (
+        Membership.objects.filter(project=project, user=request.user).exclude(status=Membership.Status.REMOVED).first()
+    )
     if membership is None:
         raise Http404("You are not admitted to this project.")
     return membership
@@ -101,7 +105,12 @@ def work(request, pk: int):
     return render(
         request,
         "frontend/work.html",
-        {"project": project, "membership": membership, "status": status, "instructions_html": render_instructions(project.instructions)},
+        {
+            "project": project,
+            "membership": membership,
+            "status": status,
+            "instructions_html": render_instructions(project.instructions),
+        },
     )
 
 

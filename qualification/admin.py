@@ -30,7 +30,17 @@ class QualificationAttemptAdmin(admin.ModelAdmin):
     list_filter = ("project", "passed")
     search_fields = ("annotator__username",)
     inlines = [ItemInline]
-    readonly_fields = ("project", "annotator", "number", "correct_count", "total", "accuracy", "passed", "started_at", "submitted_at")
+    readonly_fields = (
+        "project",
+        "annotator",
+        "number",
+        "correct_count",
+        "total",
+        "accuracy",
+        "passed",
+        "started_at",
+        "submitted_at",
+    )
 
 
 @admin.register(Honeypot)

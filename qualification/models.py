@@ -16,7 +16,9 @@ class GoldPair(models.Model):
     correct = models.CharField(max_length=16, choices=[c for c in Choice.choices if c[0] != Choice.CANT_TELL])
     explanation = models.CharField(max_length=300)
     active = models.BooleanField(default=True, help_text="Used in qualification tests and as a honeypot source.")
-    created_by = models.ForeignKey(settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+")
+    created_by = models.ForeignKey(
+        settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+"
+    )
     created_at = models.DateTimeField(auto_now_add=True)
 
     def __str__(self) -> str:
@@ -27,7 +29,9 @@ class QualificationAttempt(models.Model):
     """One sitting of the qualification test: the project's size of gold items, scored on submit."""
 
     project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="qualification_attempts")
-    annotator = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="qualification_attempts")
+    annotator = models.ForeignKey(
+        settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="qualification_attempts"
+    )
     number = models.PositiveSmallIntegerField(help_text="1 for the first attempt, 2 for the first retry, ...")
     started_at = models.DateTimeField(auto_now_add=True)
     submitted_at = models.DateTimeField(null=True, blank=True)

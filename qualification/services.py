@@ -22,12 +22,16 @@ def gold_pair_create(
     if correct not in (Choice.A, Choice.B, Choice.EQUAL):
         raise ClipwiseError("correct must be a, b or equal.", field="correct")
     if not explanation.strip():
-        raise ClipwiseError("Write a one-line explanation of the answer; annotators see it after the test.", field="explanation")
+        raise ClipwiseError(
+            "Write a one-line explanation of the answer; annotators see it after the test.", field="explanation"
+        )
     if segment_a.project_id != project.pk or segment_b.project_id != project.pk:
         raise ClipwiseError("Both segments must belong to the project.", field="segment_a")
     with transaction.atomic():
         pair = pair_create(project=project, segment_a=segment_a, segment_b=segment_b, kind=Pair.Kind.GOLD)
-        return GoldPair.objects.create(pair=pair, correct=correct, explanation=explanation.strip()[:300], created_by=user)
+        return GoldPair.objects.create(
+            pair=pair, correct=correct, explanation=explanation.strip()[:300], created_by=user
+        )
 
 
 @dataclass(frozen=True)
@@ -47,7 +51,11 @@ def qualification_status(*, annotator, project: Project) -> QualificationStatus:
     membership = Membership.objects.filter(project=project, user=annotator).first()
     attempts = list(QualificationAttempt.objects.filter(project=project, annotator=annotator).order_by("-number"))
     used = len([a for a in attempts if a.submitted_at])
-    common = {"attempts_used": used, "attempts_max": project.qualification_max_attempts, "last": attempts[0] if attempts else None}
+    common = {
+        "attempts_used": used,
+        "attempts_max": project.qualification_max_attempts,
+        "last": attempts[0] if attempts else None,
+    }
     if membership is None or membership.status == Membership.Status.REMOVED:
         return QualificationStatus(state="not_admitted", **common)
     if membership.qualified_at:
@@ -133,7 +141,9 @@ def item_answer(*, annotator, item_token, choice: str, decision_ms: int | None) 
 def attempt_submit(*, annotator, attempt: QualificationAttempt) -> QualificationAttempt:
     """Score an attempt on the server. It passes only with accuracy strictly above the pass mark."""
     with transaction.atomic():
-        attempt = QualificationAttempt.objects.select_for_update(of=("self",)).select_related("project").get(pk=attempt.pk)
+        attempt = (
+            QualificationAttempt.objects.select_for_update(of=("self",)).select_related("project").get(pk=attempt.pk)
+        )
         if attempt.annotator_id != annotator.pk:
             raise NotAllowed("This attempt is not yours.", code="not_yours")
         if attempt.submitted_at:

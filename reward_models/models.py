@@ -42,7 +42,11 @@ class RewardModelRun(models.Model):
     )
     voters = models.CharField(
         max_length=16,
-        choices=[("all", "Everyone's labels"), ("human", "People's labels only"), ("synthetic", "Synthetic labels only")],
+        choices=[
+            ("all", "Everyone's labels"),
+            ("human", "People's labels only"),
+            ("synthetic", "Synthetic labels only"),
+        ],
         default="all",
         help_text="Train on pairs labelled by anyone, only by people, or only by synthetic annotators.",
     )

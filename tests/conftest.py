@@ -102,7 +102,6 @@ def celery_worker(django_db_setup, django_db_blocker):
     log.close()
 
 
-
 @pytest.fixture(autouse=True)
 def _drain_worker_after_test(request):
     """After a test that used the worker: drop its queued, scheduled and running leftovers.

@@ -76,12 +76,22 @@ def make_ready_segments(project, n: int, *, seed: int = 0):
     from annotation.services.trajectories import segment_steps, trajectory_create_from_upload
 
     steps = segment_steps(project) * n
-    traj = trajectory_create_from_upload(project=project, fileobj=npz_bytes(**trajectory_arrays(project.environment, steps, seed=seed)))
+    traj = trajectory_create_from_upload(
+        project=project, fileobj=npz_bytes(**trajectory_arrays(project.environment, steps, seed=seed))
+    )
     name = "test-placeholders/clip.bin"
     if not default_storage.exists(name):
         default_storage.save(name, ContentFile(b"placeholder"))
     Clip.objects.filter(segment__trajectory=traj).update(
-        status=Clip.Status.READY, video=name, poster=name, frames=name, fps=30, duration_s=1.5, n_frames=45, width=256, height=256
+        status=Clip.Status.READY,
+        video=name,
+        poster=name,
+        frames=name,
+        fps=30,
+        duration_s=1.5,
+        n_frames=45,
+        width=256,
+        height=256,
     )
     return list(traj.segments.order_by("start"))
 
@@ -132,7 +142,16 @@ def make_judged_pairs(project, segments, votes: list[list[tuple]], *, kind: str 
     for pair, pair_votes in zip(pairs, votes, strict=True):
         for n, (annotator, _choice) in enumerate(pair_votes):
             slots.append(Slot(pair=pair, number=n, filled=True))
-            assignments.append(Assignment(pair=pair, annotator=annotator, left_is_a=bool(n % 2), state="submitted", leased_at=now, expires_at=now))
+            assignments.append(
+                Assignment(
+                    pair=pair,
+                    annotator=annotator,
+                    left_is_a=bool(n % 2),
+                    state="submitted",
+                    leased_at=now,
+                    expires_at=now,
+                )
+            )
     slots = Slot.objects.bulk_create(slots, batch_size=5000)
     assignments = Assignment.objects.bulk_create(assignments, batch_size=5000)
     judgements, preferences = [], []
@@ -200,5 +219,13 @@ def mark_clips_ready(trajectories) -> None:
     if not default_storage.exists(name):
         default_storage.save(name, ContentFile(b"placeholder"))
     Clip.objects.filter(segment__trajectory__in=list(trajectories)).update(
-        status=Clip.Status.READY, video=name, poster=name, frames=name, fps=30, duration_s=1.5, n_frames=45, width=256, height=256
+        status=Clip.Status.READY,
+        video=name,
+        poster=name,
+        frames=name,
+        fps=30,
+        duration_s=1.5,
+        n_frames=45,
+        width=256,
+        height=256,
     )

@@ -17,7 +17,9 @@ pytestmark = pytest.mark.slow
 
 
 def _demo_env(var_dir: Path) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if k not in {"DATABASE_URL", "CELERY_BROKER_URL", "CELERY_RESULT_BACKEND"}}
+    env = {
+        k: v for k, v in os.environ.items() if k not in {"DATABASE_URL", "CELERY_BROKER_URL", "CELERY_RESULT_BACKEND"}
+    }
     env.update(DJANGO_SETTINGS_MODULE="config.settings.dev", CLIPWISE_VAR_DIR=str(var_dir), MUJOCO_GL="egl")
     return env
 
@@ -25,21 +27,33 @@ def _demo_env(var_dir: Path) -> dict[str, str]:
 def test_demo_builds_renders_and_serves_on_embedded_defaults(tmp_path):
     env = _demo_env(tmp_path)
     first = subprocess.run(
-        [sys.executable, "manage.py", "demo", "--no-serve"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900
+        [sys.executable, "manage.py", "demo", "--no-serve"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
     )
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
     db = sqlite3.connect(tmp_path / "clipwise.sqlite3")
     ready = db.execute("SELECT count(*) FROM annotation_clip WHERE status = 'ready'").fetchone()[0]
     assert ready >= 40
     assert db.execute("SELECT count(*) FROM qualification_goldpair").fetchone()[0] >= 20
-    assert db.execute("SELECT count(*) FROM annotation_pair WHERE kind IN ('production', 'overlap')").fetchone()[0] >= 100
+    assert (
+        db.execute("SELECT count(*) FROM annotation_pair WHERE kind IN ('production', 'overlap')").fetchone()[0] >= 100
+    )
     video = db.execute("SELECT video FROM annotation_clip WHERE status = 'ready' LIMIT 1").fetchone()[0]
     assert (tmp_path / "media" / video).stat().st_size > 5_000
     creds = json.loads((tmp_path / "demo-credentials.json").read_text())
     assert creds["username"] == "pm" and len(creds["password"]) >= 8
 
     again = subprocess.run(
-        [sys.executable, "manage.py", "demo", "--no-serve"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+        [sys.executable, "manage.py", "demo", "--no-serve"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert again.returncode == 0, again.stderr[-3000:]
     assert "Reusing project" in again.stdout and "rolled out" not in again.stdout

@@ -67,7 +67,9 @@ def _trajectory_arrays(path: str, mtime: float):
 def _claim(clip_id: int) -> Clip | None:
     """Mark the clip as rendering unless it is done or another worker holds a fresh claim."""
     with transaction.atomic():
-        clip = Clip.objects.select_for_update(of=("self",)).select_related("segment__trajectory__project").get(pk=clip_id)
+        clip = (
+            Clip.objects.select_for_update(of=("self",)).select_related("segment__trajectory__project").get(pk=clip_id)
+        )
         if clip.status == Clip.Status.READY:
             return None
         if clip.status == Clip.Status.RENDERING and timezone.now() - clip.updated_at < RENDER_CLAIM_TIMEOUT:

@@ -17,7 +17,12 @@ from annotation.roles import ANNOTATOR
 
 
 def invitation_create(
-    *, project: Project, created_by=None, email: str = "", max_uses: int | None = None, expires_at: datetime | None = None
+    *,
+    project: Project,
+    created_by=None,
+    email: str = "",
+    max_uses: int | None = None,
+    expires_at: datetime | None = None,
 ) -> Invitation:
     """A sign-up link for the project: for one person (max_uses=1) or an open link (None)."""
     return Invitation.objects.create(
@@ -34,9 +39,13 @@ def invitation_get_usable(*, token: str) -> Invitation:
     """The invitation behind a sign-up link, if it can still be used."""
     invitation = Invitation.objects.select_related("project").filter(token=token).first()
     if invitation is None:
-        raise ClipwiseError("This sign-up link is not valid. Ask your project manager for a new one.", code="bad_invite")
+        raise ClipwiseError(
+            "This sign-up link is not valid. Ask your project manager for a new one.", code="bad_invite"
+        )
     if invitation.expires_at and invitation.expires_at < timezone.now():
-        raise ClipwiseError("This sign-up link has expired. Ask your project manager for a new one.", code="expired_invite")
+        raise ClipwiseError(
+            "This sign-up link has expired. Ask your project manager for a new one.", code="expired_invite"
+        )
     if invitation.max_uses is not None and invitation.uses >= invitation.max_uses:
         raise ClipwiseError("This sign-up link has been used already. Ask for a new one.", code="used_invite")
     return invitation

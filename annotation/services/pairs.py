@@ -20,7 +20,12 @@ def pair_create(
     }[kind]
     with transaction.atomic():
         pair = Pair.objects.create(
-            project=project, segment_a=segment_a, segment_b=segment_b, kind=kind, required_votes=votes, priority=priority
+            project=project,
+            segment_a=segment_a,
+            segment_b=segment_b,
+            kind=kind,
+            required_votes=votes,
+            priority=priority,
         )
         Slot.objects.bulk_create([Slot(pair=pair, number=i) for i in range(votes)])
     return pair
@@ -76,4 +81,6 @@ def pairs_sample(
     for i, (a, b) in enumerate(honeypots):  # positions (i + 1/2) * total / len(honeypots), in order
         plan.insert(min(len(plan), int((i + 0.5) * total / len(honeypots))), (a, b, Pair.Kind.HONEYPOT))
     with transaction.atomic():
-        return [pair_create(project=project, segment_a=a, segment_b=b, kind=kind, priority=priority) for a, b, kind in plan]
+        return [
+            pair_create(project=project, segment_a=a, segment_b=b, kind=kind, priority=priority) for a, b, kind in plan
+        ]

@@ -40,8 +40,10 @@ def segments_cut(*, trajectory: Trajectory, arrays: TrajectoryArrays) -> list[Se
         if not created or created[0].pk is None:  # backends without RETURNING ids
             created = list(trajectory.segments.filter(start__in=[s.start for s in new]))
         clips = Clip.objects.bulk_create([Clip(segment=s) for s in created])
-        clip_ids = [c.pk for c in clips] if clips and clips[0].pk else list(
-            Clip.objects.filter(segment__in=created).values_list("pk", flat=True)
+        clip_ids = (
+            [c.pk for c in clips]
+            if clips and clips[0].pk
+            else list(Clip.objects.filter(segment__in=created).values_list("pk", flat=True))
         )
         transaction.on_commit(lambda: _enqueue_renders(clip_ids))
     return created

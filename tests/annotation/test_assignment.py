@@ -35,7 +35,11 @@ def _annotator(name, project):
 
 def _submit(user, lease, choice="left", client_id=None):
     return judgement_submit(
-        annotator=user, assignment_token=lease.token, choice=choice, client_id=client_id or uuid.uuid4(), decision_ms=900
+        annotator=user,
+        assignment_token=lease.token,
+        choice=choice,
+        client_id=client_id or uuid.uuid4(),
+        decision_ms=900,
     )
 
 

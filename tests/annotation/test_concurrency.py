@@ -25,7 +25,9 @@ def test_thirty_annotators_at_once_keep_every_invariant():
     assert connection.vendor == "postgresql"
     project = make_project(votes_per_pair=3)
     segs = make_ready_segments(project, 16)
-    pairs = [pair_create(project=project, segment_a=segs[i], segment_b=segs[j]) for i in range(16) for j in range(i + 1, 16)][:80]
+    pairs = [
+        pair_create(project=project, segment_a=segs[i], segment_b=segs[j]) for i in range(16) for j in range(i + 1, 16)
+    ][:80]
     users = []
     for i in range(N_ANNOTATORS):
         user = make_user(f"racer{i}", role=ANNOTATOR)

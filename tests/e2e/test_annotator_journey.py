@@ -21,7 +21,6 @@ pytestmark = [pytest.mark.django_db(transaction=True), pytest.mark.browser, pyte
 ARTIFACTS = Path(os.environ.get("TEST_ARTIFACTS", Path(__file__).resolve().parents[2] / "test-artifacts"))
 
 
-
 INSTRUCTIONS = "Pick the clip where the cheetah runs **forward** faster.\n\n- Flailing in place is bad."
 
 #: Screen key for each screen answer; "equal" has two keys, both used below.

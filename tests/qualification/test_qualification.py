@@ -118,7 +118,9 @@ def test_the_test_page_carries_no_answer_or_gold_flag(project, annotator):
     page = client.get(r["Location"])
     html = page.content.decode()
     attempt = QualificationAttempt.objects.get()
-    items = json.loads(re.search(r'<script id="qualification-items" type="application/json">(.*?)</script>', html, re.S).group(1))
+    items = json.loads(
+        re.search(r'<script id="qualification-items" type="application/json">(.*?)</script>', html, re.S).group(1)
+    )
     assert len(items) == 20
     assert all(set(i) <= {"token", "position", "left", "right", "fps", "duration_s", "answered"} for i in items)
     lowered = html.lower()
@@ -132,7 +134,9 @@ def test_the_test_page_carries_no_answer_or_gold_flag(project, annotator):
     # Media URLs are opaque: the clip token only, no segment, pair or trajectory ids.
     for i in items:
         for side in ("left", "right"):
-            assert re.fullmatch(r"/media/clips/[0-9a-f]{2}/[0-9a-f]{32}/\w+\.\w+|/media/test-placeholders/clip\.bin", i[side]["video"])
+            assert re.fullmatch(
+                r"/media/clips/[0-9a-f]{2}/[0-9a-f]{32}/\w+\.\w+|/media/test-placeholders/clip\.bin", i[side]["video"]
+            )
 
 
 def test_answer_api_scores_nothing_until_submit(project, annotator):
@@ -140,7 +144,11 @@ def test_answer_api_scores_nothing_until_submit(project, annotator):
     client.force_login(annotator)
     attempt = attempt_start(annotator=annotator, project=project)
     item = attempt.items.first()
-    r = client.post(f"/api/v1/qualification/items/{item.token}/answer", {"choice": "left", "decision_ms": 800}, content_type="application/json")
+    r = client.post(
+        f"/api/v1/qualification/items/{item.token}/answer",
+        {"choice": "left", "decision_ms": 800},
+        content_type="application/json",
+    )
     assert r.status_code == 200 and r.json() == {"answered": 1, "total": 20}
     item.refresh_from_db()
     assert item.correct is None and item.choice in ("a", "b")
@@ -149,7 +157,9 @@ def test_answer_api_scores_nothing_until_submit(project, annotator):
 def test_sign_up_link_creates_an_annotator_who_must_qualify_first(project):
     invitation = invitation_create(project=project, max_uses=1)
     client = Client()
-    r = client.post(f"/join/{invitation.token}/", {"username": "newbie", "password": "long-pass-99x", "password2": "long-pass-99x"})
+    r = client.post(
+        f"/join/{invitation.token}/", {"username": "newbie", "password": "long-pass-99x", "password2": "long-pass-99x"}
+    )
     assert r.status_code == 302 and r["Location"] == f"/projects/{project.pk}/work/"
     membership = Membership.objects.get(user__username="newbie")
     assert membership.project == project and membership.qualified_at is None
@@ -157,16 +167,22 @@ def test_sign_up_link_creates_an_annotator_who_must_qualify_first(project):
     refused = client.post(f"/api/v1/projects/{project.pk}/next-pair")
     assert refused.status_code == 403 and refused.json()["code"] == "not_qualified"
     assert "qualification test" in refused.json()["detail"]
-    again = Client().post(f"/join/{invitation.token}/", {"username": "second", "password": "long-pass-99x", "password2": "long-pass-99x"})
+    again = Client().post(
+        f"/join/{invitation.token}/", {"username": "second", "password": "long-pass-99x", "password2": "long-pass-99x"}
+    )
     assert again.status_code == 404 and b"used already" in again.content
 
 
 def test_sign_up_errors_say_what_to_fix(project):
     invitation = invitation_create(project=project)
     make_user("taken")
-    r = Client().post(f"/join/{invitation.token}/", {"username": "taken", "password": "long-pass-99x", "password2": "long-pass-99x"})
+    r = Client().post(
+        f"/join/{invitation.token}/", {"username": "taken", "password": "long-pass-99x", "password2": "long-pass-99x"}
+    )
     assert b"is taken" in r.content
-    r = Client().post(f"/join/{invitation.token}/", {"username": "fresh", "password": "long-pass-99x", "password2": "different-1"})
+    r = Client().post(
+        f"/join/{invitation.token}/", {"username": "fresh", "password": "long-pass-99x", "password2": "different-1"}
+    )
     assert b"passwords differ" in r.content
     r = Client().post(f"/join/{invitation.token}/", {"username": "fresh", "password": "short", "password2": "short"})
     assert b"too short" in r.content

@@ -111,9 +111,7 @@ class Command(BaseCommand):
             qs = Clip.objects.filter(segment__project=project)
             total = qs.count()
             ready = qs.filter(status=Clip.Status.READY).count()
-            failed = qs.filter(
-                status=Clip.Status.FAILED, attempts__gte=settings.CLIPWISE_RENDER_MAX_ATTEMPTS
-            ).count()
+            failed = qs.filter(status=Clip.Status.FAILED, attempts__gte=settings.CLIPWISE_RENDER_MAX_ATTEMPTS).count()
             done = ready + failed >= total
             elapsed = time.monotonic() - started
             if done or elapsed - last_print >= 5:

@@ -19,9 +19,13 @@ class Command(BaseCommand):
 
     def handle(self, *args, **opts):
         ref = opts["project"]
-        project = Project.objects.filter(pk=int(ref)).first() if ref.isdigit() else Project.objects.filter(name=ref).first()
+        project = (
+            Project.objects.filter(pk=int(ref)).first() if ref.isdigit() else Project.objects.filter(name=ref).first()
+        )
         if project is None:
-            raise CommandError(f"No project {ref!r}. Existing: {', '.join(Project.objects.values_list('name', flat=True)) or 'none'}.")
+            raise CommandError(
+                f"No project {ref!r}. Existing: {', '.join(Project.objects.values_list('name', flat=True)) or 'none'}."
+            )
         try:
             with open(opts["path"], "rb") as fh:
                 trajectory = trajectory_create_from_upload(
