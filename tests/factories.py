@@ -69,30 +69,13 @@ def make_ready_segments(project, n: int, *, seed: int = 0):
     The clips point at one small placeholder file instead of rendered media: tests of
     leasing and voting need ready clips, not pictures (rendering has its own tests).
     """
-    from django.core.files.base import ContentFile
-    from django.core.files.storage import default_storage
-
-    from annotation.models import Clip
     from annotation.services.trajectories import segment_steps, trajectory_create_from_upload
 
     steps = segment_steps(project) * n
     traj = trajectory_create_from_upload(
         project=project, fileobj=npz_bytes(**trajectory_arrays(project.environment, steps, seed=seed))
     )
-    name = "test-placeholders/clip.bin"
-    if not default_storage.exists(name):
-        default_storage.save(name, ContentFile(b"placeholder"))
-    Clip.objects.filter(segment__trajectory=traj).update(
-        status=Clip.Status.READY,
-        video=name,
-        poster=name,
-        frames=name,
-        fps=30,
-        duration_s=1.5,
-        n_frames=45,
-        width=256,
-        height=256,
-    )
+    mark_clips_ready([traj])
     return list(traj.segments.order_by("start"))
 
 
@@ -206,7 +189,7 @@ def make_oracle_preferences(project, n: int, *, seed: int = 0, kind: str = "prod
 
 
 def mark_clips_ready(trajectories) -> None:
-    """Mark the clips of these trajectories ready with a placeholder file (as make_ready_segments does).
+    """Mark the clips of these trajectories ready with one small placeholder file (make_ready_segments uses it).
 
     For rollouts, whose true rewards tests need, when the tests need ready clips but not pictures.
     """

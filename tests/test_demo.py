@@ -24,16 +24,15 @@ def _demo_env(var_dir: Path) -> dict[str, str]:
     return env
 
 
+def _demo(env: dict, *, timeout: int) -> subprocess.CompletedProcess:
+    """`manage.py demo --no-serve` as `make demo` runs it, output captured."""
+    cmd = [sys.executable, "manage.py", "demo", "--no-serve"]
+    return subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
+
+
 def test_demo_builds_renders_and_serves_on_embedded_defaults(tmp_path):
     env = _demo_env(tmp_path)
-    first = subprocess.run(
-        [sys.executable, "manage.py", "demo", "--no-serve"],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+    first = _demo(env, timeout=900)
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
     db = sqlite3.connect(tmp_path / "clipwise.sqlite3")
     ready = db.execute("SELECT count(*) FROM annotation_clip WHERE status = 'ready'").fetchone()[0]
@@ -47,14 +46,7 @@ def test_demo_builds_renders_and_serves_on_embedded_defaults(tmp_path):
     creds = json.loads((tmp_path / "demo-credentials.json").read_text())
     assert creds["username"] == "pm" and len(creds["password"]) >= 8
 
-    again = subprocess.run(
-        [sys.executable, "manage.py", "demo", "--no-serve"],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    again = _demo(env, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "Reusing project" in again.stdout and "rolled out" not in again.stdout
     assert db.execute("SELECT count(*) FROM annotation_trajectory").fetchone()[0] == 6
