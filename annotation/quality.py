@@ -36,6 +36,12 @@ BREAK_SECONDS = 600
 #: Throughput is shown per hour while the project's judgements span at most this many days, else per day.
 HOURLY_UP_TO_DAYS = 3
 
+#: A noise setting is suggested from the labels' estimated error once this many labelled pairs have 2+ answers.
+MIN_MULTI_ANSWER_PAIRS = 20
+#: The suggestion's bounds: at least a little slack for unseen mistakes, at most half the answers random.
+MIN_SUGGESTED_NOISE = 0.02
+MAX_SUGGESTED_NOISE = 0.5
+
 # Flag thresholds (each needs enough answers to mean something).
 FLAG_MIN_ANSWERS = 20
 FLAG_TOO_FAST_SHARE = 0.2
@@ -247,6 +253,7 @@ def crowd_comparison(*, project: Project) -> dict:
             "pair_id", flat=True
         )
     )
+    out["label_error"] = label_error(project=project, pair_ids=pair_ids, units=units, posteriors=fit.posteriors)
     keep = ~np.isin(pair_ids, np.fromiter(incomparable, dtype=np.int64, count=len(incomparable)))
     majority = crowd.majority_labels(crowd.value_counts(units=units, labels=labels, n_units=n_units))[keep]
     ds = fit.labels[keep]
@@ -265,6 +272,35 @@ def crowd_comparison(*, project: Project) -> dict:
         },
     )
     return out
+
+
+def label_error(*, project: Project, pair_ids: np.ndarray, units: np.ndarray, posteriors: np.ndarray) -> dict:
+    """How often the project's A/B labels are wrong, by Dawid-Skene's posteriors: the noise a reward model should assume.
+
+    For each complete pair whose stored outcome is A or B (what training reads), the chance that
+    outcome is wrong is 1 - posterior(outcome). Their mean is the labels' error rate e; a
+    preference model that assumes a share ``noise`` of random answers is wrong on noise / 2 of
+    them, so the matching setting is noise = 2e (``suggested_noise``). Only pairs with two or
+    more answers tell anything about errors: with one answer each, Dawid-Skene cannot see
+    disagreement, and no noise is suggested below MIN_MULTI_ANSWER_PAIRS such pairs.
+    """
+    outcome_code = {Preference.Outcome.A: 0, Preference.Outcome.B: 1}
+    outcomes = dict(
+        Preference.objects.filter(pair__project=project, outcome__in=list(outcome_code)).values_list(
+            "pair_id", "outcome"
+        )
+    )
+    answers = np.bincount(units, minlength=len(pair_ids))
+    rows = [(i, outcome_code[outcomes[int(pid)]]) for i, pid in enumerate(pair_ids) if int(pid) in outcomes]
+    if not rows:
+        return {"pairs": 0, "multi_answer_pairs": 0, "error": None, "suggested_noise": None}
+    index, code = (np.array(c, dtype=np.int64) for c in zip(*rows, strict=True))
+    error = float(np.mean(1.0 - posteriors[index, code]))
+    multi = int((answers[index] >= 2).sum())
+    suggested = None
+    if multi >= MIN_MULTI_ANSWER_PAIRS:
+        suggested = round(min(MAX_SUGGESTED_NOISE, max(MIN_SUGGESTED_NOISE, 2 * error)), 2)
+    return {"pairs": len(rows), "multi_answer_pairs": multi, "error": error, "suggested_noise": suggested}
 
 
 def throughput(*, project: Project) -> dict:

@@ -2369,7 +2369,10 @@ components:
           type: object
           additionalProperties: {}
           description: 'Overrides of: lr, batch_size, max_epochs, patience, val_fraction,
-            noise, weight_decay, seed, refit.'
+            noise, weight_decay, seed, refit. Bounds: lr above 0 and at most 1; batch_size
+            at least 1; max_epochs between 1 and 10000; patience at least 1; val_fraction
+            at least 0 and below 1; noise at least 0 and below 1 (the share of answers
+            taken as random); weight_decay at least 0.'
         base_run:
           type: integer
           maximum: 9223372036854775807

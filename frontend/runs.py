@@ -16,6 +16,7 @@ from django.views.decorators.http import require_GET, require_POST
 
 from annotation.errors import ClipwiseError
 from annotation.models import Membership, Pair, Project
+from annotation.services.quality import quality_snapshot_for_page
 from frontend.charts import ERR, MUTED, OK, Series, line_chart
 from frontend.dashboard import pm_required
 from reward_models.models import RewardModelRun, SyntheticAnnotator
@@ -24,7 +25,7 @@ from reward_models.services.synthetic import TEACHER_PARAMS, synthetic_labeling_
 from reward_models.services.training import MIN_PREFERENCES, run_cancel, run_start, usable_preference_count
 
 #: Form fields that become run hyperparameters.
-HP_FIELDS = ("lr", "max_epochs", "patience", "seed")
+HP_FIELDS = ("lr", "max_epochs", "patience", "noise", "seed")
 #: How the run page names hyperparameters.
 HP_NAMES = {
     "lr": "Learning rate", "batch_size": "Batch size", "max_epochs": "Max epochs", "patience": "Patience (epochs)",
@@ -72,6 +73,7 @@ def _runs_context(*, project: Project) -> dict:
         "active": active,
         "finished": finished,
         "usable": usable_preference_count(project=project),
+        "label_error": _label_error(project=project),
         "min_preferences": MIN_PREFERENCES,
         "random_phase": project_in_random_phase(project=project),
         "open_pairs": Pair.objects.filter(project=project, state=Pair.State.OPEN).exclude(kind=Pair.Kind.GOLD).count(),
@@ -81,6 +83,15 @@ def _runs_context(*, project: Project) -> dict:
             for value, label in SyntheticAnnotator.Teacher.choices
         ],
     }
+
+
+def _label_error(*, project: Project) -> dict | None:
+    """The labels' estimated error and the noise setting that matches it (annotation.quality.label_error)."""
+    snapshot, _ = quality_snapshot_for_page(project=project)
+    figures = (snapshot.data.get("methods") or {}).get("label_error")
+    if not figures or figures.get("suggested_noise") is None:
+        return None
+    return {**figures, "percent": 100 * figures["error"]}
 
 
 def _project_synthetic(*, project: Project) -> list[SyntheticAnnotator]:

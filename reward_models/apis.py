@@ -24,7 +24,7 @@ from annotation.ml_apis import READ_ERRORS, DownloadApi, MlApi, MlListApi
 from annotation.models import Project
 from annotation.services.datasets import VOTER_KINDS
 from reward_models.models import RewardModelRun
-from reward_models.services.training import TUNABLE, run_cancel, run_start
+from reward_models.services.training import RANGES, TUNABLE, run_cancel, run_start
 
 #: The largest id a path or body may name (PostgreSQL bigint).
 MAX_ID = 2**63 - 1
@@ -134,7 +134,11 @@ class RunStartApi(MlApi):
             choices=RewardModelRun.EncoderMode.choices, default=RewardModelRun.EncoderMode.FROZEN
         )
         hyperparameters = serializers.DictField(
-            required=False, default=dict, help_text=f"Overrides of: {', '.join(TUNABLE)}."
+            required=False,
+            default=dict,
+            help_text=f"Overrides of: {', '.join(TUNABLE)}. Bounds: "
+            + "; ".join(f"{k} {text}" for k, (_, text) in RANGES.items())
+            + ".",
         )
         base_run = serializers.IntegerField(
             required=False,

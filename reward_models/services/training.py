@@ -44,6 +44,17 @@ def boolean(value: Any) -> bool:
 TUNABLE = {"lr": float, "batch_size": int, "max_epochs": int, "patience": int, "val_fraction": float,
            "noise": float, "weight_decay": float, "seed": int, "refit": boolean}  # fmt: skip
 
+#: Bounds of the numeric hyperparameters: a test, and how the refusal states it.
+RANGES = {
+    "lr": (lambda v: 0 < v <= 1, "above 0 and at most 1"),
+    "batch_size": (lambda v: v >= 1, "at least 1"),
+    "max_epochs": (lambda v: 1 <= v <= 10_000, "between 1 and 10000"),
+    "patience": (lambda v: v >= 1, "at least 1"),
+    "val_fraction": (lambda v: 0 <= v < 1, "at least 0 and below 1"),
+    "noise": (lambda v: 0 <= v < 1, "at least 0 and below 1 (the share of answers taken as random)"),
+    "weight_decay": (lambda v: v >= 0, "at least 0"),
+}
+
 
 def run_start(
     *,
@@ -89,6 +100,8 @@ def run_start(
             raise ClipwiseError(
                 f"hyperparameter {key} must be a {TUNABLE[key].__name__}.", field="hyperparameters"
             ) from exc
+        if key in RANGES and not RANGES[key][0](params[key]):
+            raise ClipwiseError(f"hyperparameter {key} must be {RANGES[key][1]}; got {value}.", field="hyperparameters")
     vision = architecture == RewardModelRun.Architecture.RESNET18
     pretrained_weights = (pretrained_weights or "").strip()
     if pretrained_weights and not vision:

@@ -124,3 +124,39 @@ def test_dawid_skene_preferences_recover_more_truth_than_majority_on_a_project()
     project_quality_settings_update(project=project, aggregation_method=AggregationMethod.MAJORITY)
     assert set(prefs.values_list("method", flat=True)) == {"majority"}
     assert recovered() == by_majority
+
+
+def _wrong_label_rate(qp) -> tuple[float, int]:
+    """Share of the A/B outcomes that disagree with the simulated truth, and how many there are."""
+    rows = list(
+        Preference.objects.filter(pair__project=qp.project, outcome__in=["a", "b"]).values_list("pair_id", "outcome")
+    )
+    return float(np.mean([qp.truth[pid] != outcome for pid, outcome in rows])), len(rows)
+
+
+@pytest.mark.django_db
+def test_label_error_estimate_follows_the_annotators_accuracy_and_suggests_a_noise_setting():
+    """Careful annotators (97%) and sloppy ones (80%): the estimated error of the A/B labels tracks the true one."""
+    careful = build_quality_project(seed=5, n_pairs=120, accuracies=(0.97,) * 4, pm_username="pm-careful")
+    sloppy = build_quality_project(seed=5, n_pairs=120, accuracies=(0.8,) * 4, pm_username="pm-sloppy")
+    figures = {}
+    for name, qp in (("careful", careful), ("sloppy", sloppy)):
+        estimate = project_quality_compute(project=qp.project)["methods"]["label_error"]
+        actual, n = _wrong_label_rate(qp)
+        assert estimate["pairs"] == n > 80 and estimate["multi_answer_pairs"] == n
+        assert abs(estimate["error"] - actual) < 0.04, (name, estimate, actual)
+        assert estimate["suggested_noise"] == round(max(0.02, 2 * estimate["error"]), 2)
+        figures[name] = estimate
+    assert figures["sloppy"]["error"] > figures["careful"]["error"] + 0.02
+    assert figures["sloppy"]["suggested_noise"] > figures["careful"]["suggested_noise"]
+
+
+@pytest.mark.django_db
+def test_no_noise_is_suggested_while_pairs_have_single_answers():
+    """One answer per pair shows no disagreement, so the labels' error cannot be estimated."""
+    qp = build_quality_project(
+        seed=3, n_pairs=40, accuracies=(0.8, 0.8, 0.8), project_fields={"votes_per_pair": 1, "overlap_fraction": 0}
+    )
+    estimate = project_quality_compute(project=qp.project)["methods"]["label_error"]
+    assert estimate["pairs"] > 20 and estimate["multi_answer_pairs"] == 0
+    assert estimate["suggested_noise"] is None

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 from django.db import transaction
 from django.test import Client
+from quality_fixtures import build_quality_project
 
 from annotation.models import Membership, Project
+from annotation.quality import project_quality_compute
 from annotation.roles import ANNOTATOR, PROJECT_MANAGER
 from annotation.services.pairs import pairs_sample
 from annotation.services.trajectories import trajectory_rollout
@@ -139,7 +141,32 @@ def test_refusals_on_the_start_form_are_shown_to_the_pm():
         f"/projects/{project.pk}/runs/", {"architecture": "resnet18", "pretrained_weights": "/no/such.pth"}, follow=True
     )
     assert "No weights file at /no/such.pth" in _messages(response)
+    response = pm.post(f"/projects/{project.pk}/runs/", {"architecture": "mlp", "noise": "1.5"}, follow=True)
+    assert "hyperparameter noise must be at least 0 and below 1" in _messages(response) and "got 1.5" in _messages(
+        response
+    )
     assert not RewardModelRun.objects.exists()
+
+
+@pytest.mark.django_db
+def test_the_start_form_suggests_a_noise_setting_from_the_labels_and_the_run_keeps_it():
+    """Annotators right 85% of the time: the form says how often the labels are wrong and what noise matches."""
+    qp = build_quality_project(seed=2, n_pairs=60, accuracies=(0.85, 0.85, 0.85, 0.85))
+    pm = Client()
+    pm.force_login(qp.pm)
+    html = pm.get(f"/projects/{qp.project.pk}/runs/").content.decode()
+    estimate = project_quality_compute(project=qp.project)["methods"]["label_error"]
+    assert estimate["suggested_noise"] is not None and estimate["error"] > 0
+    shown = f"Dawid-Skene puts {100 * estimate['error']:.1f}% of this project's labels wrong; "
+    assert shown + f"{estimate['suggested_noise']} matches that" in html
+    response = pm.post(
+        f"/projects/{qp.project.pk}/runs/", {"architecture": "mlp", "noise": str(estimate["suggested_noise"])}
+    )
+    run = RewardModelRun.objects.get(project=qp.project)
+    assert response.status_code == 302 and run.hyperparameters["noise"] == estimate["suggested_noise"]
+    # A project without repeated answers gets the plain explanation instead of a number.
+    plain = pm.get(f"/projects/{_project(n_preferences=12).pk}/runs/").content.decode()
+    assert "Dawid-Skene puts" not in plain and "share of answers the model takes as random" in plain
 
 
 @pytest.mark.django_db

@@ -97,6 +97,12 @@ def test_bad_requests_say_what_is_wrong(project):
         run_start(project=project, hyperparameters={"momentum": 0.9})
     with pytest.raises(ClipwiseError, match="hyperparameter refit must be a boolean"):
         run_start(project=project, hyperparameters={"refit": "sometimes"})
+    # Out-of-range values are refused here, with the range, not later in the worker.
+    for key, value, bound in (("noise", 1.0, "at least 0 and below 1"), ("lr", 0, "above 0 and at most 1"),
+                              ("patience", 0, "at least 1"), ("val_fraction", 1.2, "at least 0 and below 1"),
+                              ("weight_decay", -1e-4, "at least 0"), ("max_epochs", 0, "between 1 and 10000")):  # fmt: skip
+        with pytest.raises(ClipwiseError, match=f"hyperparameter {key} must be {bound}"):
+            run_start(project=project, hyperparameters={key: value})
     with pytest.raises(ClipwiseError, match="No weights file"):
         run_start(project=project, architecture="resnet18", pretrained_weights="/nonexistent/resnet18.pth")
     empty = make_project(name="No labels")
