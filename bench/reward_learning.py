@@ -7,7 +7,10 @@ Setup (Christiano et al. 2017 style, synthetic labels):
   environment's reward (forward velocity - 0.1 * control cost).
 - Training labels come from the B-Pref mistake teacher (10% flipped answers); every
   candidate pair is judged once up front, so random and active selection see the same
-  answer for the same pair.
+  answer for the same pair. The label curves train with the preference model's noise set to
+  match those labels: 10% wrong answers are 20% random ones (half of a random answer is
+  right), so noise 0.2, which is what the runs page suggests for labels estimated 10% wrong
+  (annotation.quality.label_error). --noise 0.1 gives the curves at the product's default.
 - Held out: 2,000 pairs over segments of separate trajectories, judged by the oracle.
   Reported: accuracy on those pairs and Pearson of predicted vs true segment return.
 - Label curve at 100, 300, 700, 1400, 3000 labels: random pairs (nested sets), and active
@@ -17,10 +20,10 @@ Setup (Christiano et al. 2017 style, synthetic labels):
   no early stopping) with achieved GFLOP/s beside a measured float32 matmul peak; and the
   product default (early stopping) with its time to reach held-out accuracy thresholds.
 
-Run:  python bench/reward_learning.py            (full, several minutes on 2 cores)
+Run:  python bench/reward_learning.py            (full: about 28 min of curves and 7 of speed on 2 cores)
       python bench/reward_learning.py --quick    (100/300 labels, short speed check, ~1 min)
-Flags: --labels 100,300  --skip-active  --skip-speed  --threads 2  --seed 0  --json out.json
-       --train-seeds 1,2 (random curve again with other training seeds: mean and range)  --no-refit
+Flags: --labels 100,300  --skip-active  --skip-speed  --threads 2  --seed 0  --json out.json  --noise 0.1
+       --train-seeds 1,2 (both curves again with other training seeds: mean and range)  --no-refit
        --max-epochs N (the label curves' epoch cap; the product's is 100)
 No Django; uses annotation.sim when importable, else Gymnasium directly.
 """
@@ -51,6 +54,7 @@ from reward_models.ml.teachers import choice_to_mu, mistake, oracle  # noqa: E40
 from reward_models.ml.train import TrainConfig, TrainResult, train_reward_model  # noqa: E402
 
 ENV_ID = "HalfCheetah-v5"
+MISTAKE_EPS = 0.1  # the training labels' teacher flips this share of its answers
 SEG_LEN = 50
 # (policy kind, gait action-noise std): random flails, clean gait runs, noisy gaits stumble / flip
 POLICY_MIX: tuple[tuple[str, float], ...] = (
@@ -392,9 +396,15 @@ def markdown_tables(results: dict[str, Any]) -> str:
     """The figures as the markdown tables recorded in bench/RESULTS.md."""
     seeds = results.get("seeds", [results.get("seed", 0)])
     lines = [
+        f"Label curves with preference noise {results.get('noise', 0.1):g}; speed with the product's default training.",
+        "",
         "| labels | random: held-out acc | random: Pearson | active: held-out acc | active: Pearson |"
-        + (f" random, mean (min-max) over training seeds {','.join(map(str, seeds))} |" if len(seeds) > 1 else ""),
-        "|---:|---:|---:|---:|---:|" + ("---:|" if len(seeds) > 1 else ""),
+        + (
+            f" random, mean (min-max) over training seeds {','.join(map(str, seeds))} | active, mean (min-max) |"
+            if len(seeds) > 1
+            else ""
+        ),
+        "|---:|---:|---:|---:|---:|" + ("---:|---:|" if len(seeds) > 1 else ""),
     ]
     main_seed = seeds[0]
     by = {(r["strategy"], r["labels"]): r for r in results["curve"] if r.get("seed", main_seed) == main_seed}
@@ -403,9 +413,9 @@ def markdown_tables(results: dict[str, Any]) -> str:
         for strategy in ("random", "active"):
             r = by.get((strategy, n))
             cells += [f"{r['heldout_accuracy']:.3f}", f"{r['pearson']:.3f}"] if r else ["-", "-"]
-        if len(seeds) > 1:
-            accs = [r["heldout_accuracy"] for r in results["curve"] if r["strategy"] == "random" and r["labels"] == n]
-            cells.append(f"{np.mean(accs):.3f} ({min(accs):.3f}-{max(accs):.3f})")
+        for strategy in ("random", "active") if len(seeds) > 1 else ():
+            accs = [r["heldout_accuracy"] for r in results["curve"] if r["strategy"] == strategy and r["labels"] == n]
+            cells.append(f"{np.mean(accs):.3f} ({min(accs):.3f}-{max(accs):.3f})" if accs else "-")
         lines.append(f"| {n} | " + " | ".join(cells) + " |")
     if "speed" in results:
         sp = results["speed"]
@@ -466,9 +476,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--train-seeds",
         default="",
-        help="comma-separated extra training seeds for the random curve (same data and pairs): the table "
+        help="comma-separated extra training seeds for both curves (same data and pairs): the table "
         "then adds the mean and range over --seed and these, since one run's split and initial weights "
         "move the accuracy by a few points at 300-700 labels",
+    )
+    ap.add_argument(
+        "--noise",
+        type=float,
+        default=2 * MISTAKE_EPS,
+        help="the label curves' TrainConfig.noise (default 0.2: matches the teacher's 10%% flips; the product's "
+        "default is 0.1). The speed runs keep the product's default training.",
     )
     ap.add_argument("--no-refit", action="store_true", help="train without the refit on all pairs (TrainConfig.refit)")
     ap.add_argument(
@@ -517,7 +534,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     n_cand = max(20000, 4 * max(labels))
     cand_pairs = random_pairs(n_cand, len(train_seg.returns), rng)
-    cand_choices = mistake(0.1).judge_pairs(train_seg.rewards, cand_pairs, rng)
+    cand_choices = mistake(MISTAKE_EPS).judge_pairs(train_seg.rewards, cand_pairs, rng)
     if args.dump_data:
         n_speed = 300 if args.quick else 3000
         np.savez_compressed(
@@ -530,7 +547,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     # product defaults: lr 1e-4, batch 64, <=100 epochs, patience 20, K=3, refit on all pairs up to 2,000
     epochs = {} if args.max_epochs is None else {"max_epochs": args.max_epochs}
-    cfg = TrainConfig(seed=args.seed, refit=not args.no_refit, **epochs)
+    cfg = TrainConfig(seed=args.seed, refit=not args.no_refit, noise=args.noise, **epochs)
     extra_seeds = [int(x) for x in args.train_seeds.split(",") if x.strip()]
 
     results: dict[str, Any] = {
@@ -541,18 +558,25 @@ def main(argv: list[str] | None = None) -> int:
         "seeds": [args.seed, *extra_seeds],
         "refit": cfg.refit,
         "max_epochs": cfg.max_epochs,
+        "noise": cfg.noise,
         "source": source,
         "difficulty": ref,
     }
-    log(f"label curve ({'product defaults' if args.max_epochs is None else f'max_epochs {args.max_epochs}'}):")
-    rows, first = label_curve(train_seg, held, cand_pairs, cand_choices, labels, active=False, cfg=cfg, log=log)
-    for seed in extra_seeds:
-        other = TrainConfig(seed=seed, refit=cfg.refit, max_epochs=cfg.max_epochs)
-        rows += label_curve(train_seg, held, cand_pairs, cand_choices, labels, active=False, cfg=other, log=log)[0]
-    if not args.skip_active:
-        rows += label_curve(
-            train_seg, held, cand_pairs, cand_choices, labels, active=True, cfg=cfg, log=log, first=first
-        )[0]
+    log(
+        f"label curve (noise {cfg.noise:g}, "
+        f"{'product defaults otherwise' if args.max_epochs is None else f'max_epochs {args.max_epochs}'}):"
+    )
+    rows: list[dict[str, Any]] = []
+    for seed in [args.seed, *extra_seeds]:
+        seed_cfg = TrainConfig(seed=seed, refit=cfg.refit, max_epochs=cfg.max_epochs, noise=cfg.noise)
+        random_rows, first = label_curve(
+            train_seg, held, cand_pairs, cand_choices, labels, active=False, cfg=seed_cfg, log=log
+        )
+        rows += random_rows
+        if not args.skip_active:  # the same first labels(0) random pairs, so the same first model
+            rows += label_curve(
+                train_seg, held, cand_pairs, cand_choices, labels, active=True, cfg=seed_cfg, log=log, first=first
+            )[0]
     results["curve"] = rows
 
     if not args.skip_speed:
@@ -560,8 +584,9 @@ def main(argv: list[str] | None = None) -> int:
         log(f"speed ({n_speed} mistake pairs, 3-member MLP 256-256, batch 64):")
         data = make_data(train_seg, cand_pairs[:n_speed], cand_choices[:n_speed])
         imitation = json.loads(Path(args.imitation_json).read_text()) if args.imitation_json else None
+        speed_cfg = TrainConfig(seed=args.seed, refit=not args.no_refit)  # the product's default training
         results["speed"] = speed(
-            train_seg, held, data, cfg, epochs=5 if args.quick else 100, log=log, imitation=imitation
+            train_seg, held, data, speed_cfg, epochs=5 if args.quick else 100, log=log, imitation=imitation
         )
         results["speed"]["pairs"] = n_speed
 
@@ -571,10 +596,10 @@ def main(argv: list[str] | None = None) -> int:
         f"total {results['total_s']:.0f} s; {args.threads} torch threads; load average at start "
         f"{results['loadavg_start'][0]:.2f}, at end {results['loadavg_end'][0]:.2f}; {results['machine']}"
     )
+    if args.json:  # first, so a long run's figures survive anything below
+        Path(args.json).write_text(json.dumps(results, indent=2, default=float))
     log("")
     log(markdown_tables(results))
-    if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=2, default=float))
     return 0
 
 
