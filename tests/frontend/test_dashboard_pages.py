@@ -261,7 +261,7 @@ def test_every_figure_matches_an_independent_computation(seeded, client):
     error = methods["label_error"]
     assert error["pairs"] == Preference.objects.filter(pair__project=project, outcome__in=["a", "b"]).count()
     assert f"<strong data-label-error>{100 * error['error']:.1f}%</strong> of the {error['pairs']:,} A/B labels" in html
-    assert f"#start\">preference noise {error['suggested_noise']}</a>" in html
+    assert f'#start">preference noise {error["suggested_noise"]}</a>' in html
     # The table links into the admin for the raw records.
     assert f"annotator__id__exact={seeded.annotators[0].user.pk}" in html
 
