@@ -23,6 +23,9 @@ from annotation import crowd
 from annotation.models import Choice, Judgement, Pair, Preference, Project
 from annotation.services.aggregation import CODE, crowd_judgements
 
+#: The layout of project_quality_compute's dict; a stored snapshot of another version is recomputed.
+#: 2: methods.label_error.
+SNAPSHOT_VERSION = 2
 #: Pair kinds whose judgements are the annotators' work (gold pairs are qualification only).
 WORK_KINDS = (Pair.Kind.PRODUCTION, Pair.Kind.OVERLAP, Pair.Kind.HONEYPOT)
 #: Bootstrap of the project-wide alpha: resamples of the overlap pairs, and the seed.
@@ -99,7 +102,7 @@ def project_quality_compute(*, project: Project) -> dict:
     for uid, figures in crowd_figures.pop("per_annotator").items():
         annotators.setdefault(uid, _empty_activity()).update(figures)
     return {
-        "version": 1,
+        "version": SNAPSHOT_VERSION,
         "alpha": overlap,
         "annotators": annotators,
         "throughput": throughput(project=project),
@@ -231,6 +234,7 @@ def crowd_comparison(*, project: Project) -> dict:
         "agreement": None,
         "iterations": 0,
         "per_annotator": {},
+        "label_error": dict(NO_LABEL_ERROR),
     }
     if len(pair_ids) == 0:
         return out
@@ -274,6 +278,10 @@ def crowd_comparison(*, project: Project) -> dict:
     return out
 
 
+#: label_error's figures for a project without A/B labels.
+NO_LABEL_ERROR = {"pairs": 0, "multi_answer_pairs": 0, "error": None, "suggested_noise": None}
+
+
 def label_error(*, project: Project, pair_ids: np.ndarray, units: np.ndarray, posteriors: np.ndarray) -> dict:
     """How often the project's A/B labels are wrong, by Dawid-Skene's posteriors: the noise a reward model should assume.
 
@@ -293,7 +301,7 @@ def label_error(*, project: Project, pair_ids: np.ndarray, units: np.ndarray, po
     answers = np.bincount(units, minlength=len(pair_ids))
     rows = [(i, outcome_code[outcomes[int(pid)]]) for i, pid in enumerate(pair_ids) if int(pid) in outcomes]
     if not rows:
-        return {"pairs": 0, "multi_answer_pairs": 0, "error": None, "suggested_noise": None}
+        return dict(NO_LABEL_ERROR)
     index, code = (np.array(c, dtype=np.int64) for c in zip(*rows, strict=True))
     error = float(np.mean(1.0 - posteriors[index, code]))
     multi = int((answers[index] >= 2).sum())

@@ -19,7 +19,7 @@ from django.utils import timezone
 
 from annotation.errors import ClipwiseError
 from annotation.models import AggregationMethod, Judgement, Project, QualitySnapshot
-from annotation.quality import project_judgement_count, project_quality_compute
+from annotation.quality import SNAPSHOT_VERSION, project_judgement_count, project_quality_compute
 from annotation.services.aggregation import project_aggregation_apply
 
 log = logging.getLogger(__name__)
@@ -37,7 +37,7 @@ def quality_snapshot_refresh(*, project: Project, force: bool = False) -> Qualit
     """
     count = project_judgement_count(project=project)
     current = QualitySnapshot.objects.filter(project=project).first()
-    if current is not None and current.judgement_count == count and not force:
+    if current is not None and _is_current(current, count) and not force:
         return current
     started = time.perf_counter()
     if project.aggregation_method == AggregationMethod.DAWID_SKENE:
@@ -61,16 +61,25 @@ def quality_snapshot_for_page(*, project: Project) -> tuple[QualitySnapshot, int
     """The snapshot a page should show, and the project's judgement count now.
 
     Current, or out of date but younger than QUALITY_STALE_OK_S (then a refresh is queued);
-    otherwise computed here and now.
+    otherwise, or when stored in an older layout (SNAPSHOT_VERSION), computed here and now.
     """
     count = project_judgement_count(project=project)
     snapshot = QualitySnapshot.objects.filter(project=project).first()
-    if snapshot is not None and snapshot.judgement_count == count:
+    if snapshot is not None and _is_current(snapshot, count):
         return snapshot, count
-    if snapshot is not None and timezone.now() - snapshot.computed_at < timedelta(seconds=QUALITY_STALE_OK_S):
+    if (
+        snapshot is not None
+        and snapshot.data.get("version") == SNAPSHOT_VERSION
+        and timezone.now() - snapshot.computed_at < timedelta(seconds=QUALITY_STALE_OK_S)
+    ):
         quality_refresh_soon(project_id=project.pk)
         return snapshot, count
     return quality_snapshot_refresh(project=project), count
+
+
+def _is_current(snapshot: QualitySnapshot, count: int) -> bool:
+    """Whether the snapshot holds every judgement, in the layout this code reads."""
+    return snapshot.judgement_count == count and snapshot.data.get("version") == SNAPSHOT_VERSION
 
 
 #: Per process: when this process last saw a refresh queued for a project (monotonic seconds).

@@ -11,6 +11,7 @@ from django.utils import timezone
 from annotation import tasks
 from annotation.errors import ClipwiseError
 from annotation.models import AggregationMethod, QualitySnapshot
+from annotation.quality import SNAPSHOT_VERSION
 from annotation.roles import ANNOTATOR
 from annotation.services import quality as quality_service
 from annotation.services.assignment import judgement_submit, pair_next_for
@@ -80,6 +81,21 @@ def test_an_out_of_date_snapshot_is_shown_while_young_and_recomputed_when_old(
     )
     snapshot, count = quality_snapshot_for_page(project=project)
     assert (snapshot.judgement_count, count, len(computes)) == (3, 3, 2)
+
+
+def test_a_snapshot_stored_by_an_older_layout_is_recomputed_at_once(project_with_votes, computes):
+    """A snapshot from before label_error existed (version 1) is not shown, even when its counts are current."""
+    project, _ = project_with_votes
+    snapshot, _ = quality_snapshot_for_page(project=project)
+    old = {
+        **snapshot.data,
+        "version": 1,
+        "methods": {k: v for k, v in snapshot.data["methods"].items() if k != "label_error"},
+    }
+    QualitySnapshot.objects.filter(pk=snapshot.pk).update(data=old, computed_at=timezone.now())
+    fresh, _ = quality_snapshot_for_page(project=project)
+    assert len(computes) == 2 and fresh.data["version"] == SNAPSHOT_VERSION
+    assert "label_error" in fresh.data["methods"]
 
 
 def test_completing_a_pair_queues_one_refresh_after_commit(django_capture_on_commit_callbacks, monkeypatch):
