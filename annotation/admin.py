@@ -5,7 +5,8 @@ from django.contrib import admin, messages
 from django.db.models import Count, Q
 from django.utils.html import format_html
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
+from annotation.core.jobs import enqueue_now
 from annotation.models import (
     ApiToken,
     Assignment,
@@ -20,6 +21,7 @@ from annotation.models import (
     Segment,
     Trajectory,
 )
+from config.celery import TASK_CLIP_RENDER
 
 
 @admin.register(Project)
@@ -160,12 +162,10 @@ class SegmentAdmin(admin.ModelAdmin):
 @admin.action(description="Render again")
 def rerender(modeladmin, request, queryset):
     """Reset the chosen clips to pending and queue their renders."""
-    from annotation.tasks import clip_render
-
     ids = list(queryset.exclude(status=Clip.Status.RENDERING).values_list("pk", flat=True))
     Clip.objects.filter(pk__in=ids).update(status=Clip.Status.PENDING, error="")
     for clip_id in ids:
-        clip_render.delay(clip_id)
+        enqueue_now(TASK_CLIP_RENDER, clip_id)
     messages.info(request, f"Queued {len(ids)} clips for rendering.")
 
 

@@ -8,7 +8,7 @@ from rest_framework import exceptions, serializers
 from rest_framework.response import Response
 from rest_framework.views import exception_handler as drf_exception_handler
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 
 
 def exception_handler(exc, context):

@@ -25,7 +25,7 @@ from rest_framework.response import Response
 from rest_framework.views import APIView
 
 from annotation.api import uniform_exception_handler
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 from annotation.services.assignment import SCREEN_CHOICES, judgement_submit, leases_release, pair_next_for
 
 ERROR = inline_serializer(

@@ -4,9 +4,17 @@ from celery import shared_task
 from django.conf import settings
 
 from annotation.models import Project
+from config.celery import (
+    TASK_CLIP_RENDER,
+    TASK_DATASET_EXPORT_BUILD,
+    TASK_LEASES_EXPIRE,
+    TASK_PROJECT_QUALITY_REFRESH,
+    TASK_TRAJECTORY_ROLLOUT,
+)
 
 
 @shared_task(
+    name=TASK_CLIP_RENDER,
     bind=True,
     acks_late=True,
     reject_on_worker_lost=True,
@@ -26,13 +34,15 @@ def clip_render(self, clip_id: int) -> str:
         raise self.retry(exc=exc, countdown=min(60, 2 ** (self.request.retries + 1)))
 
 
-@shared_task(acks_late=True, reject_on_worker_lost=True, soft_time_limit=600, time_limit=660)
+@shared_task(
+    name=TASK_TRAJECTORY_ROLLOUT, acks_late=True, reject_on_worker_lost=True, soft_time_limit=600, time_limit=660
+)
 def trajectory_rollout(project_id: int, policy: str, steps: int, seed: int, policy_path: str | None = None) -> int:
     """Roll out a policy in the project's environment and store the trajectory (default queue).
 
     Idempotent: the same project, policy and seed give the same content, which is stored once.
     """
-    from annotation.errors import ClipwiseError
+    from annotation.core.errors import ClipwiseError
     from annotation.models import Trajectory
     from annotation.services.trajectories import trajectory_rollout as do_rollout
 
@@ -46,7 +56,7 @@ def trajectory_rollout(project_id: int, policy: str, steps: int, seed: int, poli
         raise
 
 
-@shared_task(acks_late=True, soft_time_limit=60, time_limit=90)
+@shared_task(name=TASK_LEASES_EXPIRE, acks_late=True, soft_time_limit=60, time_limit=90)
 def leases_expire() -> int:
     """Free the slots of expired leases, and finish votes whose follow-up died (beat, every minute); idempotent."""
     from annotation.services.assignment import leases_expire as expire
@@ -57,7 +67,9 @@ def leases_expire() -> int:
     return freed
 
 
-@shared_task(acks_late=True, reject_on_worker_lost=True, soft_time_limit=1800, time_limit=1900)
+@shared_task(
+    name=TASK_DATASET_EXPORT_BUILD, acks_late=True, reject_on_worker_lost=True, soft_time_limit=1800, time_limit=1900
+)
 def dataset_export_build(export_id: int) -> str:
     """Build one dataset export's file (default queue); idempotent: a ready export is left as it is."""
     from annotation.services.exports import export_build
@@ -65,7 +77,9 @@ def dataset_export_build(export_id: int) -> str:
     return export_build(export_id=export_id)
 
 
-@shared_task(acks_late=True, reject_on_worker_lost=True, soft_time_limit=120, time_limit=180)
+@shared_task(
+    name=TASK_PROJECT_QUALITY_REFRESH, acks_late=True, reject_on_worker_lost=True, soft_time_limit=120, time_limit=180
+)
 def project_quality_refresh(project_id: int) -> int:
     """Recompute a project's quality figures (default queue); idempotent: returns early when they are current."""
     from annotation.services.quality import quality_snapshot_refresh

@@ -16,19 +16,32 @@ QUEUE_RENDER = "render"
 QUEUE_TRAIN = "train"
 QUEUE_DEFAULT = "default"
 
+#: Task names, published by name (annotation.core.jobs.enqueue) so no service imports a tasks
+#: module. Each task declares the same name with ``@shared_task(name=...)``.
+TASK_CLIP_RENDER = "annotation.tasks.clip_render"
+TASK_TRAJECTORY_ROLLOUT = "annotation.tasks.trajectory_rollout"
+TASK_LEASES_EXPIRE = "annotation.tasks.leases_expire"
+TASK_DATASET_EXPORT_BUILD = "annotation.tasks.dataset_export_build"
+TASK_PROJECT_QUALITY_REFRESH = "annotation.tasks.project_quality_refresh"
+TASK_HONEYPOT_ANSWERS_BACKFILL = "qualification.tasks.honeypot_answers_backfill"
+TASK_RUN_TRAIN = "reward_models.tasks.run_train"
+TASK_SYNTHETIC_LABEL = "reward_models.tasks.synthetic_label"
+TASK_PROJECT_RESCORE = "reward_models.tasks.project_rescore"
+TASK_RETRAIN_CHECK = "reward_models.tasks.retrain_check"
+
 app = Celery("clipwise")
 app.config_from_object("django.conf:settings", namespace="CELERY")
 app.conf.task_queues = (Queue(QUEUE_DEFAULT), Queue(QUEUE_RENDER), Queue(QUEUE_TRAIN))
 app.conf.task_default_queue = QUEUE_DEFAULT
 app.conf.task_routes = {
-    "annotation.tasks.clip_render": {"queue": QUEUE_RENDER},
-    "reward_models.tasks.synthetic_label": {"queue": QUEUE_DEFAULT},
-    "reward_models.tasks.retrain_check": {"queue": QUEUE_DEFAULT},
+    TASK_CLIP_RENDER: {"queue": QUEUE_RENDER},
+    TASK_SYNTHETIC_LABEL: {"queue": QUEUE_DEFAULT},
+    TASK_RETRAIN_CHECK: {"queue": QUEUE_DEFAULT},
     "reward_models.tasks.*": {"queue": QUEUE_TRAIN},
 }
 app.autodiscover_tasks()
 app.conf.beat_schedule = {
-    "leases-expire": {"task": "annotation.tasks.leases_expire", "schedule": 60.0},
-    "honeypot-answers-backfill": {"task": "qualification.tasks.honeypot_answers_backfill", "schedule": 60.0},
-    "retrain-check": {"task": "reward_models.tasks.retrain_check", "schedule": 300.0},
+    "leases-expire": {"task": TASK_LEASES_EXPIRE, "schedule": 60.0},
+    "honeypot-answers-backfill": {"task": TASK_HONEYPOT_ANSWERS_BACKFILL, "schedule": 60.0},
+    "retrain-check": {"task": TASK_RETRAIN_CHECK, "schedule": 300.0},
 }

@@ -16,7 +16,7 @@ from django.shortcuts import get_object_or_404, redirect, render
 from django.urls import reverse
 from django.views.decorators.http import require_GET, require_POST
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 from annotation.models import AggregationMethod, Membership, Pair, Project
 from annotation.quality import annotator_flags, flagged_counts, parse_time, project_progress
 from annotation.roles import PROJECT_MANAGER, user_has_role

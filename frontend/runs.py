@@ -14,7 +14,7 @@ from django.urls import reverse
 from django.utils import timezone
 from django.views.decorators.http import require_GET, require_POST
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 from annotation.models import Membership, Pair, Project
 from annotation.services.quality import quality_snapshot_for_page
 from frontend.charts import ERR, MUTED, OK, Series, line_chart

@@ -9,7 +9,7 @@ from django.shortcuts import get_object_or_404, redirect, render
 from django.urls import reverse
 from django.views.decorators.http import require_POST
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 from annotation.models import Clip, Membership, Project
 from annotation.roles import PROJECT_MANAGER, user_has_role
 from annotation.selectors import project_clip_counts, project_clips, project_list_with_progress

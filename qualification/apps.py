@@ -10,7 +10,7 @@ class QualificationConfig(AppConfig):
     name = "qualification"
 
     def ready(self) -> None:
-        from annotation.signals import honeypot_judged
+        from annotation.core.signals import honeypot_judged
         from qualification.honeypots import honeypot_answer_record
 
         honeypot_judged.connect(honeypot_answer_record, dispatch_uid="clipwise-honeypot-answer")

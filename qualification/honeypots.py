@@ -6,7 +6,7 @@ How the pieces meet, with imports pointing one way (qualification -> annotation)
   annotation's ``pairs_sample`` spread them through a batch as Pair(kind=honeypot) on the gold
   pair's segments, in the same order; a Honeypot row links each to its gold pair. Annotation
   serves them exactly like other pairs.
-- annotation's ``judgement_submit`` sends ``annotation.signals.honeypot_judged`` in the vote's
+- annotation's ``judgement_submit`` sends ``annotation.core.signals.honeypot_judged`` in the vote's
   follow-up transaction, right after the vote is stored (the fast SQL path returns the pair's
   kind, so only honeypot answers pay for it). ``honeypot_answer_record`` (connected in
   QualificationConfig.ready) scores the answer against the gold pair and checks the
@@ -84,7 +84,7 @@ def honeypot_answer_record(
 ) -> HoneypotAnswer | None:
     """Score a honeypot judgement against its gold pair, then check the annotator's honeypot accuracy.
 
-    The receiver of annotation.signals.honeypot_judged: it runs in the vote's follow-up
+    The receiver of annotation.core.signals.honeypot_judged: it runs in the vote's follow-up
     transaction, with the pair locked. A honeypot pair made without a gold link (by hand) is
     not scored. Idempotent: an answer already scored is returned as it is.
     """

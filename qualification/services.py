@@ -8,7 +8,7 @@ import numpy as np
 from django.db import IntegrityError, transaction
 from django.utils import timezone
 
-from annotation.errors import ClipwiseError, Conflict, NotAllowed
+from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
 from annotation.models import Choice, Clip, Membership, Pair, Project, Segment
 from annotation.services.assignment import screen_to_segment
 from annotation.services.pairs import pair_create

@@ -5,7 +5,7 @@ from django.http import HttpResponseRedirect
 from django.urls import reverse
 from django.utils.html import format_html
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 from reward_models.models import RewardModelRun, SyntheticAnnotator
 
 

@@ -19,7 +19,7 @@ from rest_framework.response import Response
 
 from annotation.api import error_responses
 from annotation.api_auth import MlWrite
-from annotation.errors import Conflict
+from annotation.core.errors import Conflict
 from annotation.ml_apis import READ_ERRORS, DownloadApi, MlApi, MlListApi
 from annotation.models import Project
 from annotation.services.datasets import VOTER_KINDS

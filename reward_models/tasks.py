@@ -4,10 +4,14 @@ import logging
 
 from celery import shared_task
 
+from config.celery import TASK_PROJECT_RESCORE, TASK_RETRAIN_CHECK, TASK_RUN_TRAIN, TASK_SYNTHETIC_LABEL
+
 logger = logging.getLogger(__name__)
 
 
-@shared_task(acks_late=True, reject_on_worker_lost=True, soft_time_limit=2 * 3600, time_limit=2 * 3600 + 120)
+@shared_task(
+    name=TASK_RUN_TRAIN, acks_late=True, reject_on_worker_lost=True, soft_time_limit=2 * 3600, time_limit=2 * 3600 + 120
+)
 def run_train(run_id: int) -> str:
     """Train, evaluate and export one reward-model run; a finished run is left alone."""
     from reward_models.services.training import run_execute
@@ -15,14 +19,14 @@ def run_train(run_id: int) -> str:
     return run_execute(run_id=run_id)
 
 
-@shared_task(acks_late=True, soft_time_limit=1800, time_limit=1860)
+@shared_task(name=TASK_SYNTHETIC_LABEL, acks_late=True, soft_time_limit=1800, time_limit=1860)
 def synthetic_label(synthetic_id: int, project_id: int, n: int) -> int:
     """Let a synthetic annotator answer up to n pairs (default queue); returns how many it answered.
 
     A repeated message answers more pairs, never one twice (the database allows one
     judgement per annotator and pair); a refusal (no true rewards) is logged, not retried.
     """
-    from annotation.errors import ClipwiseError
+    from annotation.core.errors import ClipwiseError
     from annotation.models import Project
     from reward_models.models import SyntheticAnnotator
     from reward_models.services.synthetic import synthetic_label as label
@@ -35,7 +39,7 @@ def synthetic_label(synthetic_id: int, project_id: int, n: int) -> int:
         return 0
 
 
-@shared_task(acks_late=True, reject_on_worker_lost=True, soft_time_limit=900, time_limit=960)
+@shared_task(name=TASK_PROJECT_RESCORE, acks_late=True, reject_on_worker_lost=True, soft_time_limit=900, time_limit=960)
 def project_rescore(run_id: int) -> int:
     """Re-score the run's project with its ensemble (active selection); a run re-scores once."""
     from reward_models.models import RewardModelRun
@@ -44,7 +48,7 @@ def project_rescore(run_id: int) -> int:
     return rescore(run=RewardModelRun.objects.select_related("project").get(pk=run_id))
 
 
-@shared_task(acks_late=True, soft_time_limit=120, time_limit=180)
+@shared_task(name=TASK_RETRAIN_CHECK, acks_late=True, soft_time_limit=120, time_limit=180)
 def retrain_check() -> int:
     """Beat: start a run for every project with retrain_every new preferences since its last run."""
     from reward_models.services.active import retrain_due_projects

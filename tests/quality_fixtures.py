@@ -64,7 +64,7 @@ def simulate_work(
 
     Paused annotators (a honeypot check) simply stop getting work.
     """
-    from annotation.errors import NotAllowed
+    from annotation.core.errors import NotAllowed
 
     done = 0
     active = list(annotators)

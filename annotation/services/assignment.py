@@ -19,11 +19,11 @@ from django.db import IntegrityError, connection, transaction
 from django.db.models import F
 from django.utils import timezone
 
-from annotation.errors import ClipwiseError, Conflict, NotAllowed, NotFound
+from annotation.core.errors import ClipwiseError, Conflict, NotAllowed, NotFound
+from annotation.core.signals import honeypot_judged
 from annotation.models import Assignment, Choice, Clip, Judgement, Membership, Pair, Project, Slot
 from annotation.services.aggregation import pair_aggregate
 from annotation.services.quality import quality_refresh_soon
-from annotation.signals import honeypot_judged
 
 #: Kinds of pair that production work serves (gold pairs are for qualification only).
 SERVED_KINDS = (Pair.Kind.PRODUCTION, Pair.Kind.OVERLAP, Pair.Kind.HONEYPOT)
@@ -528,7 +528,7 @@ def pairs_follow_up_due() -> int:
 
 
 def _honeypot_judged(*, judgement_id: int, pair_id: int, annotator_id: int, project_id: int) -> None:
-    """Tell the receivers of annotation.signals.honeypot_judged (in the vote's follow-up transaction)."""
+    """Tell the receivers of annotation.core.signals.honeypot_judged (in the vote's follow-up transaction)."""
     honeypot_judged.send(
         sender=Judgement, judgement_id=judgement_id, pair_id=pair_id, annotator_id=annotator_id, project_id=project_id
     )

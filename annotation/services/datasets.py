@@ -11,7 +11,7 @@ from django.db.models import Count, Exists, F, OuterRef, Q, QuerySet
 from django.utils import timezone
 from django.utils.dateparse import parse_datetime
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 from annotation.models import Choice, Judgement, Pair, Preference, Project
 
 #: Outcomes with a training label (mu); the others (incomparable, split) are analysis-only.

@@ -32,7 +32,8 @@ from django.db import transaction
 from django.db.models import Q, QuerySet
 from django.utils import timezone
 
-from annotation.errors import ClipwiseError, Conflict
+from annotation.core.errors import ClipwiseError, Conflict
+from annotation.core.jobs import enqueue
 from annotation.models import DatasetExport, Preference, Project, Segment
 from annotation.services.datasets import (
     DatasetFilters,
@@ -43,6 +44,7 @@ from annotation.services.datasets import (
     preferences_filtered,
 )
 from annotation.sim.rollout import from_npz
+from config.celery import TASK_DATASET_EXPORT_BUILD
 
 logger = logging.getLogger(__name__)
 
@@ -77,14 +79,8 @@ def export_create(
             snapshot_at=timezone.now(),
             created_by=user if getattr(user, "is_authenticated", False) else None,
         )
-        transaction.on_commit(lambda: _enqueue_build(export.pk))
+        enqueue(TASK_DATASET_EXPORT_BUILD, export.pk)
     return export
-
-
-def _enqueue_build(export_id: int) -> None:
-    from annotation.tasks import dataset_export_build
-
-    dataset_export_build.delay(export_id)
 
 
 def _claim(export_id: int) -> DatasetExport | None:

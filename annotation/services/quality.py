@@ -17,10 +17,12 @@ from django.core.cache import cache
 from django.db import transaction
 from django.utils import timezone
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
+from annotation.core.jobs import enqueue_now
 from annotation.models import AggregationMethod, Judgement, Project, QualitySnapshot
 from annotation.quality import SNAPSHOT_VERSION, project_judgement_count, project_quality_compute
 from annotation.services.aggregation import project_aggregation_apply
+from config.celery import TASK_PROJECT_QUALITY_REFRESH
 
 log = logging.getLogger(__name__)
 
@@ -94,8 +96,6 @@ def quality_refresh_soon(*, project_id: int) -> bool:
     queued or saw a queued refresh for the project in the last QUALITY_REFRESH_DELAY_S does not
     even ask Redis again (the hot path aggregates a pair every third vote).
     """
-    from annotation.tasks import project_quality_refresh
-
     now = time.monotonic()
     if now - _refresh_seen.get(project_id, -1e9) < QUALITY_REFRESH_DELAY_S:
         return False
@@ -104,7 +104,7 @@ def quality_refresh_soon(*, project_id: int) -> bool:
         _refresh_seen[project_id] = now
         if not queued:
             return False
-        project_quality_refresh.apply_async(args=[project_id], countdown=QUALITY_REFRESH_DELAY_S)
+        enqueue_now(TASK_PROJECT_QUALITY_REFRESH, project_id, countdown=QUALITY_REFRESH_DELAY_S)
     except Exception:  # noqa: BLE001 - the judgement is stored; the figures can wait
         log.exception("Could not queue a quality refresh of project %s", project_id)
         return False

@@ -3,9 +3,11 @@
 import numpy as np
 from django.db import transaction
 
+from annotation.core.jobs import enqueue
 from annotation.models import Clip, Segment, Trajectory
 from annotation.sim.envs import env_spec
 from annotation.sim.rollout import TrajectoryArrays
+from config.celery import TASK_CLIP_RENDER
 
 
 def segments_cut(*, trajectory: Trajectory, arrays: TrajectoryArrays) -> list[Segment]:
@@ -45,12 +47,6 @@ def segments_cut(*, trajectory: Trajectory, arrays: TrajectoryArrays) -> list[Se
             if clips and clips[0].pk
             else list(Clip.objects.filter(segment__in=created).values_list("pk", flat=True))
         )
-        transaction.on_commit(lambda: _enqueue_renders(clip_ids))
+        for clip_id in clip_ids:
+            enqueue(TASK_CLIP_RENDER, clip_id)
     return created
-
-
-def _enqueue_renders(clip_ids: list[int]) -> None:
-    from annotation.tasks import clip_render
-
-    for clip_id in clip_ids:
-        clip_render.delay(clip_id)

@@ -7,7 +7,7 @@ from datetime import datetime, timedelta
 from django.db import transaction
 from django.utils import timezone
 
-from annotation.errors import ClipwiseError, NotAllowed
+from annotation.core.errors import ClipwiseError, NotAllowed
 from annotation.models import ApiToken
 from annotation.roles import ML_ENGINEER, PROJECT_MANAGER, user_has_role
 

@@ -247,7 +247,7 @@ def projects_due_for_retraining() -> list[tuple[Project, RewardModelRun]]:
 
 def retrain_due_projects() -> int:
     """Start a run like the last successful one for every project that is due; returns how many started."""
-    from annotation.errors import ClipwiseError
+    from annotation.core.errors import ClipwiseError
     from reward_models.services.training import run_start
 
     started = 0

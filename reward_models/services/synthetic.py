@@ -21,9 +21,11 @@ from django.db.models import F
 from django.db.models.functions import Greatest
 from django.utils import timezone
 
-from annotation.errors import ClipwiseError, Conflict, NotAllowed
+from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
+from annotation.core.jobs import enqueue_now
 from annotation.models import Clip, Membership, Pair, Project, Segment, Trajectory
 from annotation.services.assignment import judgement_submit, pair_next_for
+from config.celery import TASK_SYNTHETIC_LABEL
 from reward_models.models import SyntheticAnnotator
 from reward_models.selectors import segment_arrays
 
@@ -125,10 +127,8 @@ def synthetic_labeling_start(
 
 
 def _enqueue(ids: list[int], project_id: int, n: int) -> None:
-    from reward_models.tasks import synthetic_label as task
-
     for synthetic_id in ids:
-        task.delay(synthetic_id, project_id, n)
+        enqueue_now(TASK_SYNTHETIC_LABEL, synthetic_id, project_id, n)
 
 
 def project_rewards_check(*, project: Project) -> None:

@@ -18,10 +18,12 @@ from django.conf import settings
 from django.db import IntegrityError, transaction
 from django.utils import timezone
 
-from annotation.errors import ClipwiseError, Conflict
+from annotation.core.errors import ClipwiseError, Conflict
+from annotation.core.jobs import enqueue_now
 from annotation.models import Clip, Project
 from annotation.services.clips import clip_frames
 from annotation.services.datasets import VOTER_KINDS
+from config.celery import TASK_PROJECT_RESCORE, TASK_RUN_TRAIN
 from reward_models.models import RewardModelRun
 from reward_models.selectors import project_segments, segment_arrays, training_preferences
 
@@ -186,9 +188,7 @@ def usable_preference_count(
 
 
 def _enqueue(run_id: int) -> None:
-    from reward_models.tasks import run_train
-
-    run_train.delay(run_id)
+    enqueue_now(TASK_RUN_TRAIN, run_id)
 
 
 def run_cancel(*, run: RewardModelRun) -> RewardModelRun:
@@ -442,9 +442,7 @@ def _frozen_encoder(run: RewardModelRun, *, seed: int, sources: tuple):
 
 def _after_success(run_id: int) -> None:
     """Re-score the project with the new ensemble (active selection) on the train queue."""
-    from reward_models.tasks import project_rescore
-
-    project_rescore.delay(run_id)
+    enqueue_now(TASK_PROJECT_RESCORE, run_id)
 
 
 def _agreement(project: Project) -> dict[str, Any]:

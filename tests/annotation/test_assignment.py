@@ -6,7 +6,7 @@ from datetime import timedelta
 import pytest
 from django.utils import timezone
 
-from annotation.errors import ClipwiseError, Conflict, NotAllowed
+from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
 from annotation.models import Assignment, Judgement, Membership, Pair, Slot
 from annotation.roles import ANNOTATOR
 from annotation.services.assignment import judgement_submit, leases_expire, pair_next_for

@@ -7,7 +7,7 @@ import pytest
 from django.db import connection
 from django.test import Client
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 from annotation.models import Assignment, Judgement, Pair, Slot
 from annotation.roles import ANNOTATOR
 from annotation.services.assignment import judgement_submit, leases_release, pair_next_for

@@ -9,7 +9,7 @@ import pytest
 from django.test import Client, override_settings
 from django.utils import timezone
 
-from annotation.errors import NotAllowed
+from annotation.core.errors import NotAllowed
 from annotation.models import ApiToken, Choice, Judgement, Trajectory
 from annotation.roles import ANNOTATOR, ML_ENGINEER, PROJECT_MANAGER
 from annotation.services.datasets import DatasetFilters

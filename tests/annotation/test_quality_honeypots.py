@@ -5,7 +5,7 @@ import uuid
 import numpy as np
 import pytest
 
-from annotation.errors import NotAllowed
+from annotation.core.errors import NotAllowed
 from annotation.models import Judgement, Membership, Pair, Preference
 from annotation.roles import ANNOTATOR
 from annotation.services import assignment

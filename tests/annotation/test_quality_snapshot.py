@@ -9,7 +9,7 @@ from django.core.cache import cache
 from django.utils import timezone
 
 from annotation import tasks
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 from annotation.models import AggregationMethod, QualitySnapshot
 from annotation.quality import SNAPSHOT_VERSION
 from annotation.roles import ANNOTATOR
@@ -23,6 +23,8 @@ from annotation.services.quality import (
     quality_snapshot_for_page,
     quality_snapshot_refresh,
 )
+from config.celery import TASK_PROJECT_QUALITY_REFRESH
+from config.celery import app as celery_app
 
 from factories import make_project, make_qualified, make_ready_segments, make_user
 
@@ -100,7 +102,7 @@ def test_a_snapshot_stored_by_an_older_layout_is_recomputed_at_once(project_with
 
 def test_completing_a_pair_queues_one_refresh_after_commit(django_capture_on_commit_callbacks, monkeypatch):
     sent = []
-    monkeypatch.setattr(tasks.project_quality_refresh, "apply_async", lambda **kw: sent.append(kw))
+    monkeypatch.setattr(celery_app, "send_task", lambda name, **kw: sent.append((name, kw["args"], kw["countdown"])))
     project = make_project(votes_per_pair=1)
     segs = make_ready_segments(project, 4)
     cache.delete(f"quality-refresh:{project.pk}")
@@ -111,16 +113,16 @@ def test_completing_a_pair_queues_one_refresh_after_commit(django_capture_on_com
     with django_capture_on_commit_callbacks(execute=True):
         _vote(project, second, 1)
     assert sent == [
-        {"args": [project.pk], "countdown": quality_service.QUALITY_REFRESH_DELAY_S}
+        (TASK_PROJECT_QUALITY_REFRESH, (project.pk,), quality_service.QUALITY_REFRESH_DELAY_S)
     ]  # the second is debounced
     cache.delete(f"quality-refresh:{project.pk}")
 
 
 def test_a_broker_failure_does_not_fail_the_vote(monkeypatch):
-    def boom(**kw):
+    def boom(name, **kw):
         raise ConnectionError("broker down")
 
-    monkeypatch.setattr(tasks.project_quality_refresh, "apply_async", boom)
+    monkeypatch.setattr(celery_app, "send_task", boom)
     cache.delete("quality-refresh:987654")
     assert quality_refresh_soon(project_id=987654) is False
     cache.delete("quality-refresh:987654")

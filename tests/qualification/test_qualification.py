@@ -8,7 +8,7 @@ import pytest
 from django.test import Client
 from django.utils import timezone
 
-from annotation.errors import ClipwiseError, Conflict, NotAllowed
+from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
 from annotation.models import Membership
 from annotation.services.invitations import invitation_create
 from qualification.models import GoldPair, QualificationAttempt

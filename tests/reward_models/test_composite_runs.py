@@ -8,7 +8,7 @@ import torch
 from django.conf import settings
 from safetensors.torch import load_file
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 from annotation.services.trajectories import trajectory_rollout
 from reward_models.ml.bundle import load_bundle
 from reward_models.models import RewardModelRun

@@ -8,7 +8,7 @@ import pytest
 from django.db import transaction
 from django.test import Client
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 from annotation.models import Assignment, Judgement, Membership, Pair, Preference, Segment
 from annotation.roles import PROJECT_MANAGER
 from annotation.services.assignment import judgement_submit, pair_next_for

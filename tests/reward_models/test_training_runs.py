@@ -8,7 +8,7 @@ import pytest
 from django.conf import settings
 from django.db import connection
 
-from annotation.errors import ClipwiseError, Conflict
+from annotation.core.errors import ClipwiseError, Conflict
 from annotation.services.trajectories import trajectory_rollout
 from reward_models.models import RewardModelRun
 from reward_models.services.training import run_cancel, run_start

@@ -9,7 +9,7 @@ import torch
 from django.conf import settings
 from safetensors.torch import load_file
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 from annotation.models import Clip, Pair
 from annotation.services.clips import clip_frames
 from annotation.services.trajectories import trajectory_rollout

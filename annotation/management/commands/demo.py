@@ -15,9 +15,11 @@ from django.contrib.auth.models import Group
 from django.core.management import call_command
 from django.core.management.base import BaseCommand
 
+from annotation.core.jobs import enqueue_now
 from annotation.models import Clip, Project
 from annotation.roles import PROJECT_MANAGER
 from annotation.services.demo import DEMO_PROJECT_NAME, demo_project_build, demo_work_build
+from config.celery import TASK_CLIP_RENDER
 
 PM_USERNAME = "pm"
 
@@ -95,14 +97,12 @@ class Command(BaseCommand):
 
     def _requeue_unfinished(self, project: Project) -> None:
         """Queue every clip that is not ready: the render task skips what is already done."""
-        from annotation.tasks import clip_render
-
         ids = list(
             Clip.objects.filter(segment__project=project).exclude(status=Clip.Status.READY).values_list("pk", flat=True)
         )
         Clip.objects.filter(pk__in=ids, status=Clip.Status.FAILED).update(status=Clip.Status.PENDING, error="")
         for clip_id in ids:
-            clip_render.delay(clip_id)
+            enqueue_now(TASK_CLIP_RENDER, clip_id)
 
     def _wait_for_clips(self, project: Project, worker: subprocess.Popen) -> None:
         started = time.monotonic()

@@ -2,7 +2,7 @@
 
 from django.core.management.base import BaseCommand, CommandError
 
-from annotation.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError
 from annotation.models import Project, Trajectory
 from annotation.services.trajectories import trajectory_create_from_upload
 
