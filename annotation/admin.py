@@ -5,8 +5,11 @@ from django.contrib import admin, messages
 from django.db.models import Count, Q
 from django.utils.html import format_html
 
+from annotation.access.memberships import membership_set_status
+from annotation.access.tokens import token_create, token_revoke
 from annotation.core.errors import ClipwiseError
 from annotation.core.jobs import enqueue_now
+from annotation.media.trajectories import trajectory_create_from_upload
 from annotation.models import (
     ApiToken,
     Assignment,
@@ -98,8 +101,6 @@ class TrajectoryUploadForm(forms.ModelForm):
 
     def clean(self):
         cleaned = super().clean()
-        from annotation.services.trajectories import trajectory_create_from_upload
-
         if self.errors:
             return cleaned
         try:
@@ -202,8 +203,6 @@ class MembershipAdmin(admin.ModelAdmin):
     actions = ["pause", "resume", "remove"]
 
     def _set(self, request, queryset, status, reason=""):
-        from annotation.services.invitations import membership_set_status
-
         for m in queryset:
             membership_set_status(membership=m, status=status, reason=reason)
         messages.info(request, f"{queryset.count()} annotators now {status}.")
@@ -318,8 +317,6 @@ class ApiTokenAddForm(forms.ModelForm):
 
     def clean(self):
         cleaned = super().clean()
-        from annotation.services.tokens import token_create
-
         if self.errors:
             return cleaned
         try:
@@ -338,8 +335,6 @@ class ApiTokenAddForm(forms.ModelForm):
 @admin.action(description="Revoke the chosen tokens")
 def revoke_tokens(modeladmin, request, queryset):
     """Revoke tokens; revoked ones stay listed."""
-    from annotation.services.tokens import token_revoke
-
     for token in queryset:
         token_revoke(token=token, by=request.user)
     messages.info(request, f"Revoked {queryset.count()} tokens.")

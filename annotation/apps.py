@@ -11,9 +11,15 @@ class AnnotationConfig(AppConfig):
     name = "annotation"
 
     def ready(self) -> None:
-        from annotation.auth_backends import connect_signals
-        from annotation.roles import roles_ensure
+        # Inside ready(): these modules import models, which the app registry loads first.
+        from annotation.access.auth_backends import connect_signals
+        from annotation.access.roles import roles_ensure
+        from annotation.core.signals import pair_aggregated
+        from annotation.datasets.selectors import builtin_quality_metrics_register
+        from annotation.quality.snapshot import pair_aggregated_receiver
 
         connect_signals()
+        builtin_quality_metrics_register()  # before other apps' ready() adds theirs: a stable order
+        pair_aggregated.connect(pair_aggregated_receiver, dispatch_uid="clipwise-quality-refresh")
 
         post_migrate.connect(roles_ensure, dispatch_uid="clipwise-roles")

@@ -1,9 +1,14 @@
-"""Celery tasks of annotation: thin wrappers that take ids and call one service."""
+"""Celery tasks of annotation: thin wrappers that take ids and call one service (published by name, see config.celery)."""
 
 from celery import shared_task
 from django.conf import settings
 
-from annotation.models import Project
+from annotation.core.errors import ClipwiseError
+from annotation.datasets.exports import export_build
+from annotation.labeling import judging, leasing
+from annotation.media import clips, trajectories
+from annotation.models import Project, Trajectory
+from annotation.quality.snapshot import quality_snapshot_refresh
 from config.celery import (
     TASK_CLIP_RENDER,
     TASK_DATASET_EXPORT_BUILD,
@@ -24,10 +29,8 @@ from config.celery import (
 )
 def clip_render(self, clip_id: int) -> str:
     """Render one clip (render queue); idempotent, retried with backoff after a failure."""
-    from annotation.services.clips import clip_render as render
-
     try:
-        return render(clip_id=clip_id)
+        return clips.clip_render(clip_id=clip_id)
     except Exception as exc:
         if self.request.retries + 1 >= settings.CLIPWISE_RENDER_MAX_ATTEMPTS:
             raise
@@ -42,13 +45,11 @@ def trajectory_rollout(project_id: int, policy: str, steps: int, seed: int, poli
 
     Idempotent: the same project, policy and seed give the same content, which is stored once.
     """
-    from annotation.core.errors import ClipwiseError
-    from annotation.models import Trajectory
-    from annotation.services.trajectories import trajectory_rollout as do_rollout
-
     project = Project.objects.get(pk=project_id)
     try:
-        return do_rollout(project=project, policy=policy, steps=steps, seed=seed, policy_path=policy_path).pk
+        return trajectories.trajectory_rollout(
+            project=project, policy=policy, steps=steps, seed=seed, policy_path=policy_path
+        ).pk
     except ClipwiseError as exc:
         if exc.code == "duplicate":
             existing = Trajectory.objects.filter(project=project, metadata__seed=seed, policy_name=policy).first()
@@ -59,11 +60,8 @@ def trajectory_rollout(project_id: int, policy: str, steps: int, seed: int, poli
 @shared_task(name=TASK_LEASES_EXPIRE, acks_late=True, soft_time_limit=60, time_limit=90)
 def leases_expire() -> int:
     """Free the slots of expired leases, and finish votes whose follow-up died (beat, every minute); idempotent."""
-    from annotation.services.assignment import leases_expire as expire
-    from annotation.services.assignment import pairs_follow_up_due
-
-    freed = expire()
-    pairs_follow_up_due()
+    freed = leasing.leases_expire()
+    judging.pairs_follow_up_due()
     return freed
 
 
@@ -72,8 +70,6 @@ def leases_expire() -> int:
 )
 def dataset_export_build(export_id: int) -> str:
     """Build one dataset export's file (default queue); idempotent: a ready export is left as it is."""
-    from annotation.services.exports import export_build
-
     return export_build(export_id=export_id)
 
 
@@ -82,8 +78,6 @@ def dataset_export_build(export_id: int) -> str:
 )
 def project_quality_refresh(project_id: int) -> int:
     """Recompute a project's quality figures (default queue); idempotent: returns early when they are current."""
-    from annotation.services.quality import quality_snapshot_refresh
-
     project = Project.objects.filter(pk=project_id).first()
     if project is None:
         return 0

@@ -60,8 +60,8 @@ def build(*, n_judgements: int, n_annotators: int, seed: int = 0) -> tuple[int, 
     from django.core.management import call_command
     from django.db import connection
 
+    from annotation.access.roles import PROJECT_MANAGER
     from annotation.models import Clip, Membership, Pair, Project, Segment, Trajectory
-    from annotation.roles import PROJECT_MANAGER
     from qualification.models import GoldPair, QualificationAttempt
 
     call_command("migrate", verbosity=0)
@@ -294,14 +294,14 @@ def main() -> None:
 
     from annotation import crowd
     from annotation.models import Judgement, Pair, Project, QualitySnapshot
-    from annotation.quality import (
+    from annotation.quality.figures import (
         _annotator_activity,
         choice_distribution,
         crowd_comparison,
         overlap_agreement,
         throughput,
     )
-    from annotation.services.quality import quality_snapshot_refresh
+    from annotation.quality.snapshot import quality_snapshot_refresh
 
     project = Project.objects.get(pk=project_id)
     with connection.cursor() as cur:

@@ -9,7 +9,7 @@ with ``--segments`` segments (one uploaded trajectory, clips marked ready) and
 assignments, judgements and majority-vote preferences, inserted in bulk with SQL), then
 ANALYZEs the database as autovacuum would.
 
-Then, per format, a fresh process runs ``annotation.services.exports.export_build`` (what the
+Then, per format, a fresh process runs ``annotation.datasets.exports.export_build`` (what the
 Celery task runs: query, stream the zip to a temp file, sha256, store) on every preference
 (``include_incomparable``, so all ``--preferences`` rows go out) twice: once for wall time and
 the RSS high-water mark of that process over the build (VmHWM after resetting it; ru_maxrss is
@@ -75,7 +75,7 @@ def build(n_prefs: int, n_segments: int) -> int:
 
     call_command("migrate", verbosity=0)
     project = Project.objects.create(name="bench export", environment="HalfCheetah-v5")
-    with mock.patch("annotation.services.segments._enqueue_renders"):  # no renders: clips are marked ready
+    with mock.patch("annotation.media.segments.enqueue"):  # no renders: clips are marked ready
         segments = make_ready_segments(project, n_segments, seed=1)
     seg_ids = np.array([s.pk for s in segments], dtype=np.int64)
     users = np.array([make_user(f"bench-annotator-{i}").pk for i in range(N_ANNOTATORS)], dtype=np.int64)
@@ -180,9 +180,9 @@ def measure(project_id: int, fmt: str, traced: bool) -> dict:
 
     from django.utils import timezone
 
+    from annotation.datasets.exports import export_build
+    from annotation.datasets.filters import DatasetFilters
     from annotation.models import DatasetExport, Project
-    from annotation.services.datasets import DatasetFilters
-    from annotation.services.exports import export_build
 
     project = Project.objects.get(pk=project_id)
     version = (DatasetExport.objects.filter(project=project).count() or 0) + 1

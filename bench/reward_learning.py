@@ -10,7 +10,7 @@ Setup (Christiano et al. 2017 style, synthetic labels):
   answer for the same pair. The label curves train with the preference model's noise set to
   match those labels: 10% wrong answers are 20% random ones (half of a random answer is
   right), so noise 0.2, which is what the runs page suggests for labels estimated 10% wrong
-  (annotation.quality.label_error). --noise 0.1 gives the curves at the product's default.
+  (annotation.quality.figures.label_error). --noise 0.1 gives the curves at the product's default.
 - Held out: 2,000 pairs over segments of separate trajectories, judged by the oracle.
   Reported: accuracy on those pairs and Pearson of predicted vs true segment return.
 - Label curve at 100, 300, 700, 1400, 3000 labels: random pairs (nested sets), and active

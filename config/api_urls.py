@@ -3,8 +3,8 @@
 from django.urls import path
 from drf_spectacular.views import SpectacularAPIView, SpectacularRedocView, SpectacularSwaggerView
 
-from annotation import ml_apis
-from annotation.apis import JudgementSubmitApi, LeaseReleaseApi, PairNextApi
+from annotation.api.annotator import JudgementSubmitApi, LeaseReleaseApi, PairNextApi
+from annotation.api.ml import datasets, labels, projects, segments, trajectories
 from qualification.apis import ItemAnswerApi
 from reward_models import apis as run_apis
 
@@ -18,23 +18,27 @@ urlpatterns = [
     path("redoc", SpectacularRedocView.as_view(url_name="api-schema"), name="api-redoc"),
 ]
 
-# ML engineers and project managers (token or session): see annotation/ml_apis.py and docs/API.md.
+# ML engineers and project managers (token or session): see annotation/api/ml/ and docs/API.md.
 urlpatterns += [
-    path("projects", ml_apis.ProjectListApi.as_view(), name="api-project-list"),
-    path("projects/<int:project_id>", ml_apis.ProjectDetailApi.as_view(), name="api-project-detail"),
-    path("projects/<int:project_id>/trajectories", ml_apis.TrajectoryUploadApi.as_view(), name="api-trajectory-upload"),
-    path("trajectories/<int:trajectory_id>", ml_apis.TrajectoryDetailApi.as_view(), name="api-trajectory-detail"),
-    path("projects/<int:project_id>/segments", ml_apis.SegmentListApi.as_view(), name="api-segment-list"),
-    path("segments/<int:segment_id>", ml_apis.SegmentDetailApi.as_view(), name="api-segment-detail"),
-    path("clips/<int:clip_id>", ml_apis.ClipDetailApi.as_view(), name="api-clip-detail"),
-    path("projects/<int:project_id>/pairs", ml_apis.PairListApi.as_view(), name="api-pair-list"),
-    path("projects/<int:project_id>/queries/next", ml_apis.QueryNextApi.as_view(), name="api-query-next"),
-    path("projects/<int:project_id>/judgements", ml_apis.JudgementListApi.as_view(), name="api-judgement-list"),
-    path("projects/<int:project_id>/preferences", ml_apis.PreferenceListApi.as_view(), name="api-preference-list"),
-    path("projects/<int:project_id>/exports", ml_apis.ExportListApi.as_view(), name="api-export-list"),
-    path("projects/<int:project_id>/exports/start", ml_apis.ExportStartApi.as_view(), name="api-export-start"),
-    path("exports/<int:export_id>", ml_apis.ExportDetailApi.as_view(), name="api-export-detail"),
-    path("exports/<int:export_id>/download", ml_apis.ExportDownloadApi.as_view(), name="api-export-download"),
+    path("projects", projects.ProjectListApi.as_view(), name="api-project-list"),
+    path("projects/<int:project_id>", projects.ProjectDetailApi.as_view(), name="api-project-detail"),
+    path(
+        "projects/<int:project_id>/trajectories",
+        trajectories.TrajectoryUploadApi.as_view(),
+        name="api-trajectory-upload",
+    ),
+    path("trajectories/<int:trajectory_id>", trajectories.TrajectoryDetailApi.as_view(), name="api-trajectory-detail"),
+    path("projects/<int:project_id>/segments", segments.SegmentListApi.as_view(), name="api-segment-list"),
+    path("segments/<int:segment_id>", segments.SegmentDetailApi.as_view(), name="api-segment-detail"),
+    path("clips/<int:clip_id>", segments.ClipDetailApi.as_view(), name="api-clip-detail"),
+    path("projects/<int:project_id>/pairs", labels.PairListApi.as_view(), name="api-pair-list"),
+    path("projects/<int:project_id>/queries/next", labels.QueryNextApi.as_view(), name="api-query-next"),
+    path("projects/<int:project_id>/judgements", labels.JudgementListApi.as_view(), name="api-judgement-list"),
+    path("projects/<int:project_id>/preferences", labels.PreferenceListApi.as_view(), name="api-preference-list"),
+    path("projects/<int:project_id>/exports", datasets.ExportListApi.as_view(), name="api-export-list"),
+    path("projects/<int:project_id>/exports/start", datasets.ExportStartApi.as_view(), name="api-export-start"),
+    path("exports/<int:export_id>", datasets.ExportDetailApi.as_view(), name="api-export-detail"),
+    path("exports/<int:export_id>/download", datasets.ExportDownloadApi.as_view(), name="api-export-download"),
     path("projects/<int:project_id>/runs", run_apis.RunListApi.as_view(), name="api-run-list"),
     path("projects/<int:project_id>/runs/start", run_apis.RunStartApi.as_view(), name="api-run-start"),
     path("runs/<int:run_id>", run_apis.RunDetailApi.as_view(), name="api-run-detail"),

@@ -187,19 +187,19 @@ paths:
           content:
             application/json:
               schema:
-                $ref: '#/components/schemas/Error'
+                $ref: '#/components/schemas/ApiError'
           description: Bad choice or ids.
         '403':
           content:
             application/json:
               schema:
-                $ref: '#/components/schemas/Error'
+                $ref: '#/components/schemas/ApiError'
           description: Not your lease, or you may not work on this project.
         '409':
           content:
             application/json:
               schema:
-                $ref: '#/components/schemas/Error'
+                $ref: '#/components/schemas/ApiError'
           description: Already answered, or the lease expired and the pair is full.
   /api/v1/leases/release:
     post:
@@ -227,7 +227,7 @@ paths:
           content:
             application/json:
               schema:
-                $ref: '#/components/schemas/Error'
+                $ref: '#/components/schemas/ApiError'
           description: Not a list of lease ids.
   /api/v1/projects:
     get:
@@ -549,13 +549,13 @@ paths:
           content:
             application/json:
               schema:
-                $ref: '#/components/schemas/Error'
+                $ref: '#/components/schemas/ApiError'
           description: Not admitted, not qualified, paused or removed.
         '404':
           content:
             application/json:
               schema:
-                $ref: '#/components/schemas/Error'
+                $ref: '#/components/schemas/ApiError'
           description: No such project.
   /api/v1/projects/{project_id}/pairs:
     get:
@@ -1162,18 +1162,24 @@ paths:
               schema:
                 $ref: '#/components/schemas/ItemAnswerOutput'
           description: ''
+        '400':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: Invalid input; `field` names the input at fault.
         '403':
           content:
             application/json:
               schema:
-                $ref: '#/components/schemas/Error'
-          description: ''
+                $ref: '#/components/schemas/ApiError'
+          description: This test item is not yours.
         '409':
           content:
             application/json:
               schema:
-                $ref: '#/components/schemas/Error'
-          description: ''
+                $ref: '#/components/schemas/ApiError'
+          description: The attempt is submitted; answers are final.
   /api/v1/runs/{run_id}:
     get:
       operationId: runs_retrieve
@@ -1590,18 +1596,6 @@ components:
       - nv
       - obs_dim
       - segment_steps
-    Error:
-      type: object
-      properties:
-        detail:
-          type: string
-        code:
-          type: string
-        field:
-          type: string
-      required:
-      - code
-      - detail
     Export:
       type: object
       description: 'A dataset export: its filters, build status and, once ready, counts,

@@ -11,7 +11,7 @@ The loop of Christiano et al. 2017, with each side doing what it does in product
 - **Service**: a Clipwise server this script starts for itself (Django dev server, Celery worker on
   every queue; SQLite and a file-system broker under a temporary CLIPWISE_VAR_DIR, as ``make demo``
   does; DATABASE_URL / CELERY_BROKER_URL are honoured when set). Pairs of the uploaded segments are
-  sampled (``annotation.services.pairs.pairs_sample``, what a PM triggers) and **synthetic annotators**
+  sampled (``annotation.labeling.pairs.pairs_sample``, what a PM triggers) and **synthetic annotators**
   label them through the real judgement service: each is a qualified annotator account that leases
   pairs and answers them through the judgement service with a B-Pref teacher reading the segments'
   true per-step rewards (``reward_models.services.synthetic``). After each successful run the
@@ -86,9 +86,9 @@ class Service:
         from django.contrib.auth import get_user_model
         from django.contrib.auth.models import Group
 
+        from annotation.access.roles import ML_ENGINEER
+        from annotation.access.tokens import token_create
         from annotation.models import Project
-        from annotation.roles import ML_ENGINEER
-        from annotation.services.tokens import token_create
         from reward_models.services.synthetic import synthetic_annotator_create
 
         project = Project.objects.create(
@@ -110,8 +110,8 @@ class Service:
         judgement_submit, as a person's page does (run here in-process; the PM's "label with
         synthetic annotators" queues the same function on a worker).
         """
+        from annotation.labeling.pairs import pairs_sample
         from annotation.models import Project
-        from annotation.services.pairs import pairs_sample
         from reward_models.services.synthetic import synthetic_label
 
         project = Project.objects.get(pk=project_id)

@@ -16,17 +16,15 @@ from django.shortcuts import get_object_or_404, redirect, render
 from django.urls import reverse
 from django.views.decorators.http import require_GET, require_POST
 
+from annotation.access.memberships import membership_set_status
+from annotation.access.roles import PROJECT_MANAGER, user_has_role
 from annotation.core.errors import ClipwiseError
+from annotation.media.selectors import project_clip_counts
 from annotation.models import AggregationMethod, Membership, Pair, Project
-from annotation.quality import annotator_flags, flagged_counts, parse_time, project_progress
-from annotation.roles import PROJECT_MANAGER, user_has_role
-from annotation.selectors import project_clip_counts
-from annotation.services.invitations import membership_set_status
-from annotation.services.quality import (
-    project_quality_settings_update,
-    quality_snapshot_for_page,
-    quality_snapshot_refresh,
-)
+from annotation.quality.figures import parse_time, project_progress
+from annotation.quality.flags import annotator_flags, flagged_counts
+from annotation.quality.project_settings import project_quality_settings_update
+from annotation.quality.snapshot import quality_snapshot_for_page, quality_snapshot_refresh
 from frontend import charts
 from qualification.selectors import honeypot_accuracy_by_annotator, qualification_figures
 

@@ -16,7 +16,7 @@ from django.views.decorators.http import require_GET, require_POST
 
 from annotation.core.errors import ClipwiseError
 from annotation.models import Membership, Pair, Project
-from annotation.services.quality import quality_snapshot_for_page
+from annotation.quality.snapshot import quality_snapshot_for_page
 from frontend.charts import ERR, MUTED, OK, Series, line_chart
 from frontend.dashboard import pm_required
 from reward_models.models import RewardModelRun, SyntheticAnnotator
@@ -86,7 +86,7 @@ def _runs_context(*, project: Project) -> dict:
 
 
 def _label_error(*, project: Project) -> dict | None:
-    """The labels' estimated error and the noise setting that matches it (annotation.quality.label_error)."""
+    """The labels' estimated error and the noise setting that matches it (annotation.quality.figures.label_error)."""
     snapshot, _ = quality_snapshot_for_page(project=project)
     figures = (snapshot.data.get("methods") or {}).get("label_error")
     if not figures or figures.get("suggested_noise") is None:

@@ -5,10 +5,10 @@ from django.core.exceptions import PermissionDenied
 from django.shortcuts import get_object_or_404, redirect, render
 from django.views.decorators.http import require_POST
 
-from annotation.api_auth import user_may_use_ml_api
+from annotation.access.drf import user_may_use_ml_api
+from annotation.access.tokens import token_create, token_revoke, tokens_of
 from annotation.core.errors import ClipwiseError
 from annotation.models import ApiToken
-from annotation.services.tokens import token_create, token_revoke, tokens_of
 
 
 def _require_role(user) -> None:

@@ -9,11 +9,11 @@ from django.shortcuts import get_object_or_404, redirect, render
 from django.urls import reverse
 from django.views.decorators.http import require_POST
 
+from annotation.access.invitations import annotator_sign_up, invitation_get_usable
+from annotation.access.roles import PROJECT_MANAGER, user_has_role
 from annotation.core.errors import ClipwiseError
+from annotation.media.selectors import project_clip_counts, project_clips, project_list_with_progress
 from annotation.models import Clip, Membership, Project
-from annotation.roles import PROJECT_MANAGER, user_has_role
-from annotation.selectors import project_clip_counts, project_clips, project_list_with_progress
-from annotation.services.invitations import annotator_sign_up, invitation_get_usable
 from frontend.markdown import render_instructions
 from qualification.models import QualificationAttempt
 from qualification.services import attempt_start, attempt_submit, qualification_status

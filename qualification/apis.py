@@ -1,13 +1,13 @@
 """REST endpoint of the qualification test: answer one item (scoring happens on submit, server-side)."""
 
-from drf_spectacular.utils import OpenApiResponse, extend_schema
+from drf_spectacular.utils import extend_schema
 from rest_framework import serializers
 from rest_framework.permissions import IsAuthenticated
 from rest_framework.response import Response
 from rest_framework.views import APIView
 
-from annotation.apis import ERROR
-from annotation.services.assignment import SCREEN_CHOICES
+from annotation.core.http import error_responses, uniform_exception_handler
+from annotation.labeling.rules import SCREEN_CHOICES
 from qualification.services import item_answer
 
 
@@ -15,6 +15,10 @@ class ItemAnswerApi(APIView):
     """Record the answer to one test item, in screen terms; it can change until the attempt is submitted."""
 
     permission_classes = [IsAuthenticated]
+
+    def get_exception_handler(self):
+        """Errors as every API's: {"detail", "code", "field"}, validation errors included."""
+        return uniform_exception_handler
 
     class InputSerializer(serializers.Serializer):
         choice = serializers.ChoiceField(choices=SCREEN_CHOICES)
@@ -26,7 +30,12 @@ class ItemAnswerApi(APIView):
 
     @extend_schema(
         request=InputSerializer,
-        responses={200: OutputSerializer, 403: OpenApiResponse(ERROR), 409: OpenApiResponse(ERROR)},
+        responses={
+            200: OutputSerializer,
+            **error_responses(
+                400, 403, 409, e403="This test item is not yours.", e409="The attempt is submitted; answers are final."
+            ),
+        },
         tags=["qualification"],
     )
     def post(self, request, token):

@@ -10,11 +10,10 @@ class QualificationConfig(AppConfig):
     name = "qualification"
 
     def ready(self) -> None:
+        # Inside ready(): these modules import models, which the app registry loads first.
         from annotation.core.signals import honeypot_judged
         from qualification.honeypots import honeypot_answer_record
-
-        honeypot_judged.connect(honeypot_answer_record, dispatch_uid="clipwise-honeypot-answer")
-
         from qualification.quality_metrics import register as register_quality_metrics
 
+        honeypot_judged.connect(honeypot_answer_record, dispatch_uid="clipwise-honeypot-answer")
         register_quality_metrics()

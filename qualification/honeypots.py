@@ -16,7 +16,7 @@ How the pieces meet, with imports pointing one way (qualification -> annotation)
   have answered ``project.honeypot_min_count``), the membership is paused with a reason, and
   their judgements since their last correct honeypot are flagged for review (kept, not
   deleted). When a PM lifts the pause, the count starts over from the next honeypot answer.
-- Honeypot pairs never become preferences (annotation.services.aggregation).
+- Honeypot pairs never become preferences (annotation.labeling.aggregation).
 """
 
 from dataclasses import dataclass
@@ -25,9 +25,10 @@ import numpy as np
 from django.db import transaction
 from django.db.models import Count
 
+from annotation.access.memberships import membership_set_status
+from annotation.labeling.judging import pair_vote_follow_up
+from annotation.labeling.pairs import pairs_sample
 from annotation.models import Clip, Judgement, Membership, Pair, Project
-from annotation.services.invitations import membership_set_status
-from annotation.services.pairs import pairs_sample
 from qualification.models import GoldPair, Honeypot, HoneypotAnswer, HoneypotStanding
 
 #: Honeypot accuracy is judged on an annotator's most recent answers, at most this many.
@@ -45,7 +46,7 @@ def honeypots_for_batch(*, project: Project, n: int) -> int:
 def pairs_sample_with_honeypots(
     *, project: Project, n: int, rng: np.random.Generator, priority: float = 0.0
 ) -> list[Pair]:
-    """Sample n pairs (annotation.services.pairs.pairs_sample) with honeypots mixed in at the project's rate.
+    """Sample n pairs (annotation.labeling.pairs.pairs_sample) with honeypots mixed in at the project's rate.
 
     Honeypots repeat the project's active gold pairs whose clips are ready, the least used
     first; with fewer gold pairs than needed, they repeat in turn.
@@ -108,8 +109,6 @@ def honeypot_answer_record(
 
 def honeypot_answers_backfill(*, limit: int = 1000) -> int:
     """Score honeypot judgements that were stored but never scored (their process died); returns how many."""
-    from annotation.services.assignment import pair_vote_follow_up
-
     missing = list(
         Judgement.objects.filter(pair__honeypot__isnull=False, honeypot_answer__isnull=True)
         .order_by("pk")

@@ -4,8 +4,8 @@ from datetime import datetime
 
 from django.db.models import Count, Q
 
+from annotation.datasets.filters import quality_metric_register
 from annotation.models import Project
-from annotation.services.datasets import quality_metric_register
 from qualification.models import HoneypotAnswer
 
 

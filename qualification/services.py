@@ -9,9 +9,9 @@ from django.db import IntegrityError, transaction
 from django.utils import timezone
 
 from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
+from annotation.labeling.pairs import pair_create
+from annotation.labeling.rules import screen_to_segment
 from annotation.models import Choice, Clip, Membership, Pair, Project, Segment
-from annotation.services.assignment import screen_to_segment
-from annotation.services.pairs import pair_create
 from qualification.models import GoldPair, QualificationAttempt, QualificationItem
 
 

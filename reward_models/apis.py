@@ -17,12 +17,12 @@ from rest_framework import serializers, status
 from rest_framework.parsers import JSONParser
 from rest_framework.response import Response
 
-from annotation.api import error_responses
-from annotation.api_auth import MlWrite
+from annotation.access.drf import MlWrite
+from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi
 from annotation.core.errors import Conflict
-from annotation.ml_apis import READ_ERRORS, DownloadApi, MlApi, MlListApi
+from annotation.core.http import error_responses
+from annotation.datasets.filters import VOTER_KINDS
 from annotation.models import Project
-from annotation.services.datasets import VOTER_KINDS
 from reward_models.models import RewardModelRun
 from reward_models.services.training import RANGES, TUNABLE, run_cancel, run_start
 

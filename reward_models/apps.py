@@ -11,7 +11,7 @@ class RewardModelsConfig(AppConfig):
     verbose_name = "Reward models"
 
     def ready(self) -> None:
-        from annotation.services.datasets import synthetic_accounts_register
+        from annotation.datasets.filters import synthetic_accounts_register
         from reward_models.models import SyntheticAnnotator
 
         # Datasets and exports can then keep or drop the pairs its accounts voted on (voters filter).

@@ -8,8 +8,8 @@ import numpy as np
 from django.core.files.storage import default_storage
 from django.db.models import QuerySet
 
+from annotation.datasets.selectors import preferences_by_voters
 from annotation.models import Clip, Pair, Preference, Project, Segment
-from annotation.services.datasets import preferences_by_voters
 from annotation.sim.rollout import from_npz
 
 #: Pairs whose preferences may train a model (gold and honeypot pairs test people, not robots).

@@ -69,7 +69,8 @@ def make_ready_segments(project, n: int, *, seed: int = 0):
     The clips point at one small placeholder file instead of rendered media: tests of
     leasing and voting need ready clips, not pictures (rendering has its own tests).
     """
-    from annotation.services.trajectories import segment_steps, trajectory_create_from_upload
+    from annotation.media.segments import segment_steps
+    from annotation.media.trajectories import trajectory_create_from_upload
 
     steps = segment_steps(project) * n
     traj = trajectory_create_from_upload(
@@ -100,7 +101,7 @@ def make_judged_pairs(project, segments, votes: list[list[tuple]], *, kind: str 
 
     Returns:
         The pairs, in order. Each has its slots, submitted assignments, judgements and the
-        majority-vote Preference that annotation.services.aggregation would have written.
+        majority-vote Preference that annotation.labeling.aggregation would have written.
     """
     import itertools
     import uuid as _uuid
@@ -108,8 +109,8 @@ def make_judged_pairs(project, segments, votes: list[list[tuple]], *, kind: str 
 
     from django.utils import timezone
 
+    from annotation.labeling.rules import MU, majority
     from annotation.models import Assignment, Judgement, Pair, Preference, Slot
-    from annotation.services.aggregation import MU, majority
 
     combos = itertools.combinations(segments, 2)
     now = timezone.now()
@@ -168,8 +169,8 @@ def make_oracle_preferences(project, n: int, *, seed: int = 0, kind: str = "prod
     """
     import numpy as np
 
+    from annotation.labeling.pairs import pair_create
     from annotation.models import Pair, Preference, Segment
-    from annotation.services.pairs import pair_create
 
     rng = np.random.default_rng(seed)
     segs = list(Segment.objects.filter(project=project).exclude(true_return=None))

@@ -6,10 +6,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from annotation.access.roles import ANNOTATOR, PROJECT_MANAGER
+from annotation.labeling.judging import judgement_submit
+from annotation.labeling.leasing import pair_next_for
+from annotation.labeling.pairs import pair_create
 from annotation.models import Pair, Project
-from annotation.roles import ANNOTATOR, PROJECT_MANAGER
-from annotation.services.assignment import judgement_submit, pair_next_for
-from annotation.services.pairs import pair_create
 from qualification.models import GoldPair, Honeypot
 from qualification.services import gold_pair_create
 

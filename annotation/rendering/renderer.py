@@ -28,6 +28,7 @@ import mujoco
 import numpy as np
 
 from annotation.rendering.encode import ClipEncoder, save_frames, save_poster, shrink
+from annotation.sim.envs import make_env, mujoco_warnings_to_logging
 
 _X264_PRESETS = (
     "ultrafast",
@@ -155,8 +156,6 @@ class RenderResult:
 
 
 def _load_model(env_id: str, xml_path: str | os.PathLike | None) -> mujoco.MjModel:
-    from annotation.sim.envs import make_env, mujoco_warnings_to_logging
-
     if xml_path is not None:
         try:
             with mujoco_warnings_to_logging():

@@ -2,8 +2,8 @@
 
 from collections.abc import Callable
 
+from annotation.media.trajectories import trajectory_rollout
 from annotation.models import Project, Trajectory
-from annotation.services.trajectories import trajectory_rollout
 
 DEMO_PROJECT_NAME = "HalfCheetah: run forward smoothly"
 DEMO_INSTRUCTIONS = """\
@@ -57,8 +57,8 @@ def demo_work_build(*, project: Project, log: Callable[[str], object] = print) -
     """
     import numpy as np
 
+    from annotation.access.invitations import invitation_create
     from annotation.models import Clip, Invitation, Pair, Segment
-    from annotation.services.invitations import invitation_create
     from qualification.honeypots import pairs_sample_with_honeypots
     from qualification.models import GoldPair
     from qualification.services import gold_pair_create

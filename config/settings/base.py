@@ -106,8 +106,8 @@ STORAGES = {
     "staticfiles": {"BACKEND": "django.contrib.staticfiles.storage.StaticFilesStorage"},
 }
 
-#: ModelBackend with the user row cached between requests (annotation.auth_backends).
-AUTHENTICATION_BACKENDS = ["annotation.auth_backends.CachedModelBackend"]
+#: ModelBackend with the user row cached between requests (annotation.access.auth_backends).
+AUTHENTICATION_BACKENDS = ["annotation.access.auth_backends.CachedModelBackend"]
 LOGIN_URL = "login"
 LOGIN_REDIRECT_URL = "home"
 LOGOUT_REDIRECT_URL = "login"
@@ -153,20 +153,20 @@ else:
     CACHES = {"default": {"BACKEND": "django.core.cache.backends.locmem.LocMemCache", "LOCATION": "clipwise"}}
 
 #: Sessions are read on every request: where there is Redis, from process memory for up to
-#: 3 s (annotation.session_store), then from Redis, falling back to the database, where they
+#: 3 s (annotation.access.session_store), then from Redis, falling back to the database, where they
 #: are also written; from the database in the demo.
 SESSION_ENGINE = os.environ.get(
-    "SESSION_ENGINE", "annotation.session_store" if CLIPWISE_CACHE_URL else "django.contrib.sessions.backends.db"
+    "SESSION_ENGINE", "annotation.access.session_store" if CLIPWISE_CACHE_URL else "django.contrib.sessions.backends.db"
 )
 
 # --- REST framework ---------------------------------------------------------------
 REST_FRAMEWORK = {
-    "DEFAULT_SCHEMA_CLASS": "annotation.api.ClipwiseAutoSchema",
+    "DEFAULT_SCHEMA_CLASS": "annotation.core.http.ClipwiseAutoSchema",
     "DEFAULT_AUTHENTICATION_CLASSES": ["rest_framework.authentication.SessionAuthentication"],
     "DEFAULT_PERMISSION_CLASSES": ["rest_framework.permissions.IsAuthenticated"],
     "DEFAULT_PAGINATION_CLASS": "rest_framework.pagination.LimitOffsetPagination",
     "PAGE_SIZE": 100,
-    "EXCEPTION_HANDLER": "annotation.api.exception_handler",
+    "EXCEPTION_HANDLER": "annotation.core.http.exception_handler",
 }
 SPECTACULAR_SETTINGS = {
     "TITLE": "Clipwise API",
@@ -179,9 +179,9 @@ SPECTACULAR_SETTINGS = {
     "SERVE_INCLUDE_SCHEMA": False,
     "SERVE_PERMISSIONS": ["rest_framework.permissions.AllowAny"],
     "ENUM_NAME_OVERRIDES": {
-        "ScreenChoiceEnum": "annotation.services.assignment.SCREEN_CHOICES",
+        "ScreenChoiceEnum": "annotation.labeling.rules.SCREEN_CHOICES",
         "SegmentChoiceEnum": "annotation.models.Choice",
-        "AgreementEnum": "annotation.services.datasets.AGREEMENT_LEVELS",
+        "AgreementEnum": "annotation.datasets.filters.AGREEMENT_LEVELS",
     },
 }
 #: Requests per API token (or per session user on ML endpoints): "<n>/<second|minute|hour|day>".

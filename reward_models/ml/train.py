@@ -82,7 +82,7 @@ class TrainConfig:
     noise: float = 0.1
     """Random-answer probability of the preference model: P = noise/2 + (1-noise) sigmoid(dR).
     Half of a random answer is right, so labels that are wrong a share e of the time are matched by
-    noise = 2e (annotation.quality.label_error suggests it per project). On the reward bench, whose
+    noise = 2e (annotation.quality.figures.label_error suggests it per project). On the reward bench, whose
     labels are 10% wrong, 0.2 instead of 0.1 gained 0.85 points of held-out accuracy at 300 labels
     on the mean of eight training seeds, and nothing beyond noise at 700 (bench/RESULTS.md)."""
     weight_decay: float = 0.0

@@ -17,8 +17,8 @@ import torch
 from django.db import transaction
 from django.utils import timezone
 
+from annotation.labeling.pairs import pair_create
 from annotation.models import Pair, Preference, Project
-from annotation.services.pairs import pair_create
 from reward_models.models import RewardModelRun
 from reward_models.selectors import TRAINING_KINDS, project_segments, segment_arrays, training_preferences
 
@@ -171,8 +171,8 @@ def _member_returns(bundle, *, segments: list, obs: torch.Tensor, act: torch.Ten
     Vision bundles read each segment's rendered frames: a frozen-encoder bundle embeds them with
     its encoder first. One clip at a time, so memory does not grow with the project.
     """
+    from annotation.media.clips import clip_frames
     from annotation.models import Clip
-    from annotation.services.clips import clip_frames
     from reward_models.ml.evaluate import segment_returns
     from reward_models.ml.models import precompute_embeddings
 

@@ -23,8 +23,9 @@ from django.utils import timezone
 
 from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
 from annotation.core.jobs import enqueue_now
+from annotation.labeling.judging import judgement_submit
+from annotation.labeling.leasing import pair_next_for
 from annotation.models import Clip, Membership, Pair, Project, Segment, Trajectory
-from annotation.services.assignment import judgement_submit, pair_next_for
 from config.celery import TASK_SYNTHETIC_LABEL
 from reward_models.models import SyntheticAnnotator
 from reward_models.selectors import segment_arrays

@@ -20,9 +20,9 @@ from django.utils import timezone
 
 from annotation.core.errors import ClipwiseError, Conflict
 from annotation.core.jobs import enqueue_now
+from annotation.datasets.filters import VOTER_KINDS
+from annotation.media.clips import clip_frames
 from annotation.models import Clip, Project
-from annotation.services.clips import clip_frames
-from annotation.services.datasets import VOTER_KINDS
 from config.celery import TASK_PROJECT_RESCORE, TASK_RUN_TRAIN
 from reward_models.models import RewardModelRun
 from reward_models.selectors import project_segments, segment_arrays, training_preferences

@@ -6,11 +6,12 @@ import uuid
 import pytest
 
 from annotation import tasks
+from annotation.access.roles import ANNOTATOR
+from annotation.labeling import judging
+from annotation.labeling.judging import judgement_submit
+from annotation.labeling.leasing import pair_next_for
+from annotation.labeling.pairs import pair_create
 from annotation.models import Pair, Preference, Slot
-from annotation.roles import ANNOTATOR
-from annotation.services import assignment
-from annotation.services.assignment import judgement_submit, pair_next_for
-from annotation.services.pairs import pair_create
 
 from factories import make_project, make_qualified, make_ready_segments, make_user
 
@@ -91,7 +92,7 @@ def _crash(**kwargs):
 
 def test_the_vote_that_completes_a_pair_aggregates_it_in_the_same_statement(setup, monkeypatch):
     project, pair = setup
-    monkeypatch.setattr(assignment, "pair_vote_follow_up", _crash)  # not needed for a clear majority
+    monkeypatch.setattr(judging, "pair_vote_follow_up", _crash)  # not needed for a clear majority
     pair = _vote(project, pair, ["a", "b", "a"])
     preference = Preference.objects.get(pair=pair)
     assert pair.state == Pair.State.COMPLETE and pair.completed_at is not None
@@ -110,7 +111,7 @@ def test_the_statement_and_the_orm_follow_up_store_the_same_preference(setup, vo
     by_statement = Preference.objects.filter(pair=pair).values(*fields).get()
     Preference.objects.filter(pair=pair).delete()
     Pair.objects.filter(pk=pair.pk).update(state=Pair.State.OPEN, completed_at=None)
-    assignment.pair_vote_follow_up(pair_id=pair.pk)
+    judging.pair_vote_follow_up(pair_id=pair.pk)
     assert Preference.objects.filter(pair=pair).values(*fields).get() == by_statement
     pair.refresh_from_db()
     assert pair.state == Pair.State.COMPLETE
@@ -119,7 +120,7 @@ def test_the_statement_and_the_orm_follow_up_store_the_same_preference(setup, vo
 def test_a_vote_whose_follow_up_died_is_aggregated_by_the_beat_sweep(setup, monkeypatch):
     project, pair = setup
     _vote(project, pair, ["a", "b"])
-    monkeypatch.setattr(assignment, "pair_vote_follow_up", _crash)
+    monkeypatch.setattr(judging, "pair_vote_follow_up", _crash)
     with pytest.raises(RuntimeError):
         _vote(project, pair, ["equal"])  # a 1-1-1 split is the follow-up's to handle
     monkeypatch.undo()
@@ -130,7 +131,7 @@ def test_a_vote_whose_follow_up_died_is_aggregated_by_the_beat_sweep(setup, monk
     pair.refresh_from_db()
     assert (pair.required_votes, pair.state) == (4, Pair.State.OPEN)  # one more vote asked for
     assert Slot.objects.filter(pair=pair).count() == 4
-    assert assignment.pairs_follow_up_due() == 0  # nothing left, nothing done twice
+    assert judging.pairs_follow_up_due() == 0  # nothing left, nothing done twice
     pair = _vote(project, pair, ["b"])
     preference = Preference.objects.get(pair=pair)
     assert (pair.state, preference.outcome, preference.votes_b, preference.n_votes) == (Pair.State.COMPLETE, "b", 2, 4)
@@ -163,7 +164,7 @@ def test_a_completing_vote_that_waited_for_another_vote_counts_it(setup, monkeyp
         )  # fmt: skip
 
     vote_a(*voters[0])
-    monkeypatch.setattr(assignment, "pair_vote_follow_up", _crash)  # a clear majority never needs it
+    monkeypatch.setattr(judging, "pair_vote_follow_up", _crash)  # a clear majority never needs it
     second_in, release, errors = threading.Event(), threading.Event(), []
 
     def second():

@@ -5,9 +5,9 @@ import uuid
 import pytest
 from django.test import Client
 
+from annotation.access.roles import ANNOTATOR
+from annotation.labeling.pairs import pair_create
 from annotation.models import Judgement
-from annotation.roles import ANNOTATOR
-from annotation.services.pairs import pair_create
 
 from factories import make_project, make_qualified, make_ready_segments, make_user
 

@@ -6,11 +6,12 @@ from datetime import timedelta
 import pytest
 from django.utils import timezone
 
+from annotation.access.roles import ANNOTATOR
 from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
+from annotation.labeling.judging import judgement_submit
+from annotation.labeling.leasing import leases_expire, pair_next_for
+from annotation.labeling.pairs import pair_create
 from annotation.models import Assignment, Judgement, Membership, Pair, Slot
-from annotation.roles import ANNOTATOR
-from annotation.services.assignment import judgement_submit, leases_expire, pair_next_for
-from annotation.services.pairs import pair_create
 
 from factories import make_project, make_qualified, make_ready_segments, make_user
 

@@ -6,10 +6,10 @@ import pytest
 from django.contrib.auth import get_user_model
 from django.test import Client
 
-from annotation.auth_backends import CachedModelBackend
+from annotation.access.auth_backends import CachedModelBackend
+from annotation.access.roles import ANNOTATOR
+from annotation.labeling.pairs import pair_create
 from annotation.models import Judgement
-from annotation.roles import ANNOTATOR
-from annotation.services.pairs import pair_create
 
 from factories import make_project, make_qualified, make_ready_segments, make_user
 

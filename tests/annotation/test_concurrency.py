@@ -10,9 +10,9 @@ from django.db.models import Count
 from django.test import Client
 from django.utils import timezone
 
+from annotation.access.roles import ANNOTATOR
+from annotation.labeling.pairs import pair_create
 from annotation.models import Assignment, Judgement, Pair, Slot
-from annotation.roles import ANNOTATOR
-from annotation.services.pairs import pair_create
 
 from factories import make_project, make_qualified, make_ready_segments, make_user
 

@@ -7,11 +7,12 @@ import pytest
 from django.db import connection
 from django.test import Client
 
+from annotation.access.roles import ANNOTATOR
 from annotation.core.errors import ClipwiseError
+from annotation.labeling.judging import judgement_submit
+from annotation.labeling.leasing import leases_release, pair_next_for
+from annotation.labeling.pairs import pair_create
 from annotation.models import Assignment, Judgement, Pair, Slot
-from annotation.roles import ANNOTATOR
-from annotation.services.assignment import judgement_submit, leases_release, pair_next_for
-from annotation.services.pairs import pair_create
 
 from factories import make_project, make_qualified, make_ready_segments, make_user
 

@@ -9,13 +9,13 @@ import pytest
 from django.test import Client, override_settings
 from django.utils import timezone
 
+from annotation.access.roles import ANNOTATOR, ML_ENGINEER, PROJECT_MANAGER
+from annotation.access.tokens import token_create, token_hash, token_revoke
 from annotation.core.errors import NotAllowed
+from annotation.datasets.exports import export_build, export_create
+from annotation.datasets.filters import DatasetFilters
+from annotation.labeling.pairs import pair_create
 from annotation.models import ApiToken, Choice, Judgement, Trajectory
-from annotation.roles import ANNOTATOR, ML_ENGINEER, PROJECT_MANAGER
-from annotation.services.datasets import DatasetFilters
-from annotation.services.exports import export_build, export_create
-from annotation.services.pairs import pair_create
-from annotation.services.tokens import token_create, token_hash, token_revoke
 from reward_models.models import RewardModelRun
 
 from factories import make_judged_pairs, make_project, make_ready_segments, make_user, npz_bytes, trajectory_arrays
@@ -281,7 +281,7 @@ def test_judgements_are_pseudonymous_and_stable(world):
     again = client.get(f"/api/v1/projects/{world['project'].pk}/judgements").json()["results"]
     assert [r["annotator"] for r in rows] == [r["annotator"] for r in again]
     other = make_project()
-    from annotation.services.datasets import annotator_anon_id
+    from annotation.datasets.selectors import annotator_anon_id
 
     uid = world["annotator"].pk
     assert annotator_anon_id(project_id=world["project"].pk, user_id=uid) != annotator_anon_id(

@@ -12,11 +12,11 @@ import pytest
 from django.test import Client
 from django.utils import timezone
 
+from annotation.access.roles import ANNOTATOR, ML_ENGINEER
+from annotation.access.tokens import token_create
+from annotation.datasets.exports import export_build, export_create, write_dataset
+from annotation.datasets.filters import DatasetFilters, dataset_filters_parse
 from annotation.models import Choice, DatasetExport, Preference
-from annotation.roles import ANNOTATOR, ML_ENGINEER
-from annotation.services.datasets import DatasetFilters, dataset_filters_parse
-from annotation.services.exports import export_build, export_create, write_dataset
-from annotation.services.tokens import token_create
 from annotation.sim.rollout import from_npz
 from reward_models.models import SyntheticAnnotator
 
@@ -200,7 +200,7 @@ def test_filters_keep_exactly_the_pairs_the_votes_call_for(dataset, label, filte
 
 
 def test_honeypot_quality_without_honeypots_keeps_nobody(dataset):
-    from annotation.services.datasets import quality_metrics
+    from annotation.datasets.filters import quality_metrics
 
     assert {"agreement", "loo_agreement", "honeypot"} <= set(quality_metrics())
     export, zf = _build(dataset["project"], {"min_annotator_quality": 0.5, "quality_metric": "honeypot"})
@@ -215,7 +215,7 @@ def test_manifest_records_the_quality_it_filtered_with(dataset):
         p.pk: _expected_outcome([c for _, c in v]) for p, v in zip(dataset["pairs"], dataset["plan"], strict=True)
     }
     expected = _quality_by_outcome(dataset["pairs"], dataset["plan"], outcomes)
-    from annotation.services.datasets import annotator_anon_id
+    from annotation.datasets.selectors import annotator_anon_id
 
     project_id = dataset["project"].pk
     assert manifest["annotator_quality"] == {

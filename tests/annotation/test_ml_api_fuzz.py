@@ -7,11 +7,11 @@ from pathlib import Path
 import pytest
 from django.test import override_settings
 
+from annotation.access.roles import ANNOTATOR, ML_ENGINEER
+from annotation.access.tokens import token_create
+from annotation.datasets.exports import export_build, export_create
+from annotation.datasets.filters import DatasetFilters
 from annotation.models import Choice
-from annotation.roles import ANNOTATOR, ML_ENGINEER
-from annotation.services.datasets import DatasetFilters
-from annotation.services.exports import export_build, export_create
-from annotation.services.tokens import token_create
 
 from factories import make_judged_pairs, make_project, make_ready_segments, make_user
 

@@ -9,11 +9,12 @@ import pytest
 from django.utils import timezone
 
 from annotation import crowd
+from annotation.access.roles import ANNOTATOR
+from annotation.labeling.judging import judgement_submit
+from annotation.labeling.leasing import pair_next_for
+from annotation.labeling.pairs import pair_create
 from annotation.models import Judgement, Pair
-from annotation.quality import overlap_agreement
-from annotation.roles import ANNOTATOR
-from annotation.services.assignment import judgement_submit, pair_next_for
-from annotation.services.pairs import pair_create
+from annotation.quality.figures import overlap_agreement
 
 from factories import make_project, make_qualified, make_ready_segments, make_user
 

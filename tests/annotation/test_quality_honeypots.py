@@ -5,13 +5,14 @@ import uuid
 import numpy as np
 import pytest
 
+from annotation.access.memberships import membership_set_status
+from annotation.access.roles import ANNOTATOR
 from annotation.core.errors import NotAllowed
+from annotation.labeling import judging
+from annotation.labeling.judging import judgement_submit
+from annotation.labeling.leasing import pair_next_for
+from annotation.labeling.pairs import pair_create
 from annotation.models import Judgement, Membership, Pair, Preference
-from annotation.roles import ANNOTATOR
-from annotation.services import assignment
-from annotation.services.assignment import judgement_submit, pair_next_for
-from annotation.services.invitations import membership_set_status
-from annotation.services.pairs import pair_create
 from qualification.honeypots import (
     HONEYPOT_WINDOW,
     honeypot_answers_backfill,
@@ -104,7 +105,7 @@ def _answer_honeypots(project, user, plan, *, slow=False, monkeypatch=None):
         assert lease.pair_id == honeypot_pair.pk
         wrong = "b" if g.correct == "a" else "a"
         if slow:
-            monkeypatch.setattr(assignment, "_submit_fast", lambda **kw: None)
+            monkeypatch.setattr(judging, "_submit_fast", lambda **kw: None)
         judgement_submit(
             annotator=user, assignment_token=lease.token, choice=_screen(g.correct if right else wrong, lease.left_is_a),
             client_id=uuid.uuid4(), decision_ms=700,
@@ -231,7 +232,7 @@ def test_a_honeypot_answer_left_unscored_by_a_crash_is_scored_by_the_backfill(go
     def crash(**kwargs):
         raise RuntimeError("the web process died right after the vote was stored")
 
-    monkeypatch.setattr(assignment, "pair_vote_follow_up", crash)
+    monkeypatch.setattr(judging, "pair_vote_follow_up", crash)
     with pytest.raises(RuntimeError):
         judgement_submit(
             annotator=user, assignment_token=lease.token, choice=_screen(g.correct, lease.left_is_a),

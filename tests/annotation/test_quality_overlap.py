@@ -5,10 +5,11 @@ import uuid
 import numpy as np
 import pytest
 
+from annotation.access.roles import ANNOTATOR
+from annotation.labeling.judging import judgement_submit
+from annotation.labeling.leasing import pair_next_for
+from annotation.labeling.pairs import pairs_sample
 from annotation.models import Judgement, Pair, Preference, Project, Slot
-from annotation.roles import ANNOTATOR
-from annotation.services.assignment import judgement_submit, pair_next_for
-from annotation.services.pairs import pairs_sample
 
 from factories import make_project, make_qualified, make_ready_segments, make_user
 

@@ -5,10 +5,11 @@ import pytest
 from quality_fixtures import build_quality_project
 
 from annotation import crowd
+from annotation.labeling.aggregation import preferences_apply_dawid_skene
 from annotation.models import AggregationMethod, Pair, Preference
-from annotation.quality import annotator_flags, project_quality_compute
-from annotation.services.aggregation import preferences_apply_dawid_skene
-from annotation.services.quality import project_quality_settings_update
+from annotation.quality.figures import project_quality_compute
+from annotation.quality.flags import annotator_flags
+from annotation.quality.project_settings import project_quality_settings_update
 
 
 def _simulate_answers(*, seed: int, accuracies: list[float], n_items: int, votes: int):

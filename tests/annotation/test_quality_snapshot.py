@@ -9,16 +9,17 @@ from django.core.cache import cache
 from django.utils import timezone
 
 from annotation import tasks
+from annotation.access.roles import ANNOTATOR
 from annotation.core.errors import ClipwiseError
+from annotation.labeling.judging import judgement_submit
+from annotation.labeling.leasing import pair_next_for
+from annotation.labeling.pairs import pair_create
 from annotation.models import AggregationMethod, QualitySnapshot
-from annotation.quality import SNAPSHOT_VERSION
-from annotation.roles import ANNOTATOR
-from annotation.services import quality as quality_service
-from annotation.services.assignment import judgement_submit, pair_next_for
-from annotation.services.pairs import pair_create
-from annotation.services.quality import (
+from annotation.quality import snapshot as quality_service
+from annotation.quality.figures import SNAPSHOT_VERSION
+from annotation.quality.project_settings import project_quality_settings_update
+from annotation.quality.snapshot import (
     QUALITY_STALE_OK_S,
-    project_quality_settings_update,
     quality_refresh_soon,
     quality_snapshot_for_page,
     quality_snapshot_refresh,
@@ -155,7 +156,7 @@ def test_price_and_method_settings(project_with_votes):
 def test_the_sqlite_fallback_gives_the_same_annotator_figures_as_the_postgresql_aggregate():
     from quality_fixtures import build_quality_project
 
-    from annotation.quality import _ACTIVITY_KEYS, _annotator_activity, _annotator_activity_rows_portable
+    from annotation.quality.figures import _ACTIVITY_KEYS, _annotator_activity, _annotator_activity_rows_portable
 
     qp = build_quality_project(seed=4, n_pairs=24, spread_days=2)
     in_sql = _annotator_activity(project=qp.project)

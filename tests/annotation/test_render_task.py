@@ -6,9 +6,9 @@ import pytest
 from django.core.files.storage import default_storage
 from django.db import transaction
 
+from annotation.media.clips import RenderOutcome, clip_frames
+from annotation.media.trajectories import trajectory_rollout
 from annotation.models import Clip
-from annotation.services.clips import RenderOutcome, clip_frames
-from annotation.services.trajectories import trajectory_rollout
 from annotation.tasks import clip_render
 
 from factories import make_project, wait_until

@@ -2,7 +2,8 @@
 
 import pytest
 
-from annotation.services.trajectories import segment_steps, trajectory_rollout
+from annotation.media.segments import segment_steps
+from annotation.media.trajectories import trajectory_rollout
 from annotation.sim.envs import SUPPORTED_ENVS, env_spec
 
 from factories import make_project

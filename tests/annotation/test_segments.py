@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from annotation.services.segments import segments_cut
-from annotation.services.trajectories import segment_steps, trajectory_create_from_upload
+from annotation.media.segments import segment_steps, segments_cut
+from annotation.media.trajectories import trajectory_create_from_upload
 from annotation.sim.rollout import from_npz
 
 from factories import make_project, npz_bytes, trajectory_arrays

@@ -6,9 +6,10 @@ from django.contrib.sessions.models import Session
 from django.core.cache import cache
 from django.test import Client
 
-from annotation import session_store
-from annotation.roles import ANNOTATOR
-from annotation.services.pairs import pair_create
+from annotation.access import session_store
+from annotation.access.roles import ANNOTATOR
+from annotation.core import cache as cache_module
+from annotation.labeling.pairs import pair_create
 
 from factories import make_project, make_qualified, make_ready_segments, make_user
 
@@ -28,18 +29,18 @@ def signed_in():
 
 
 def test_the_engine_is_the_default_where_there_is_redis():
-    assert settings.SESSION_ENGINE == "annotation.session_store"
+    assert settings.SESSION_ENGINE == "annotation.access.session_store"
 
 
 def test_a_logout_in_this_process_signs_out_at_once(signed_in):
     project, client = signed_in
     key = client.cookies[settings.SESSION_COOKIE_NAME].value
     assert client.get("/").status_code == 200  # loads the session into this process
-    assert key in session_store._sessions
+    assert session_store.SESSIONS.get(key) is not None
     stale = Client()
     stale.cookies[settings.SESSION_COOKIE_NAME] = key  # the same cookie, kept by someone else
     client.post("/accounts/logout/")
-    assert key not in session_store._sessions
+    assert session_store.SESSIONS.get(key) is None
     r = stale.post(f"/api/v1/projects/{project.pk}/next-pair")
     assert r.status_code == 403 and r.json()["code"] == "not_authenticated"
 
@@ -53,8 +54,8 @@ def test_a_session_deleted_by_another_process_is_trusted_for_at_most_the_cache_w
     cache.delete(session_store.SessionStore(key).cache_key)
     Session.objects.filter(session_key=key).delete()
     assert client.post(url).status_code == 204  # still signed in here (no more work for her, though)
-    later = session_store.time.monotonic() + session_store.SESSION_CACHE_SECONDS + 0.1
-    monkeypatch.setattr(session_store.time, "monotonic", lambda: later)
+    later = cache_module.time.monotonic() + session_store.SESSION_CACHE_SECONDS + 0.1
+    monkeypatch.setattr(cache_module.time, "monotonic", lambda: later)
     r = client.post(url)
     assert r.status_code == 403 and r.json()["code"] == "not_authenticated"
 

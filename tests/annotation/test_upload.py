@@ -9,8 +9,8 @@ from django.core.management import call_command
 from django.core.management.base import CommandError
 
 from annotation.core.errors import ClipwiseError
+from annotation.media.trajectories import trajectory_create_from_upload
 from annotation.models import Clip, Segment, Trajectory
-from annotation.services.trajectories import trajectory_create_from_upload
 
 from factories import make_project, npz_bytes, trajectory_arrays
 

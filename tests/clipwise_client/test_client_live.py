@@ -7,9 +7,9 @@ import zipfile
 import numpy as np
 import pytest
 
+from annotation.access.roles import ANNOTATOR, ML_ENGINEER
+from annotation.access.tokens import token_create
 from annotation.models import Choice, Trajectory
-from annotation.roles import ANNOTATOR, ML_ENGINEER
-from annotation.services.tokens import token_create
 from annotation.sim.envs import env_spec
 from annotation.sim.validation import validate_npz
 from clipwise_client import Client, ClipwiseApiError, trajectory_npz

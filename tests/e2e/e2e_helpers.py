@@ -14,9 +14,9 @@ def project_with_rendered_pairs(name: str, n_pairs: int, **fields):
     """A project with a gait and a random rollout, their 4 clips rendered by the worker, and n_pairs pairs."""
     import numpy as np
 
+    from annotation.labeling.pairs import pairs_sample
+    from annotation.media.trajectories import trajectory_rollout
     from annotation.models import Clip
-    from annotation.services.pairs import pairs_sample
-    from annotation.services.trajectories import trajectory_rollout
 
     from factories import make_project, wait_until
 

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from annotation.access.invitations import invitation_create
+from annotation.labeling.pairs import pairs_sample
+from annotation.media.trajectories import trajectory_rollout
 from annotation.models import Assignment, Clip, Judgement, Pair, Segment, Trajectory
-from annotation.services.invitations import invitation_create
-from annotation.services.pairs import pairs_sample
-from annotation.services.trajectories import trajectory_rollout
 from qualification.models import QualificationAttempt, QualificationItem
 from qualification.services import gold_pair_create
 

@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
+from annotation.access.roles import PROJECT_MANAGER
+from annotation.media.trajectories import trajectory_rollout
 from annotation.models import Clip
-from annotation.roles import PROJECT_MANAGER
-from annotation.services.trajectories import trajectory_rollout
 
 from e2e_helpers import login
 from factories import make_project, make_user, wait_until

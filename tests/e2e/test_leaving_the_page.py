@@ -2,8 +2,8 @@
 
 import pytest
 
+from annotation.access.roles import ANNOTATOR
 from annotation.models import Assignment, Slot
-from annotation.roles import ANNOTATOR
 
 from e2e_helpers import login, project_with_rendered_pairs
 from factories import make_qualified, make_user, wait_until

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from annotation.roles import ANNOTATOR
+from annotation.access.roles import ANNOTATOR
 
 from e2e_helpers import login, project_with_rendered_pairs
 from factories import make_qualified, make_user

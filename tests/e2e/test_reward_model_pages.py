@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 from django.db import transaction
 
-from annotation.roles import PROJECT_MANAGER
-from annotation.services.pairs import pairs_sample
-from annotation.services.trajectories import trajectory_rollout
+from annotation.access.roles import PROJECT_MANAGER
+from annotation.labeling.pairs import pairs_sample
+from annotation.media.trajectories import trajectory_rollout
 from reward_models.models import RewardModelRun
 from reward_models.services.synthetic import synthetic_annotator_create, synthetic_label
 

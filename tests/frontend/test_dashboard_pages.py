@@ -12,8 +12,8 @@ import pytest
 from django.test import Client
 from quality_fixtures import build_quality_project
 
+from annotation.access.roles import ANNOTATOR, PROJECT_MANAGER
 from annotation.models import Clip, Judgement, Membership, Pair, Preference, Project, QualitySnapshot
-from annotation.roles import ANNOTATOR, PROJECT_MANAGER
 from qualification.models import Honeypot, QualificationAttempt
 
 from factories import make_project, make_user

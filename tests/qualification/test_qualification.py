@@ -8,9 +8,9 @@ import pytest
 from django.test import Client
 from django.utils import timezone
 
+from annotation.access.invitations import invitation_create
 from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
 from annotation.models import Membership
-from annotation.services.invitations import invitation_create
 from qualification.models import GoldPair, QualificationAttempt
 from qualification.services import attempt_start, attempt_submit, gold_pair_create, item_answer, qualification_status
 

@@ -10,10 +10,11 @@ import torch
 from django.conf import settings
 from django.utils import timezone
 
+from annotation.labeling.leasing import pair_next_for
+from annotation.labeling.pairs import pair_create
+from annotation.media.segments import segment_steps
+from annotation.media.trajectories import trajectory_create_from_upload
 from annotation.models import Pair, Preference
-from annotation.services.assignment import pair_next_for
-from annotation.services.pairs import pair_create
-from annotation.services.trajectories import segment_steps, trajectory_create_from_upload
 from reward_models.ml.bundle import save_bundle
 from reward_models.ml.models import Ensemble, MlpReward
 from reward_models.ml.normalize import RewardNormalization
@@ -208,7 +209,7 @@ def test_only_the_newest_ensemble_reorders_and_one_model_has_nothing_to_disagree
 
 
 def _retrain_project(n_preferences: int):
-    from annotation.services.trajectories import trajectory_rollout
+    from annotation.media.trajectories import trajectory_rollout
 
     project = make_project(name=f"Retrain {secrets.token_hex(2)}", retrain_every=5)
     trajectory_rollout(project=project, policy="random", steps=300, seed=0)

@@ -9,7 +9,7 @@ from django.conf import settings
 from safetensors.torch import load_file
 
 from annotation.core.errors import ClipwiseError
-from annotation.services.trajectories import trajectory_rollout
+from annotation.media.trajectories import trajectory_rollout
 from reward_models.ml.bundle import load_bundle
 from reward_models.models import RewardModelRun
 from reward_models.services.training import run_start

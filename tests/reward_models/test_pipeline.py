@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from annotation.labeling.leasing import pair_next_for
+from annotation.labeling.pairs import pairs_sample
+from annotation.media.trajectories import trajectory_rollout
 from annotation.models import Clip, Judgement, Pair, Preference
-from annotation.services.assignment import pair_next_for
-from annotation.services.pairs import pairs_sample
-from annotation.services.trajectories import trajectory_rollout
 from reward_models.models import RewardModelRun, SyntheticAnnotator
 from reward_models.services.synthetic import synthetic_labeling_start
 from reward_models.services.training import run_start

@@ -10,11 +10,11 @@ from django.db import transaction
 from django.test import Client
 from quality_fixtures import build_quality_project
 
+from annotation.access.roles import ANNOTATOR, PROJECT_MANAGER
+from annotation.labeling.pairs import pairs_sample
+from annotation.media.trajectories import trajectory_rollout
 from annotation.models import Membership, Project
-from annotation.quality import project_quality_compute
-from annotation.roles import ANNOTATOR, PROJECT_MANAGER
-from annotation.services.pairs import pairs_sample
-from annotation.services.trajectories import trajectory_rollout
+from annotation.quality.figures import project_quality_compute
 from reward_models.models import RewardModelRun, SyntheticAnnotator
 
 from factories import make_oracle_preferences, make_project, make_qualified, make_user, mark_clips_ready, wait_until

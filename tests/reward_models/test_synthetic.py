@@ -8,12 +8,13 @@ import pytest
 from django.db import transaction
 from django.test import Client
 
+from annotation.access.roles import PROJECT_MANAGER
 from annotation.core.errors import ClipwiseError
+from annotation.labeling.judging import judgement_submit
+from annotation.labeling.leasing import pair_next_for
+from annotation.labeling.pairs import pairs_sample
+from annotation.media.trajectories import trajectory_create_from_upload, trajectory_rollout
 from annotation.models import Assignment, Judgement, Membership, Pair, Preference, Segment
-from annotation.roles import PROJECT_MANAGER
-from annotation.services.assignment import judgement_submit, pair_next_for
-from annotation.services.pairs import pairs_sample
-from annotation.services.trajectories import trajectory_create_from_upload, trajectory_rollout
 from reward_models.ml import teachers
 from reward_models.models import SyntheticAnnotator
 from reward_models.selectors import segment_arrays, training_preferences

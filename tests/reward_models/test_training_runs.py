@@ -9,7 +9,7 @@ from django.conf import settings
 from django.db import connection
 
 from annotation.core.errors import ClipwiseError, Conflict
-from annotation.services.trajectories import trajectory_rollout
+from annotation.media.trajectories import trajectory_rollout
 from reward_models.models import RewardModelRun
 from reward_models.services.training import run_cancel, run_start
 

@@ -15,9 +15,9 @@ from django.contrib.auth.models import Group
 from django.core.management import call_command
 from django.core.management.base import BaseCommand
 
+from annotation.access.roles import PROJECT_MANAGER
 from annotation.core.jobs import enqueue_now
 from annotation.models import Clip, Project
-from annotation.roles import PROJECT_MANAGER
 from annotation.services.demo import DEMO_PROJECT_NAME, demo_project_build, demo_work_build
 from config.celery import TASK_CLIP_RENDER
 

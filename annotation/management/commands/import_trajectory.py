@@ -3,8 +3,8 @@
 from django.core.management.base import BaseCommand, CommandError
 
 from annotation.core.errors import ClipwiseError
+from annotation.media.trajectories import trajectory_create_from_upload
 from annotation.models import Project, Trajectory
-from annotation.services.trajectories import trajectory_create_from_upload
 
 
 class Command(BaseCommand):

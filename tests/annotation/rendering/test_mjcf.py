@@ -8,10 +8,10 @@ import pytest
 from django.core.files.base import ContentFile
 from django.core.files.uploadedfile import SimpleUploadedFile
 
+from annotation.media.clips import clip_frames
+from annotation.media.trajectories import trajectory_rollout
 from annotation.models import Clip, Project
 from annotation.rendering.mjcf import MjcfError, check_mjcf
-from annotation.services.clips import clip_frames
-from annotation.services.trajectories import trajectory_rollout
 
 from factories import make_project, make_user, wait_until
 

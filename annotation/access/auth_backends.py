@@ -1,0 +1,60 @@
+"""Login backend that keeps signed-in users' rows in process memory for a few seconds.
+
+Every authenticated request loads its user. On the annotation hot path that was one of
+the few round trips left per request, and on a 2-core box a round trip to another process
+costs far more than the query itself (bench/RESULTS.md, "Annotation load"). So each web
+process keeps the rows it loaded for USER_CACHE_SECONDS, drops a row at once when this
+process saves or deletes that user, and hands every request its own copy.
+
+What this allows: after a user is deactivated, has a password changed or loses a role in
+one process, the other web processes may accept their existing session for up to
+USER_CACHE_SECONDS. Production work is not affected even then: the lease and submit
+statements check `is_active` and the membership in the database on every request.
+"""
+
+import copy
+
+from django.contrib.auth import get_user_model
+from django.contrib.auth.backends import ModelBackend
+from django.db.models.signals import post_delete, post_save
+
+from annotation.core.cache import TtlCache
+
+#: How long a process trusts a user row it loaded.
+USER_CACHE_SECONDS = 3.0
+#: Rows kept per process at most (the oldest are dropped first).
+USER_CACHE_SIZE = 5000
+
+#: This process's user rows, by id.
+USERS = TtlCache(ttl=USER_CACHE_SECONDS, size=USER_CACHE_SIZE)
+
+
+class CachedModelBackend(ModelBackend):
+    """Django's ModelBackend (username and password), with get_user served from process memory."""
+
+    def get_user(self, user_id):
+        user = USERS.get(user_id)
+        if user is None:
+            user = super().get_user(user_id)  # checks is_active
+            if user is None:
+                user_cache_forget(user_id=user_id)
+                return None
+            USERS.put(user_id, user)
+        # A copy per request: permission caches and attributes set during a request stay in it.
+        return copy.copy(user)
+
+
+def user_cache_forget(*, user_id) -> None:
+    """Drop this process's row of a user (after any save or delete of it)."""
+    USERS.forget(user_id, str(user_id))
+
+
+def _forget(sender, instance, **kwargs) -> None:
+    user_cache_forget(user_id=instance.pk)
+
+
+def connect_signals() -> None:
+    """Drop the cached row whenever a user is saved (password, is_active, last login ...) or deleted."""
+    user_model = get_user_model()
+    post_save.connect(_forget, sender=user_model, dispatch_uid="clipwise-user-cache-save")
+    post_delete.connect(_forget, sender=user_model, dispatch_uid="clipwise-user-cache-delete")

@@ -1,0 +1,56 @@
+"""Who may do production work on a project, and changing a membership's status."""
+
+from django.contrib.auth import get_user_model
+from django.contrib.auth.models import Group
+
+from annotation.access.roles import ANNOTATOR
+from annotation.core.errors import ClipwiseError, NotAllowed
+from annotation.models import Membership, Project
+
+
+def membership_check(*, annotator, project: Project) -> Membership:
+    """The annotator's membership, if they may do production work now; else a NotAllowed saying why."""
+    if project.status != Project.Status.ACTIVE:
+        raise NotAllowed(
+            f"Project {project.name!r} is {project.status}; no work is being handed out.", code="project_paused"
+        )
+    # The row itself, not the request's copy (web processes keep users for a few seconds).
+    if not get_user_model().objects.filter(pk=annotator.pk, is_active=True).exists():
+        raise NotAllowed(
+            "Your account is deactivated. Ask your project manager to reactivate it.", code="account_inactive"
+        )
+    membership = Membership.objects.filter(project=project, user=annotator).first()
+    if membership is None:
+        raise NotAllowed(
+            f"You are not admitted to project {project.name!r}. Ask its project manager for an invitation.",
+            code="not_admitted",
+        )
+    if membership.status == Membership.Status.REMOVED:
+        raise NotAllowed(f"You were removed from project {project.name!r}.", code="removed")
+    if membership.status == Membership.Status.PAUSED:
+        reason = f" Reason: {membership.status_reason}." if membership.status_reason else ""
+        raise NotAllowed(
+            f"Your work on {project.name!r} is paused.{reason} Your project manager can lift the pause.", code="paused"
+        )
+    if membership.qualified_at is None:
+        raise NotAllowed(
+            f"Pass the qualification test of {project.name!r} before labeling production pairs.", code="not_qualified"
+        )
+    return membership
+
+
+def membership_admit(*, project: Project, user) -> Membership:
+    """Admit an existing user to a project as an annotator (idempotent)."""
+    user.groups.add(Group.objects.get_or_create(name=ANNOTATOR)[0])
+    membership, _ = Membership.objects.get_or_create(project=project, user=user)
+    return membership
+
+
+def membership_set_status(*, membership: Membership, status: str, reason: str = "") -> Membership:
+    """Pause, resume or remove an annotator on a project."""
+    if status not in Membership.Status.values:
+        raise ClipwiseError(f"status must be one of {', '.join(Membership.Status.values)}.", field="status")
+    membership.status = status
+    membership.status_reason = reason[:300]
+    membership.save(update_fields=["status", "status_reason"])
+    return membership

@@ -1,0 +1,59 @@
+"""Base classes of the ML engineers' API: token or session auth, uniform errors, pagination, downloads."""
+
+from django.core.files.storage import default_storage
+from django.shortcuts import get_object_or_404
+from rest_framework.authentication import SessionAuthentication
+from rest_framework.pagination import LimitOffsetPagination
+from rest_framework.response import Response
+from rest_framework.views import APIView
+
+from annotation.access.drf import MlRead, TokenAuthentication, TokenRateThrottle
+from annotation.core.http import uniform_exception_handler
+from annotation.models import Project
+
+READ_ERRORS = (401, 403, 404, 429)
+
+
+class MlPagination(LimitOffsetPagination):
+    """?limit= (default 100, at most 1000) and ?offset=; the body has count, next, previous, results."""
+
+    default_limit = 100
+    max_limit = 1000
+
+
+class MlApi(APIView):
+    """Base of the ML endpoints: token or session auth, PM/ML-engineer roles, per-token throttle, one error body."""
+
+    authentication_classes = [TokenAuthentication, SessionAuthentication]
+    permission_classes = [MlRead]
+    throttle_classes = [TokenRateThrottle]
+
+    def get_exception_handler(self):
+        return uniform_exception_handler
+
+
+class MlListApi(MlApi):
+    """An ML endpoint that returns one page of a list."""
+
+    pagination_class = MlPagination
+
+    def paginate(self, queryset, to_data) -> Response:
+        """One page of queryset, each page's rows turned into data by to_data(list_of_rows)."""
+        paginator = self.pagination_class()
+        page = paginator.paginate_queryset(queryset, self.request, view=self)
+        return paginator.get_paginated_response(to_data(page))
+
+
+def _project(project_id: int) -> Project:
+    return get_object_or_404(Project, pk=project_id)
+
+
+def _media_url(request, name: str) -> str | None:
+    return request.build_absolute_uri(default_storage.url(name)) if name else None
+
+
+class DownloadApi(MlApi):
+    """An endpoint that streams a file; its errors are JSON whatever the Accept header."""
+
+    def perform_content_negotiation(self, request, force=False):
+        return super().perform_content_negotiation(request, force=True)

@@ -1,0 +1,108 @@
+"""ML API: trajectory upload and detail."""
+
+from django.shortcuts import get_object_or_404
+from drf_spectacular.utils import extend_schema
+from rest_framework import serializers, status
+from rest_framework.parsers import FormParser, MultiPartParser
+from rest_framework.response import Response
+
+from annotation.access.drf import MlWrite
+from annotation.api.base import READ_ERRORS, MlApi, _project
+from annotation.api.ml.projects import ClipCountsSerializer
+from annotation.core.http import error_responses
+from annotation.media.selectors import trajectory_clip_counts, trajectory_render_status
+from annotation.media.trajectories import trajectory_create_from_upload
+from annotation.models import Trajectory
+
+
+class TrajectorySerializer(serializers.Serializer):
+    """A stored trajectory, its segments and how far their clips are."""
+
+    id = serializers.IntegerField()
+    project = serializers.IntegerField()
+    source = serializers.CharField()
+    length = serializers.IntegerField()
+    sha256 = serializers.CharField()
+    policy_name = serializers.CharField()
+    training_step = serializers.IntegerField(allow_null=True)
+    true_return = serializers.FloatField(allow_null=True)
+    segments = serializers.ListField(child=serializers.IntegerField(), help_text="Segment ids, in time order.")
+    status = serializers.ChoiceField(
+        choices=["rendering", "ready", "failed"],
+        help_text="rendering: clips pending; ready: all clips ready; failed: some failed.",
+    )
+    clips = ClipCountsSerializer()
+    created_at = serializers.DateTimeField()
+
+
+def _trajectory_data(trajectory: Trajectory) -> dict:
+    counts = trajectory_clip_counts(trajectory=trajectory)
+    return {
+        "id": trajectory.pk,
+        "project": trajectory.project_id,
+        "source": trajectory.source,
+        "length": trajectory.length,
+        "sha256": trajectory.sha256,
+        "policy_name": trajectory.policy_name,
+        "training_step": trajectory.training_step,
+        "true_return": trajectory.true_return,
+        "segments": list(trajectory.segments.order_by("start").values_list("pk", flat=True)),
+        "status": trajectory_render_status(counts),
+        "clips": counts,
+        "created_at": trajectory.created_at,
+    }
+
+
+class TrajectoryUploadApi(MlApi):
+    """Upload a trajectory .npz from an RL run (PM or ML engineer; write scope); it is cut and rendered."""
+
+    permission_classes = [MlWrite]
+    parser_classes = [MultiPartParser, FormParser]
+
+    class InputSerializer(serializers.Serializer):
+        file = serializers.FileField(
+            help_text="qpos (T,nq), qvel (T,nv), observations (T,obs_dim), actions (T,act_dim); rewards, successes (T,) optional."
+        )
+        source = serializers.ChoiceField(choices=Trajectory.Source.choices, default=Trajectory.Source.POLICY)
+        policy_name = serializers.CharField(max_length=200, required=False, default="", allow_blank=True)
+        training_step = serializers.IntegerField(required=False, allow_null=True, min_value=0)
+        metadata = serializers.JSONField(required=False, binary=True, help_text="A JSON object, sent as a string.")
+
+        def validate_metadata(self, value):
+            if not isinstance(value, dict):
+                raise serializers.ValidationError("must be a JSON object")
+            return value
+
+    @extend_schema(
+        request={"multipart/form-data": InputSerializer},
+        responses={
+            201: TrajectorySerializer,
+            **error_responses(
+                400, 401, 403, 404, 429, e400="The file was refused (field names the array or 'file'), or a duplicate."
+            ),
+        },
+        tags=["trajectories"],
+    )
+    def post(self, request, project_id: int):
+        project = _project(project_id)
+        data = self.InputSerializer(data=request.data)
+        data.is_valid(raise_exception=True)
+        trajectory = trajectory_create_from_upload(
+            project=project,
+            fileobj=data.validated_data["file"],
+            source=data.validated_data["source"],
+            policy_name=data.validated_data["policy_name"],
+            training_step=data.validated_data.get("training_step"),
+            metadata=data.validated_data.get("metadata") or {},
+            user=request.user,
+        )
+        return Response(TrajectorySerializer(_trajectory_data(trajectory)).data, status=status.HTTP_201_CREATED)
+
+
+class TrajectoryDetailApi(MlApi):
+    """A trajectory's segments and its clips' render status (PM or ML engineer; read scope)."""
+
+    @extend_schema(responses={200: TrajectorySerializer, **error_responses(*READ_ERRORS)}, tags=["trajectories"])
+    def get(self, request, trajectory_id: int):
+        trajectory = get_object_or_404(Trajectory, pk=trajectory_id)
+        return Response(TrajectorySerializer(_trajectory_data(trajectory)).data)

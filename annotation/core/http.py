@@ -1,0 +1,93 @@
+"""REST plumbing shared by every API: the uniform error body and handler, and the schema class."""
+
+from django.core.exceptions import PermissionDenied as DjangoPermissionDenied
+from django.http import Http404
+from drf_spectacular.openapi import AutoSchema
+from drf_spectacular.utils import OpenApiResponse
+from rest_framework import exceptions, serializers
+from rest_framework.response import Response
+from rest_framework.views import exception_handler as drf_exception_handler
+
+from annotation.core.errors import ClipwiseError
+
+
+def exception_handler(exc, context):
+    """Turn a ClipwiseError into a JSON error a client can show: {"detail", "code", "field"}."""
+    if isinstance(exc, ClipwiseError):
+        body = {"detail": exc.message, "code": exc.code}
+        if exc.field:
+            body["field"] = exc.field
+        return Response(body, status=exc.status_code)
+    return drf_exception_handler(exc, context)
+
+
+def _first_error(detail, path: str = "") -> tuple[str, str, str]:
+    """The first (field path, message, code) of a DRF ValidationError's nested detail."""
+    if isinstance(detail, dict):
+        for key, value in detail.items():
+            sub = key if key == "non_field_errors" or not path else f"{path}.{key}"
+            return _first_error(value, sub if key != "non_field_errors" else path)
+    if isinstance(detail, list) and detail:
+        return _first_error(detail[0], path)
+    return path, str(detail), getattr(detail, "code", "invalid") or "invalid"
+
+
+def uniform_exception_handler(exc, context):
+    """Every error as {"detail", "code", "field"}: the ML API's one error body (validation errors included)."""
+    if isinstance(exc, ClipwiseError):
+        return exception_handler(exc, context)
+    if isinstance(exc, Http404):
+        exc = exceptions.NotFound()
+    elif isinstance(exc, DjangoPermissionDenied):
+        exc = exceptions.PermissionDenied()
+    response = drf_exception_handler(exc, context)
+    if response is None:
+        return None
+    if isinstance(exc, exceptions.ValidationError):
+        field, message, code = _first_error(exc.detail)
+        body = {"detail": f"{field}: {message}" if field else message, "code": code}
+        if field:
+            body["field"] = field
+    else:
+        codes = exc.get_codes() if isinstance(exc, exceptions.APIException) else "error"
+        body = {"detail": str(getattr(exc, "detail", exc)), "code": codes if isinstance(codes, str) else "error"}
+    response.data = body
+    return response
+
+
+class ErrorSerializer(serializers.Serializer):
+    """The error body of every ML API refusal."""
+
+    detail = serializers.CharField(help_text="What is wrong and what to do, for a person.")
+    code = serializers.CharField(
+        help_text="A stable machine-readable code, e.g. not_found, throttled, invalid_trajectory."
+    )
+    field = serializers.CharField(required=False, help_text="The input field at fault, when there is one.")
+
+    class Meta:
+        ref_name = "ApiError"
+
+
+def error_responses(*codes: int, **descriptions: str) -> dict[int, OpenApiResponse]:
+    """Schema responses for the given error status codes, with default or given descriptions (key e400=...)."""
+    defaults = {
+        400: "Invalid input; `field` names the input at fault.",
+        401: "No credentials, or an unknown, revoked or expired token.",
+        403: "Authenticated, but this role or token scope may not do this.",
+        404: "No such object.",
+        409: "The object is not in a state that allows this (e.g. not ready yet).",
+        429: "Too many requests for this token; retry after the Retry-After header's seconds.",
+    }
+    return {c: OpenApiResponse(ErrorSerializer, description=descriptions.get(f"e{c}", defaults[c])) for c in codes}
+
+
+class ClipwiseAutoSchema(AutoSchema):
+    """drf-spectacular schema that names a view's nested serializers after the view (PairNextOutput)."""
+
+    def get_serializer_name(self, serializer, direction) -> str:
+        """`FooApi.OutputSerializer` becomes `FooOutput`, so the nested classes of two views never collide."""
+        qualname = serializer.__class__.__qualname__
+        if "." in qualname:
+            outer, _, inner = qualname.rpartition(".")
+            return outer.replace(".", "").removesuffix("Api") + inner
+        return super().get_serializer_name(serializer, direction)

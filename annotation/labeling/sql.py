@@ -1,0 +1,225 @@
+"""The PostgreSQL statements of the hot path (lease, submit, aggregate), and nothing else.
+
+Each states in SQL a rule that annotation.labeling.rules states in Python; the tests in
+tests/annotation/test_aggregation.py and test_labeling_rules.py keep them equal.
+"""
+
+from django.contrib.auth import get_user_model
+
+from annotation.labeling.rules import MU
+
+#: rules.MU as the branches of a SQL CASE on an outcome.
+MU_CASE = " ".join(f"WHEN '{outcome}' THEN {mu:.1f}" for outcome, mu in MU.items())
+
+#: Pick the best free slot, lock it (PostgreSQL re-checks its conditions under the lock),
+#: expire the lease it replaces, insert the new lease, take the slot, and return the media:
+#: one round trip. The uncorrelated membership test runs once; when it fails nothing is
+#: returned and the caller finds out why on the slow path.
+#: The slot conditions: not filled, and not held by a lease that is still running.
+FREE_SLOT = "NOT s.filled AND (s.holder_id IS NULL OR s.lease_expires_at < now())"
+
+#: The annotator may do production work on the project now: an active account, an active,
+#: qualified membership, and the project handing out work. Checked inside the lease and
+#: submit statements, so a pause or a removal takes effect on the very next request.
+MAY_WORK = f"""
+    SELECT 1 FROM annotation_membership m
+    JOIN {get_user_model()._meta.db_table} u ON u.id = m.user_id
+    JOIN annotation_project pr ON pr.id = m.project_id
+    WHERE m.project_id = {{project}} AND m.user_id = %(user)s AND m.status = 'active' AND m.qualified_at IS NOT NULL
+      AND u.is_active AND pr.status = 'active'
+"""
+
+#: The pairs an annotator may be given, in serving order. Pairs are tested once each (not
+#: once per slot): never shown to this annotator, a free slot, both clips ready.
+#: "Never shown" is a probe of the pair's few assignments for each candidate, whatever the
+#: statistics say: OFFSET 0 keeps it a per-candidate subquery and "+ 0" keeps it off the
+#: annotator index. With statistics that still counted an empty assignment table (a new
+#: deployment before autoanalyze, or this box with autovacuum off), PostgreSQL instead held the
+#: annotator's whole history in memory and compared every candidate with all of it: 55 ms a
+#: lease for an annotator alone with 900 half-voted pairs ahead of the next new one, 3.5 ms now.
+CANDIDATES = f"""
+    SELECT p.id, p.priority, p.kind_rank, p.remaining
+    FROM annotation_pair p
+    WHERE p.project_id = %(project)s AND p.state = 'open' AND p.kind = ANY(%(kinds)s)
+      AND NOT EXISTS (SELECT 1 FROM annotation_assignment a WHERE a.pair_id = p.id AND a.annotator_id + 0 = %(user)s OFFSET 0)
+      AND EXISTS (SELECT 1 FROM annotation_slot s WHERE s.pair_id = p.id AND {FREE_SLOT})
+      AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_a_id AND c.status = 'ready')
+      AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_b_id AND c.status = 'ready')
+      AND EXISTS ({MAY_WORK.format(project="%(project)s")})
+    ORDER BY p.priority DESC, p.kind_rank, p.remaining, p.id
+"""
+
+
+def lease_sql(window: int | None, *, soft_commit: bool) -> str:
+    """The lease statement over the first `window` candidate pairs (None: all of them).
+
+    soft_commit: the statement is its own transaction and commits without waiting for the
+    WAL flush (synchronous_commit off for this transaction only). A lease is soft state: if
+    PostgreSQL crashed in the few hundred milliseconds before the flush, the lease would be
+    gone and its slot free, and the annotator's answer would be refused as not leased. The
+    judgement is committed durably.
+
+    Pick the best free slot among the candidates and lock it (SKIP LOCKED: PostgreSQL
+    re-checks its conditions under the lock), expire the lease it replaces, insert the
+    new lease, take the slot and return the media: one round trip. The uncorrelated
+    membership test runs once; when it fails nothing is returned and the caller finds
+    out why on the slow path.
+    """
+    limit = f"LIMIT {int(window)}" if window else ""
+    return f"""
+WITH cand AS ({CANDIDATES} {limit}
+), pick AS (
+    SELECT s.id AS slot_id, s.pair_id, s.holder_id AS old_holder
+    FROM cand JOIN annotation_slot s ON s.pair_id = cand.id
+    WHERE {FREE_SLOT}
+    ORDER BY cand.priority DESC, cand.kind_rank, cand.remaining, cand.id, s.number
+    LIMIT 1
+    FOR UPDATE OF s SKIP LOCKED
+)""" + (LEASE_TAIL.replace("FROM lease\n", "FROM lease\nCROSS JOIN soft\n") if soft_commit else LEASE_TAIL)
+
+
+#: A small window finds a slot almost always; when every candidate in it is locked by
+#: other annotators' leases in flight, the statement is run again over all candidates.
+LEASE_WINDOW = 16
+
+LEASE_TAIL = """, expire AS (
+    UPDATE annotation_assignment a SET state = 'expired'
+    FROM pick WHERE a.id = pick.old_holder AND a.state = 'live'
+), lease AS (
+    INSERT INTO annotation_assignment (pair_id, annotator_id, token, left_is_a, state, leased_at, expires_at)
+    SELECT pick.pair_id, %(user)s, %(token)s, %(left_is_a)s, 'live', now(), now() + pr.lease_minutes * interval '1 minute'
+    FROM pick JOIN annotation_project pr ON pr.id = %(project)s
+    RETURNING id, pair_id, token, left_is_a, expires_at
+), hold AS (
+    UPDATE annotation_slot s SET holder_id = lease.id, lease_expires_at = lease.expires_at
+    FROM lease, pick WHERE s.id = pick.slot_id
+), soft AS (
+    SELECT set_config('synchronous_commit', 'off', true) AS setting
+)
+SELECT lease.id, lease.token, lease.pair_id, lease.left_is_a, lease.expires_at,
+       ca.video, ca.poster, cb.video, cb.poster, ca.fps, ca.duration_s, ca.n_frames
+FROM lease
+JOIN annotation_pair p ON p.id = lease.pair_id
+JOIN annotation_clip ca ON ca.segment_id = p.segment_a_id
+JOIN annotation_clip cb ON cb.segment_id = p.segment_b_id
+"""
+#: (window, all) statements, by whether the lease may commit without waiting for the flush.
+LEASE_SQL = {
+    soft: (lease_sql(LEASE_WINDOW, soft_commit=soft), lease_sql(None, soft_commit=soft)) for soft in (True, False)
+}
+
+
+#: The top count and the strict plurality of a pair's vote counts va, vb, ve, vc (NULL on a
+#: tie at the top): aggregation.majority in SQL, can't tell winning as 'incomparable'.
+PLURALITY = """greatest(va, vb, ve, vc) AS top,
+    CASE WHEN va > greatest(vb, ve, vc) THEN 'a' WHEN vb > greatest(va, ve, vc) THEN 'b'
+         WHEN ve > greatest(va, vb, vc) THEN 'equal' WHEN vc > greatest(va, vb, ve) THEN 'incomparable'
+    END AS outcome"""
+
+#: Store the Preference of the pairs in {src} (id, outcome, va, vb, ve, vc, top, n) that this
+#: statement closed, as pair_aggregate does (a pair aggregated again keeps its row).
+PREFERENCE_UPSERT = (
+    """INSERT INTO annotation_preference (pair_id, outcome, mu_a, votes_a, votes_b, votes_equal,
+                                       votes_cant_tell, agreement, method, created_at)
+    SELECT {src}.id, {src}.outcome, CASE {src}.outcome """
+    + MU_CASE
+    + """ END,
+           {src}.va, {src}.vb, {src}.ve, {src}.vc, {src}.top::float8 / {src}.n, 'majority', now()
+    FROM {src} WHERE {src}.state = 'complete' AND {src}.outcome IS NOT NULL AND {src}.votes = {src}.n
+      AND {src}.kind <> 'honeypot'
+    ON CONFLICT (pair_id) DO UPDATE SET outcome = EXCLUDED.outcome, mu_a = EXCLUDED.mu_a,
+        votes_a = EXCLUDED.votes_a, votes_b = EXCLUDED.votes_b, votes_equal = EXCLUDED.votes_equal,
+        votes_cant_tell = EXCLUDED.votes_cant_tell, agreement = EXCLUDED.agreement, method = EXCLUDED.method"""
+)
+
+#: This vote completes the pair, judged on the pair row as updated (the newest version, after
+#: waiting for any vote in flight): a production or overlap pair, still open, that reaches its
+#: required votes with a strict plurality, and whose votes are exactly the judgements counted
+#: (else a vote committed after this statement's snapshot is missing from the tally).
+COMPLETES = (
+    "w.outcome IS NOT NULL AND x.kind <> 'honeypot' AND x.state = 'open' "
+    "AND x.votes + 1 = w.n AND x.votes + 1 >= x.required_votes"
+)
+
+#: The common case in one round trip: the lease is live and still holds its slot, and the
+#: annotator may work. Fill the slot, insert the judgement (screen answer mapped to segment
+#: terms), close the lease and count the vote; and when this is the vote
+#: that completes a production or overlap pair with a clear majority, store its Preference
+#: and close the pair in the same statement (the majority rule of aggregation.majority and
+#: aggregation.pair_aggregate, in SQL). Anything else returns no row and the caller takes the
+#: slow path, which knows how to explain or handle it. A vote that met another one in flight
+#: (see COMPLETES) is aggregated by AGGREGATE_SQL right after; a split or a honeypot is left to
+#: pair_vote_follow_up, which reads again under the pair's lock.
+SUBMIT_SQL = f"""
+WITH a AS (
+    SELECT a.id, a.pair_id, a.left_is_a, a.expires_at
+    FROM annotation_assignment a
+    JOIN annotation_pair p ON p.id = a.pair_id
+    JOIN annotation_project pr ON pr.id = p.project_id
+    WHERE a.token = %(token)s AND a.annotator_id = %(user)s AND a.state = 'live'
+      AND p.state = 'open' AND p.kind = ANY(%(kinds)s) AND pr.status = 'active'
+      AND EXISTS ({MAY_WORK.format(project="p.project_id")})
+), slot AS (
+    UPDATE annotation_slot s SET filled = true, holder_id = NULL, lease_expires_at = NULL
+    FROM a WHERE s.holder_id = a.id AND NOT s.filled
+    RETURNING s.id, s.pair_id
+), j AS (
+    INSERT INTO annotation_judgement (pair_id, slot_id, annotator_id, assignment_id, choice, left_is_a,
+                                      decision_ms, client_id, late, flagged, created_at)
+    SELECT slot.pair_id, slot.id, %(user)s, a.id,
+           CASE %(choice)s WHEN 'left' THEN CASE WHEN a.left_is_a THEN 'a' ELSE 'b' END
+                           WHEN 'right' THEN CASE WHEN a.left_is_a THEN 'b' ELSE 'a' END
+                           ELSE %(choice)s END,
+           a.left_is_a, %(ms)s, %(client)s, a.expires_at < now(), false, now()
+    FROM slot, a
+    RETURNING id, pair_id, assignment_id, choice
+), done AS (
+    UPDATE annotation_assignment x SET state = 'submitted' FROM j WHERE x.id = j.assignment_id
+), tally AS (
+    -- The pair's earlier votes in this statement's snapshot (its own judgement is not visible yet).
+    SELECT count(*) AS n, count(*) FILTER (WHERE t.choice = 'a') AS va, count(*) FILTER (WHERE t.choice = 'b') AS vb,
+           count(*) FILTER (WHERE t.choice = 'equal') AS ve, count(*) FILTER (WHERE t.choice = 'cant_tell') AS vc
+    FROM annotation_judgement t WHERE t.pair_id = (SELECT pair_id FROM a)
+), v AS (
+    SELECT j.pair_id, tally.n + 1 AS n,
+           tally.va + (j.choice = 'a')::int AS va, tally.vb + (j.choice = 'b')::int AS vb,
+           tally.ve + (j.choice = 'equal')::int AS ve, tally.vc + (j.choice = 'cant_tell')::int AS vc
+    FROM j, tally
+), w AS (
+    SELECT v.*, {PLURALITY} FROM v
+), p AS (
+    UPDATE annotation_pair x SET votes = x.votes + 1,
+        state = CASE WHEN {COMPLETES} THEN 'complete' ELSE x.state END,
+        completed_at = CASE WHEN {COMPLETES} THEN now() ELSE x.completed_at END
+    FROM w WHERE x.id = w.pair_id
+    RETURNING x.id, x.votes, x.required_votes, x.kind, x.project_id, x.state, w.*
+), pref AS (
+    {PREFERENCE_UPSERT.format(src="p")}
+)
+SELECT j.id, p.id, p.votes, p.required_votes, p.kind, p.project_id, p.state FROM j, p
+"""
+
+
+#: Aggregate a pair that has all its votes in one statement, with a fresh snapshot: what the
+#: submit statement leaves to pair_vote_follow_up when its tally missed a vote committed while
+#: it waited for the pair (votes in flight on one pair are common: its slots are leased together).
+#: Closes the pair only under the same conditions as the submit statement, judged on the pair row
+#: as updated; a split or a honeypot returns no row and goes to pair_vote_follow_up.
+AGGREGATE_SQL = f"""
+WITH v AS (
+    SELECT %(pair)s::bigint AS pair_id, count(*) AS n, count(*) FILTER (WHERE t.choice = 'a') AS va,
+           count(*) FILTER (WHERE t.choice = 'b') AS vb, count(*) FILTER (WHERE t.choice = 'equal') AS ve,
+           count(*) FILTER (WHERE t.choice = 'cant_tell') AS vc
+    FROM annotation_judgement t WHERE t.pair_id = %(pair)s
+), w AS (
+    SELECT v.*, {PLURALITY} FROM v
+), p AS (
+    UPDATE annotation_pair x SET state = 'complete', completed_at = now()
+    FROM w WHERE x.id = w.pair_id AND w.outcome IS NOT NULL AND x.kind <> 'honeypot' AND x.state = 'open'
+      AND x.votes = w.n AND x.votes >= x.required_votes
+    RETURNING x.id, x.votes, x.kind, x.state, x.project_id, w.n, w.va, w.vb, w.ve, w.vc, w.top, w.outcome
+), pref AS (
+    {PREFERENCE_UPSERT.format(src="p")}
+)
+SELECT p.project_id FROM p
+"""

@@ -1,0 +1,183 @@
+"""Trajectories in: validated uploads and policy rollouts, stored atomically, then cut and queued."""
+
+import hashlib
+import io
+import logging
+from pathlib import Path
+
+import numpy as np
+from django.conf import settings
+from django.core.files.base import ContentFile
+from django.db import IntegrityError, transaction
+
+from annotation.core.errors import ClipwiseError
+from annotation.media.segments import segment_steps, segments_cut
+from annotation.models import Project, Trajectory
+from annotation.sim.envs import env_spec
+from annotation.sim.policies import make_policy
+from annotation.sim.rollout import TrajectoryArrays, rollout, to_npz_bytes
+from annotation.sim.validation import TrajectoryInvalid, validate_npz
+
+logger = logging.getLogger(__name__)
+
+
+def _store(
+    *,
+    project: Project,
+    arrays: TrajectoryArrays,
+    payload: bytes,
+    source: str,
+    policy_name: str = "",
+    training_step: int | None = None,
+    metadata: dict | None = None,
+    user=None,
+) -> Trajectory:
+    """Save the file and the rows in one step; on any failure neither is left behind."""
+    sha = hashlib.sha256(payload).hexdigest()
+    if Trajectory.objects.filter(project=project, sha256=sha).exists():
+        raise ClipwiseError(
+            f"This trajectory is already in project {project.name!r} (same content, sha256 {sha[:12]}…).",
+            field="file",
+            code="duplicate",
+        )
+    rewards = arrays.rewards
+    trajectory = Trajectory(
+        project=project,
+        source=source,
+        sha256=sha,
+        length=int(arrays.actions.shape[0]),
+        obs_dim=int(arrays.observations.shape[1]),
+        act_dim=int(arrays.actions.shape[1]),
+        has_rewards=rewards is not None,
+        has_successes=arrays.successes is not None,
+        true_return=float(np.sum(rewards)) if rewards is not None else None,
+        policy_name=policy_name[:200],
+        training_step=training_step,
+        metadata=metadata or {},
+        created_by=user if getattr(user, "is_authenticated", False) else None,
+    )
+    saved_name = None
+    try:
+        with transaction.atomic():
+            trajectory.data.save(f"{project.pk}/{sha[:16]}.npz", ContentFile(payload), save=False)
+            saved_name = trajectory.data.name
+            trajectory.save()
+            segments_cut(trajectory=trajectory, arrays=arrays)
+    except IntegrityError as exc:
+        _delete_file(saved_name)
+        raise ClipwiseError(
+            f"This trajectory is already in project {project.name!r}.", field="file", code="duplicate"
+        ) from exc
+    except BaseException:
+        _delete_file(saved_name)
+        raise
+    logger.info("stored trajectory %s (%s, %s steps)", trajectory.pk, source, trajectory.length)
+    return trajectory
+
+
+def _delete_file(name: str | None) -> None:
+    if name:
+        from django.core.files.storage import default_storage
+
+        default_storage.delete(name)
+
+
+def trajectory_create_from_upload(
+    *,
+    project: Project,
+    fileobj,
+    source: str = Trajectory.Source.UPLOAD,
+    policy_name: str = "",
+    training_step: int | None = None,
+    metadata: dict | None = None,
+    user=None,
+) -> Trajectory:
+    """Validate an uploaded .npz against the project's environment and store it.
+
+    Raises:
+        ClipwiseError: naming the field and the problem; nothing is stored.
+    """
+    if source not in Trajectory.Source.values:
+        raise ClipwiseError(
+            f"source must be one of {', '.join(Trajectory.Source.values)}, not {source!r}.", field="source"
+        )
+    max_bytes = settings.CLIPWISE_UPLOAD_MAX_BYTES
+    payload = _read_limited(fileobj, max_bytes)
+    try:
+        arrays = validate_npz(
+            io.BytesIO(payload), project.environment, max_bytes=max_bytes, max_steps=settings.CLIPWISE_UPLOAD_MAX_STEPS
+        )
+    except TrajectoryInvalid as exc:
+        raise ClipwiseError(str(exc), field=exc.field, code="invalid_trajectory") from exc
+    min_steps = segment_steps(project)
+    if arrays.actions.shape[0] < min_steps:
+        raise ClipwiseError(
+            f"actions: the trajectory has {arrays.actions.shape[0]} steps, but one segment of this project "
+            f"needs {min_steps} ({project.segment_seconds} s). Upload a longer trajectory.",
+            field="actions",
+            code="too_short",
+        )
+    return _store(
+        project=project,
+        arrays=arrays,
+        payload=payload,
+        source=source,
+        policy_name=policy_name,
+        training_step=training_step,
+        metadata=metadata,
+        user=user,
+    )
+
+
+def _read_limited(fileobj, max_bytes: int) -> bytes:
+    if isinstance(fileobj, (bytes, bytearray)):
+        data = bytes(fileobj)
+    elif isinstance(fileobj, (str, Path)):
+        with open(fileobj, "rb") as fh:
+            data = fh.read(max_bytes + 1)
+    else:
+        data = fileobj.read(max_bytes + 1)
+    if len(data) > max_bytes:
+        raise ClipwiseError(
+            f"file: the upload is larger than the limit of {max_bytes // (1024 * 1024)} MiB; "
+            "split the trajectory into shorter ones.",
+            field="file",
+            code="too_large",
+        )
+    if not data:
+        raise ClipwiseError("file: the upload is empty.", field="file", code="empty")
+    return data
+
+
+def trajectory_rollout(
+    *,
+    project: Project,
+    policy: str,
+    steps: int,
+    seed: int,
+    policy_path: str | None = None,
+    user=None,
+) -> Trajectory:
+    """Run a policy in the project's environment and store the trajectory it produced."""
+    spec = env_spec(project.environment)
+    try:
+        pol = make_policy(policy, spec, path=policy_path)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        raise ClipwiseError(f"policy: {exc}", field="policy") from exc
+    rng = np.random.default_rng(seed)
+    arrays = rollout(project.environment, pol, steps=steps, rng=rng)
+    source = {
+        "random": Trajectory.Source.RANDOM,
+        "gait": Trajectory.Source.SCRIPTED,
+        "torchscript": Trajectory.Source.POLICY,
+    }[policy]
+    name = Path(policy_path).name if policy_path else policy
+    return _store(
+        project=project,
+        arrays=arrays,
+        payload=to_npz_bytes(arrays),
+        source=source,
+        policy_name=name,
+        metadata={"seed": seed, "requested_steps": steps},
+        user=user,
+    )

@@ -1,0 +1,56 @@
+"""The dependency rule holds: import contracts, lazy imports with reasons, and no torch in the web process."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from architecture.local_imports import ROOT, local_imports
+
+LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
+
+
+def _lint_imports(cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [str(LINT_IMPORTS), "--no-cache"], cwd=cwd, env={"PYTHONPATH": str(cwd), "PATH": "/usr/bin:/bin"},
+        capture_output=True, text=True, timeout=180,
+    )  # fmt: skip
+
+
+def test_the_web_process_loads_no_torch():
+    code = (
+        "import sys, django; django.setup(); import config.urls; "
+        "import frontend.urls, config.api_urls; "
+        "print('torch' in sys.modules, 'torchvision' in sys.modules)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
+        env={"DJANGO_SETTINGS_MODULE": "config.settings.test", "PATH": "/usr/bin:/bin", "HOME": "/tmp"},
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split()[-2:] == ["False", "False"], "importing the URL configuration loaded torch"
+
+
+def test_the_import_contracts_hold():
+    result = _lint_imports(ROOT)
+    assert result.returncode == 0, result.stdout[-4000:]
+    assert "broken" not in result.stdout.lower().split("contracts:")[-1]
+
+
+@pytest.mark.slow
+def test_a_pure_module_that_imports_django_breaks_a_contract(tmp_path):
+    tree = tmp_path / "tree"
+    shutil.copytree(ROOT, tree, ignore=shutil.ignore_patterns(".venv", ".git", "var", "node_modules", "__pycache__"))
+    rules = tree / "annotation" / "labeling" / "rules.py"
+    rules.write_text(rules.read_text() + "\nfrom django.db import models  # noqa\n")
+    result = _lint_imports(tree)
+    assert result.returncode != 0
+    assert "Pure packages import no Django, DRF or Celery BROKEN" in " ".join(result.stdout.split())
+    assert "annotation.labeling.rules -> django.db" in result.stdout
+
+
+def test_every_function_local_import_of_a_project_module_says_why():
+    missing = [f"{imp.path}:{imp.line} {imp.module}" for imp in local_imports() if not imp.reason]
+    assert not missing, "local imports without a comment saying why:\n" + "\n".join(missing)
