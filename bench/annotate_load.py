@@ -5,8 +5,8 @@ Simulated annotators loop next-pair -> judgement over keep-alive HTTP connection
 per endpoint, the load client's own CPU use, the CPU the server used per cycle (gunicorn's
 processes, PostgreSQL's) and how many of the machine's cores were busy, then checks the
 invariants in the database. The load client is a minimal HTTP/1.1 keep-alive client
-(KeepAliveConnection), because http.client's header parsing took twice its CPU from the
-server on these shared cores. The hot tables are VACUUMed before each level (this machine's PostgreSQL has autovacuum off;
+(KeepAliveConnection), because http.client's header parsing took CPU from the server on
+these shared cores. The hot tables are VACUUMed before each level (this machine's PostgreSQL has autovacuum off;
 --no-vacuum skips it). The server's database connections are renewed every 10 s
 (BENCH_CONN_MAX_AGE; the product default is 60 s): the run starts from empty assignment and
 judgement tables, and a connection's prepared statements keep the generic plans they got while
@@ -18,7 +18,7 @@ on tables that are not empty to begin with. BENCH_CONN_MAX_AGE=600 shows the sta
         [--worker-class sync|gthread --threads N] [--session-engine ENGINE] [--keep-db]
 
 It creates (and at the end drops) the database clipwise_bench on 127.0.0.1:5432.
-Only 127.0.0.1 is contacted.
+Only 127.0.0.1 is contacted. Results: bench/RESULTS.md, section "annotate_load".
 """
 
 import argparse

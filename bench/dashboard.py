@@ -14,7 +14,7 @@ preferences, honeypots and their scores), then times:
     .venv/bin/python bench/dashboard.py [--judgements 100000] [--annotators 200] [--requests 40] [--keep-db]
 
 It creates (and at the end drops) the database clipwise_bench_dashboard on 127.0.0.1:5432.
-Only 127.0.0.1 is contacted.
+Only 127.0.0.1 is contacted. Results: bench/RESULTS.md, section "dashboard".
 """
 
 import argparse

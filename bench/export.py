@@ -14,7 +14,7 @@ Celery task runs: query, stream the zip to a temp file, sha256, store) on every 
 (``include_incomparable``, so all ``--preferences`` rows go out) twice: once for wall time and
 the RSS high-water mark of that process over the build (VmHWM after resetting it; ru_maxrss is
 useless here, Linux carries it over from the parent), once under tracemalloc for the peak of
-Python allocations. Prints one line per format.
+Python allocations. Prints one line per format. Results: bench/RESULTS.md, section "export".
 """
 
 from __future__ import annotations

@@ -10,18 +10,20 @@ virtual environment, on data the main bench wrote:
     /tmp/imitation-venv/bin/python bench/imitation_baseline.py /tmp/rl_data.npz --json /tmp/imitation.json
     .venv/bin/python bench/reward_learning.py --imitation-json /tmp/imitation.json
 
-What it trains (the setting PERFORMANCE-NOTES.md measured): a 3-member RewardEnsemble of
-BasicRewardNet MLPs 256-256 on (observation, action) with a RunningNorm input layer (the
-counterpart of Clipwise's input standardization), PreferenceModel with noise_prob 0.1 (the
-same 10% random-answer assumption), CrossEntropyRewardLoss, EnsembleTrainer (each member on
-its own bootstrap resample), batch 64, lr 1e-4 (AdamW, imitation's optimizer), 100 epochs, no
-early stopping (imitation has none), in one EnsembleTrainer.train() call, as its
-PreferenceComparisons makes per training round. Labels: the same 3,000 mistake-teacher answers; "equal"
-is a 0.5 target, "can't tell" is dropped, as in Clipwise. Held out: the same 2,000 oracle
-pairs over held-out trajectories, scored by the ensemble's mean segment return. Prints the
-wall and CPU time of training (data preparation and scoring excluded) and the held-out figures.
+What it trains (the setting of the recorded imitation figure in bench/reward_learning.py): a
+3-member RewardEnsemble of BasicRewardNet MLPs 256-256 on (observation, action) with a
+RunningNorm input layer (the counterpart of Clipwise's input standardization), PreferenceModel
+with noise_prob 0.1 (the same 10% random-answer assumption), CrossEntropyRewardLoss,
+EnsembleTrainer (each member on its own bootstrap resample), batch 64, lr 1e-4 (AdamW,
+imitation's optimizer), 100 epochs, no early stopping (imitation has none), in one
+EnsembleTrainer.train() call, as its PreferenceComparisons makes per training round. Labels:
+the same 3,000 mistake-teacher answers; "equal" is a 0.5 target, "can't tell" is dropped, as in
+Clipwise. Held out: the same 2,000 oracle pairs over held-out trajectories, scored by the
+ensemble's mean segment return. Prints the wall and CPU time of training (data preparation and
+scoring excluded) and the held-out figures.
 
 Imports no Clipwise code: only numpy, torch, gymnasium and imitation.
+Results: bench/RESULTS.md, section "imitation_baseline".
 """
 
 from __future__ import annotations

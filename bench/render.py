@@ -11,7 +11,7 @@ Pins itself to one CPU, never imports torch, and prints, per configuration:
   * the raw render rate (set state + render + read pixels, no encoding) for the same
     60 distinct states, in frames/s and as clips/s.
 Each rate is given per wall-clock second and per CPU-second of this process (the
-latter is robust to other work on a shared machine).
+latter is robust to other work on a shared machine). Results: bench/RESULTS.md, section "render".
 """
 
 from __future__ import annotations

@@ -20,12 +20,13 @@ Setup (Christiano et al. 2017 style, synthetic labels):
   no early stopping) with achieved GFLOP/s beside a measured float32 matmul peak; and the
   product default (early stopping) with its time to reach held-out accuracy thresholds.
 
-Run:  python bench/reward_learning.py            (full: about 28 min of curves and 7 of speed on 2 cores)
-      python bench/reward_learning.py --quick    (100/300 labels, short speed check, ~1 min)
+Run:  python bench/reward_learning.py            (full: curves and speed; run times in bench/RESULTS.md)
+      python bench/reward_learning.py --quick    (100/300 labels, short speed check)
 Flags: --labels 100,300  --skip-active  --skip-speed  --threads 2  --seed 0  --json out.json  --noise 0.1
        --train-seeds 1,2 (both curves again with other training seeds: mean and range)  --no-refit
        --max-epochs N (the label curves' epoch cap; the product's is 100)
 No Django; uses annotation.sim when importable, else Gymnasium directly.
+Results: bench/RESULTS.md, sections "reward_learning" and "imitation_baseline".
 """
 
 from __future__ import annotations
@@ -67,9 +68,11 @@ POLICY_MIX: tuple[tuple[str, float], ...] = (
     ("gait", 1.0),
     ("gait", 0.2),
 )
-IMITATION_RECORDED_S = 899.0  # PERFORMANCE-NOTES.md: imitation 1.0.1, same task, 95.5% held-out
+# Figures recorded before this repository, on another box with their own data and held-out set;
+# printed beside the bench's own, never re-run (bench/RESULTS.md, "imitation_baseline").
+IMITATION_RECORDED_S = 899.0  # imitation 1.0.1, 2 threads
 IMITATION_RECORDED_ACC = 0.955
-PLAIN_LOOP_RECORDED_S = 242.0  # PERFORMANCE-NOTES.md: plain vectorized PyTorch loop, 94.3%
+PLAIN_LOOP_RECORDED_S = 242.0  # a plain vectorized PyTorch loop, 2 threads
 PLAIN_LOOP_RECORDED_ACC = 0.943
 
 
@@ -445,7 +448,7 @@ def markdown_tables(results: dict[str, Any]) -> str:
                 if "imitation" in sp
                 else []
             ),
-            f"| imitation 1.0.1 (recorded figure, PERFORMANCE-NOTES, 2 threads) | {IMITATION_RECORDED_S:.0f} s | | "
+            f"| imitation 1.0.1 (recorded figure, another box, 2 threads) | {IMITATION_RECORDED_S:.0f} s | | "
             f"{IMITATION_RECORDED_ACC:.3f} | its own held-out set |",
             f"| plain vectorized PyTorch loop (recorded figure, 2 threads) | {PLAIN_LOOP_RECORDED_S:.0f} s | | "
             f"{PLAIN_LOOP_RECORDED_ACC:.3f} | not re-run here |",
