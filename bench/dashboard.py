@@ -292,8 +292,8 @@ def main() -> None:
     from django.test import Client
     from django.test.utils import CaptureQueriesContext
 
-    from annotation.quality import crowd
     from annotation.models import Judgement, Pair, Project, QualitySnapshot
+    from annotation.quality import crowd
     from annotation.quality.figures import (
         _annotator_activity,
         choice_distribution,

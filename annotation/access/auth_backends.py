@@ -2,7 +2,7 @@
 
 Every authenticated request loads its user. On the annotation hot path that was one of
 the few round trips left per request, and on a 2-core box a round trip to another process
-costs far more than the query itself (bench/RESULTS.md, "Annotation load"). So each web
+costs far more than the query itself (docs/adr/0005-three-second-session-and-user-cache.md). So each web
 process keeps the rows it loaded for USER_CACHE_SECONDS, drops a row at once when this
 process saves or deletes that user, and hands every request its own copy.
 

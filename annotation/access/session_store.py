@@ -2,8 +2,7 @@
 
 Django's cached_db engine reads Redis on every request. On the annotation hot path that
 was the one round trip left per request besides the lease or submit statement, and on a
-2-core box a round trip to another process costs more than the lookup (bench/RESULTS.md,
-"Annotation load"). So each web process keeps the sessions it loaded for
+2-core box a round trip to another process costs more than the lookup (docs/adr/0005-three-second-session-and-user-cache.md). So each web process keeps the sessions it loaded for
 SESSION_CACHE_SECONDS (the same window as annotation.access.auth_backends' user rows), and
 drops one at once when this process saves, cycles or deletes it.
 

@@ -5,9 +5,9 @@ annotator). They are DRF views, and their serializers describe the bodies for th
 schema; at run time a POST takes a shorter road (AnnotationApi.dispatch) with the same
 contract: signed in by session, CSRF checked, a JSON body, the uniform error body
 {"detail", "code", "field"}. The views build and read plain dicts, because judgement_submit
-validates every field itself and DRF's serializer machinery was about a sixth of the
-request's in-process CPU time in a profile of the two endpoints; DRF's request wrapping,
-content negotiation and renderer were another sixth (bench/RESULTS.md, "Annotation load").
+validates every field itself, and DRF's serializer machinery, request wrapping, content
+negotiation and renderer were a large share of the request's CPU time in a profile of the two
+endpoints (bench/RESULTS.md#annotate_load, docs/adr/0006-lean-post-dispatch.md).
 """
 
 import json

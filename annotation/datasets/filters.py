@@ -135,12 +135,15 @@ _TRUE, _FALSE = {"true", "1", "yes", "on"}, {"false", "0", "no", "off"}
 def dataset_filters_from_query(params: Mapping[str, str]) -> DatasetFilters:
     """The filters of a query string (every value a string): typed, then checked by dataset_filters_parse.
 
+    Parameters that are not filters (limit, offset) are left to the caller.
+
     Raises:
         ClipwiseError: naming the filter at fault.
     """
     data: dict = {}
+    known = DatasetFilters.__dataclass_fields__
     for key, raw in params.items():
-        if raw == "":
+        if raw == "" or key not in known:
             continue
         if key in ("include_equal", "include_incomparable"):
             lowered = raw.strip().lower()

@@ -35,8 +35,8 @@ MAY_WORK = f"""
 #: statistics say: OFFSET 0 keeps it a per-candidate subquery and "+ 0" keeps it off the
 #: annotator index. With statistics that still counted an empty assignment table (a new
 #: deployment before autoanalyze, or this box with autovacuum off), PostgreSQL instead held the
-#: annotator's whole history in memory and compared every candidate with all of it: 55 ms a
-#: lease for an annotator alone with 900 half-voted pairs ahead of the next new one, 3.5 ms now.
+#: annotator's whole history in memory and compared every candidate with all of it
+#: (docs/adr/0003-lease-probes-each-candidate.md).
 CANDIDATES = f"""
     SELECT p.id, p.priority, p.kind_rank, p.remaining
     FROM annotation_pair p

@@ -59,7 +59,8 @@ class QualitySnapshot(models.Model):
     """A project's quality figures (agreement, annotator figures, throughput), computed together and reused.
 
     Refreshed by the default-queue task after new votes and read by the PM dashboard; it is
-    current while ``judgement_count`` and ``last_judgement_id`` match the project's judgements.
+    current while ``judgement_count`` equals the project's judgements and ``data["version"]`` the layout
+    annotation.quality.figures.SNAPSHOT_VERSION (``last_judgement_id`` is recorded, not compared).
     """
 
     project = models.OneToOneField(Project, on_delete=models.CASCADE, related_name="quality_snapshot")

@@ -59,15 +59,15 @@ class RenderConfig:
     fps: int = 30
     """Output frames per second; source steps are resampled to it by nearest step."""
     shadowsize: int = 1024
-    """Shadow map size (MuJoCo's default 4096 makes CPU rendering about 8x slower)."""
+    """Shadow map size (MuJoCo's default 4096 is far slower on a CPU: bench/RESULTS.md#render)."""
     offsamples: int = 0
-    """Multisample anti-aliasing samples of the offscreen buffer (MuJoCo's default is 4; 2x slower)."""
+    """Multisample anti-aliasing samples of the offscreen buffer (MuJoCo's default is 4, slower: bench/RESULTS.md#render)."""
     shadows: bool = True
-    """Cast shadows (contact with the floor reads better; about 5 ms a frame on llvmpipe)."""
+    """Cast shadows (contact with the floor reads better; the cost is in bench/RESULTS.md#render)."""
     reflections: bool = False
-    """Mirror the robot in reflective floors (MuJoCo's default; 13% slower and distracting)."""
+    """Mirror the robot in reflective floors (MuJoCo's default; slower and distracting)."""
     skybox: bool = True
-    """Draw the skybox (off leaves a black sky; saves about 1 ms a frame)."""
+    """Draw the skybox (off leaves a black sky)."""
     frames_size: int = 96
     """Side of the square frames kept for vision models (frames.npy), pixels."""
     crf: int = 23
