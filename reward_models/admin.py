@@ -7,6 +7,8 @@ from django.utils.html import format_html
 
 from annotation.core.errors import ClipwiseError
 from reward_models.models import RewardModelRun, SyntheticAnnotator
+from reward_models.services.runs import run_cancel, run_start
+from reward_models.services.synthetic import synthetic_labeling_start, synthetic_project_for
 
 
 @admin.register(RewardModelRun)
@@ -38,8 +40,6 @@ class RewardModelRunAdmin(admin.ModelAdmin):
     def save_model(self, request, obj, form, change):
         if change:
             return super().save_model(request, obj, form, change)
-        from reward_models.services.training import run_start
-
         try:
             run = run_start(
                 project=obj.project, architecture=obj.architecture, user=request.user, ensemble_size=obj.ensemble_size,
@@ -60,8 +60,6 @@ class RewardModelRunAdmin(admin.ModelAdmin):
 
     @admin.action(description="Cancel the chosen runs")
     def cancel(self, request, queryset):
-        from reward_models.services.training import run_cancel
-
         for run in queryset:
             try:
                 run_cancel(run=run)
@@ -83,8 +81,6 @@ class SyntheticAnnotatorAdmin(admin.ModelAdmin):
 
     @admin.action(description="Ask the chosen synthetic annotators for 100 more labels")
     def label_more(self, request, queryset):
-        from reward_models.services.synthetic import synthetic_labeling_start, synthetic_project_for
-
         for synthetic in queryset.select_related("user"):
             project = synthetic_project_for(synthetic)
             if project is None:

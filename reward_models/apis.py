@@ -5,10 +5,6 @@ annotation.ml_apis). Listing, status and bundles need the read scope; starting a
 cancelling need the write scope.
 """
 
-import hashlib
-from pathlib import Path
-
-from django.conf import settings
 from django.http import FileResponse
 from django.shortcuts import get_object_or_404
 from drf_spectacular.types import OpenApiTypes
@@ -22,9 +18,10 @@ from annotation.api_auth import MlWrite
 from annotation.core.errors import Conflict
 from annotation.ml_apis import READ_ERRORS, DownloadApi, MlApi, MlListApi
 from annotation.models import Project
-from annotation.services.datasets import VOTER_KINDS
+from annotation.services.datasets import AGREEMENT_LEVELS, VOTER_KINDS
 from reward_models.models import RewardModelRun
-from reward_models.services.training import RANGES, TUNABLE, run_cancel, run_start
+from reward_models.services.bundles import bundle_archive, file_sha256
+from reward_models.services.runs import RANGES, TUNABLE, run_cancel, run_start
 
 #: The largest id a path or body may name (PostgreSQL bigint).
 MAX_ID = 2**63 - 1
@@ -123,7 +120,7 @@ class RunStartApi(MlApi):
             choices=RewardModelRun.Architecture.choices, default=RewardModelRun.Architecture.MLP
         )
         ensemble_size = serializers.IntegerField(min_value=1, max_value=16, default=3)
-        label_filter = serializers.ChoiceField(choices=["majority", "unanimous"], default="majority")
+        label_filter = serializers.ChoiceField(choices=AGREEMENT_LEVELS, default="majority")
         voters = serializers.ChoiceField(
             choices=VOTER_KINDS,
             default="all",
@@ -205,14 +202,6 @@ class RunCancelApi(MlApi):
         return Response(RunSerializer(_run_data(request, run)).data)
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while chunk := fh.read(1 << 20):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
 class RunBundleApi(DownloadApi):
     """Stream a succeeded run's bundle as a zip: model.safetensors, config.json, reward.onnx, README.md (read scope)."""
 
@@ -227,10 +216,10 @@ class RunBundleApi(DownloadApi):
     )
     def get(self, request, run_id: int):
         run = get_object_or_404(RewardModelRun, pk=run_id)
-        path = Path(settings.MEDIA_ROOT) / run.bundle_archive if run.bundle_archive else None
+        path = bundle_archive(run)
         if run.status != RewardModelRun.Status.SUCCEEDED or path is None or not path.is_file():
             raise Conflict(f"Run {run.pk} is {run.status}; only a succeeded run has a bundle.", code="no_bundle")
-        digest = _sha256(path)
+        digest = file_sha256(path)
         handle = open(path, "rb")  # noqa: SIM115 (FileResponse closes it)
         response = FileResponse(
             handle, as_attachment=True, filename=f"clipwise-run-{run.pk}-bundle.zip", content_type="application/zip"

@@ -11,6 +11,7 @@ class RewardModelsConfig(AppConfig):
     verbose_name = "Reward models"
 
     def ready(self) -> None:
+        # Inside ready(): models may be imported only once the app registry is loaded.
         from annotation.services.datasets import synthetic_accounts_register
         from reward_models.models import SyntheticAnnotator
 

@@ -1,12 +1,13 @@
-"""Read-side helpers of reward_models: a project's segment arrays, preferences as training triples."""
+"""Read-side helpers of reward_models: segment arrays, preferences as training triples, agreement, phase."""
 
 from collections import defaultdict
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from django.core.files.storage import default_storage
-from django.db.models import QuerySet
+from django.db.models import Avg, Count, Q, QuerySet
 
 from annotation.models import Clip, Pair, Preference, Project, Segment
 from annotation.services.datasets import preferences_by_voters
@@ -68,3 +69,24 @@ def training_preferences(
         qs = qs.filter(agreement__gte=1.0)
     qs = preferences_by_voters(qs, voters=voters)
     return list(qs.order_by("pk").values_list("pair__segment_a_id", "pair__segment_b_id", "mu_a"))
+
+
+def project_agreement(*, project: Project) -> dict[str, Any]:
+    """How much the project's aggregated preferences agree: their count, unanimous share and mean agreement."""
+    agg = Preference.objects.filter(pair__project=project).aggregate(
+        n=Count("pk"), unanimous=Count("pk", filter=Q(agreement__gte=1.0)), mean=Avg("agreement")
+    )
+    n = agg["n"] or 0
+    return {
+        "preferences": n,
+        "unanimous_fraction": (agg["unanimous"] / n) if n else None,
+        "mean_agreement": agg["mean"],
+    }
+
+
+def project_in_random_phase(*, project: Project) -> bool:
+    """Whether the project still samples pairs at random (random strategy, or too few preferences yet)."""
+    if project.selection_strategy != Project.Selection.ACTIVE:
+        return True
+    done = Preference.objects.filter(pair__project=project, pair__kind__in=TRAINING_KINDS).count()
+    return done < project.random_phase_pairs

@@ -4,7 +4,11 @@ import logging
 
 from celery import shared_task
 
+from annotation.core.errors import ClipwiseError
+from annotation.models import Project
 from config.celery import TASK_PROJECT_RESCORE, TASK_RETRAIN_CHECK, TASK_RUN_TRAIN, TASK_SYNTHETIC_LABEL
+from reward_models.models import RewardModelRun, SyntheticAnnotator
+from reward_models.services import active, execute, retrain, synthetic
 
 logger = logging.getLogger(__name__)
 
@@ -14,9 +18,7 @@ logger = logging.getLogger(__name__)
 )
 def run_train(run_id: int) -> str:
     """Train, evaluate and export one reward-model run; a finished run is left alone."""
-    from reward_models.services.training import run_execute
-
-    return run_execute(run_id=run_id)
+    return execute.run_execute(run_id=run_id)
 
 
 @shared_task(name=TASK_SYNTHETIC_LABEL, acks_late=True, soft_time_limit=1800, time_limit=1860)
@@ -26,14 +28,9 @@ def synthetic_label(synthetic_id: int, project_id: int, n: int) -> int:
     A repeated message answers more pairs, never one twice (the database allows one
     judgement per annotator and pair); a refusal (no true rewards) is logged, not retried.
     """
-    from annotation.core.errors import ClipwiseError
-    from annotation.models import Project
-    from reward_models.models import SyntheticAnnotator
-    from reward_models.services.synthetic import synthetic_label as label
-
-    synthetic = SyntheticAnnotator.objects.select_related("user").get(pk=synthetic_id)
+    annotator = SyntheticAnnotator.objects.select_related("user").get(pk=synthetic_id)
     try:
-        return label(synthetic=synthetic, project=Project.objects.get(pk=project_id), n=n)
+        return synthetic.synthetic_label(synthetic=annotator, project=Project.objects.get(pk=project_id), n=n)
     except ClipwiseError as exc:
         logger.warning("synthetic annotator %s cannot label project %s: %s", synthetic_id, project_id, exc.message)
         return 0
@@ -42,15 +39,10 @@ def synthetic_label(synthetic_id: int, project_id: int, n: int) -> int:
 @shared_task(name=TASK_PROJECT_RESCORE, acks_late=True, reject_on_worker_lost=True, soft_time_limit=900, time_limit=960)
 def project_rescore(run_id: int) -> int:
     """Re-score the run's project with its ensemble (active selection); a run re-scores once."""
-    from reward_models.models import RewardModelRun
-    from reward_models.services.active import project_rescore as rescore
-
-    return rescore(run=RewardModelRun.objects.select_related("project").get(pk=run_id))
+    return active.project_rescore(run=RewardModelRun.objects.select_related("project").get(pk=run_id))
 
 
 @shared_task(name=TASK_RETRAIN_CHECK, acks_late=True, soft_time_limit=120, time_limit=180)
 def retrain_check() -> int:
     """Beat: start a run for every project with retrain_every new preferences since its last run."""
-    from reward_models.services.active import retrain_due_projects
-
-    return retrain_due_projects()
+    return retrain.retrain_due_projects()

@@ -27,6 +27,7 @@ training labels 1, 0, 0.5 and None (dropped).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -138,3 +139,15 @@ def choice_to_mu(choice: str) -> float | None:
         return {"a": 1.0, "b": 0.0, "equal": 0.5, "cant_tell": None}[choice]
     except KeyError:
         raise ValueError(f"unknown choice {choice!r}; expected one of {CHOICES}") from None
+
+
+#: Teacher name -> (its factory above, its parameters as the factory takes them: name -> (default,
+#: lowest, highest, whether the lowest is allowed)). Synthetic annotators are made from this table.
+TEACHERS: dict[str, tuple[Callable[..., ScriptedTeacher], dict[str, tuple[float, float, float, bool]]]] = {
+    "oracle": (oracle, {}),
+    "mistake": (mistake, {"eps": (0.1, 0.0, 1.0, True)}),
+    "noisy": (noisy, {"beta": (1.0, 0.0, math.inf, False)}),
+    "equal": (equal, {"threshold": (1.0, 0.0, math.inf, True)}),
+    "skip": (skip, {"threshold": (0.0, -math.inf, math.inf, True)}),
+    "myopic": (myopic, {"gamma": (0.9, 0.0, 1.0, False)}),
+}

@@ -6,21 +6,36 @@ out. Unvoted open production pairs are re-scored too, so what annotators see nex
 the newest model. Open honeypot and overlap pairs are spread through the new order at the
 project's honeypot rate and overlap fraction, so quality control keeps running while
 actively selected pairs are served.
+
+torch and reward_models.ml are imported inside the functions that score, so the web process,
+which imports the services, never loads torch.
 """
+
+from __future__ import annotations
 
 import itertools
 import logging
 from collections import Counter
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 from django.db import transaction
 from django.utils import timezone
 
-from annotation.models import Pair, Preference, Project
+from annotation.models import Clip, Pair, Project
+from annotation.services.clips import clip_frames
 from annotation.services.pairs import pair_create
 from reward_models.models import RewardModelRun
-from reward_models.selectors import TRAINING_KINDS, project_segments, segment_arrays, training_preferences
+from reward_models.selectors import project_in_random_phase, project_segments, segment_arrays
+from reward_models.services.bundles import bundle_dir
+
+if TYPE_CHECKING:
+    import torch
+
+    from reward_models.ml.bundle import RewardBundle
+
+#: Re-exported for frontend/runs.py until its import moves to reward_models.selectors (then delete).
+__all__ = ["project_in_random_phase", "project_rescore"]
 
 logger = logging.getLogger(__name__)
 
@@ -32,14 +47,6 @@ ACTIVE_PRIORITY_BASE = 1.0
 #: Distance in standardized segment features (mean and std over time of every observation and
 #: action dimension) under which two segments, or two candidate pairs, count as near-duplicates.
 MIN_PAIR_DISTANCE = 0.5
-
-
-def project_in_random_phase(*, project: Project) -> bool:
-    """Whether the project still samples pairs at random (random strategy, or too few preferences yet)."""
-    if project.selection_strategy != Project.Selection.ACTIVE:
-        return True
-    done = Preference.objects.filter(pair__project=project, pair__kind__in=TRAINING_KINDS).count()
-    return done < project.random_phase_pairs
 
 
 def project_rescore(*, run: RewardModelRun, pool: int = POOL_SIZE, batch: int = BATCH_SIZE, seed: int = 0) -> int:
@@ -80,14 +87,15 @@ def project_rescore(*, run: RewardModelRun, pool: int = POOL_SIZE, batch: int = 
 
 
 def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, seed: int) -> int:
-    from reward_models.ml.active import (
+    import torch  # torch: lazy so the web never loads it
+
+    from reward_models.ml.active import (  # torch: lazy, as above
         disagreement_from_probs,
         member_preference_probs,
         segment_features,
         select_queries,
     )
-    from reward_models.ml.bundle import load_bundle
-    from reward_models.services.training import _bundle_dir
+    from reward_models.ml.bundle import load_bundle  # torch: lazy, as above
 
     segments = list(project_segments(project=project, ready_only=True))
     if segments:  # candidates must stack: keep the project's usual segment length
@@ -100,7 +108,7 @@ def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, se
     index = {sid: i for i, sid in enumerate(ids)}
     obs = torch.as_tensor(np.stack([arrays[s].observations for s in ids]))
     act = torch.as_tensor(np.stack([arrays[s].actions for s in ids]))
-    bundle = load_bundle(_bundle_dir(run))
+    bundle = load_bundle(bundle_dir(run))
     returns = _member_returns(bundle, segments=segments, obs=obs, act=act)  # (K, S): each segment once
     noise = float(run.hyperparameters.get("noise", 0.1))
 
@@ -165,16 +173,16 @@ def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, se
     return len(chosen)
 
 
-def _member_returns(bundle, *, segments: list, obs: torch.Tensor, act: torch.Tensor) -> np.ndarray:
+def _member_returns(bundle: RewardBundle, *, segments: list, obs: torch.Tensor, act: torch.Tensor) -> np.ndarray:
     """Each member's predicted return of every segment, (K, S), base model included.
 
     Vision bundles read each segment's rendered frames: a frozen-encoder bundle embeds them with
     its encoder first. One clip at a time, so memory does not grow with the project.
     """
-    from annotation.models import Clip
-    from annotation.services.clips import clip_frames
-    from reward_models.ml.evaluate import segment_returns
-    from reward_models.ml.models import precompute_embeddings
+    import torch  # torch: lazy so the web never loads it
+
+    from reward_models.ml.evaluate import segment_returns  # torch: lazy, as above
+    from reward_models.ml.models import precompute_embeddings  # torch: lazy, as above
 
     kind = bundle.config["input_kind"]
     if kind == "state":
@@ -220,46 +228,3 @@ def _spread_quality_pairs(*, project: Project, priorities: list[float]) -> int:
             Pair.objects.filter(pk=pk).update(priority=(ranked[position] + above) / 2)
         spread += m
     return spread
-
-
-def projects_due_for_retraining() -> list[tuple[Project, RewardModelRun]]:
-    """(project, its last successful run) of projects with retrain_every new preferences since their last run.
-
-    "Since their last run" counts from the newest run of any outcome, so a run that failed
-    is not retried until as many new preferences again have arrived. Projects whose model
-    was never trained by hand are left alone (there are no settings to copy).
-    """
-    due = []
-    for project in Project.objects.filter(status=Project.Status.ACTIVE, retrain_every__gt=0):
-        runs = RewardModelRun.objects.filter(project=project)
-        if runs.filter(status__in=RewardModelRun.ACTIVE_STATUSES).exists():
-            continue
-        template = runs.filter(status=RewardModelRun.Status.SUCCEEDED).order_by("-finished_at", "-pk").first()
-        if template is None:
-            continue
-        latest = runs.order_by("-created_at", "-pk").first()
-        labels = training_preferences(project=project, label_filter=template.label_filter, voters=template.voters)
-        usable = sum(1 for *_, mu in labels if mu is not None)
-        if usable - latest.n_preferences >= project.retrain_every:
-            due.append((project, template))
-    return due
-
-
-def retrain_due_projects() -> int:
-    """Start a run like the last successful one for every project that is due; returns how many started."""
-    from annotation.core.errors import ClipwiseError
-    from reward_models.services.training import run_start
-
-    started = 0
-    for project, last in projects_due_for_retraining():
-        try:
-            run_start(
-                project=project, architecture=last.architecture, ensemble_size=last.ensemble_size,
-                hyperparameters=last.hyperparameters, label_filter=last.label_filter, voters=last.voters, encoder_mode=last.encoder_mode,
-                pretrained_weights=last.pretrained_weights, base_run=last.base_run,
-            )  # fmt: skip
-            started += 1
-            logger.info("retraining %s like run %s", project, last.pk)
-        except ClipwiseError as exc:
-            logger.info("not retraining %s: %s", project, exc.message)
-    return started

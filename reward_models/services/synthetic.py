@@ -26,6 +26,7 @@ from annotation.core.jobs import enqueue_now
 from annotation.models import Clip, Membership, Pair, Project, Segment, Trajectory
 from annotation.services.assignment import judgement_submit, pair_next_for
 from config.celery import TASK_SYNTHETIC_LABEL
+from reward_models.ml.teachers import TEACHERS, ScriptedTeacher
 from reward_models.models import SyntheticAnnotator
 from reward_models.selectors import segment_arrays
 
@@ -33,15 +34,10 @@ logger = logging.getLogger(__name__)
 
 SYNTHETIC_GROUP = "synthetic annotator"
 
-#: Teacher -> its parameter (name, default, lowest, highest, whether the lowest is allowed),
-#: as the factories in reward_models.ml.teachers take them.
+#: Teacher -> its parameters (name -> (default, lowest, highest, whether the lowest is allowed)):
+#: a view of reward_models.ml.teachers.TEACHERS, which holds them beside the factories.
 TEACHER_PARAMS: dict[str, dict[str, tuple[float, float, float, bool]]] = {
-    "oracle": {},
-    "mistake": {"eps": (0.1, 0.0, 1.0, True)},
-    "noisy": {"beta": (1.0, 0.0, math.inf, False)},
-    "equal": {"threshold": (1.0, 0.0, math.inf, True)},
-    "skip": {"threshold": (0.0, -math.inf, math.inf, True)},
-    "myopic": {"gamma": (0.9, 0.0, 1.0, False)},
+    name: params for name, (_factory, params) in TEACHERS.items()
 }
 #: Most labels one request may ask a synthetic annotator for.
 MAX_LABELS = 100_000
@@ -153,10 +149,9 @@ def synthetic_project_for(synthetic: SyntheticAnnotator) -> Project | None:
     return membership.project if membership else None
 
 
-def _teacher(synthetic: SyntheticAnnotator):
-    from reward_models.ml import teachers
-
-    return getattr(teachers, synthetic.teacher)(**synthetic.params)
+def _teacher(synthetic: SyntheticAnnotator) -> ScriptedTeacher:
+    factory, _params = TEACHERS[synthetic.teacher]
+    return factory(**synthetic.params)
 
 
 def synthetic_label(*, synthetic: SyntheticAnnotator, project: Project, n: int) -> int:

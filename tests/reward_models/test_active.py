@@ -18,12 +18,9 @@ from reward_models.ml.bundle import save_bundle
 from reward_models.ml.models import Ensemble, MlpReward
 from reward_models.ml.normalize import RewardNormalization
 from reward_models.models import RewardModelRun
-from reward_models.services.active import (
-    project_in_random_phase,
-    project_rescore,
-    projects_due_for_retraining,
-    retrain_due_projects,
-)
+from reward_models.selectors import project_in_random_phase
+from reward_models.services.active import project_rescore
+from reward_models.services.retrain import projects_due_for_retraining, retrain_due_projects
 
 from factories import make_oracle_preferences, make_project, make_qualified, make_user, mark_clips_ready, npz_bytes
 

@@ -8,8 +8,8 @@ from annotation.services.assignment import pair_next_for
 from annotation.services.pairs import pairs_sample
 from annotation.services.trajectories import trajectory_rollout
 from reward_models.models import RewardModelRun, SyntheticAnnotator
+from reward_models.services.runs import run_start
 from reward_models.services.synthetic import synthetic_labeling_start
-from reward_models.services.training import run_start
 
 from factories import make_project, make_qualified, make_user, wait_until
 

@@ -17,13 +17,13 @@ from annotation.services.trajectories import trajectory_create_from_upload, traj
 from reward_models.ml import teachers
 from reward_models.models import SyntheticAnnotator
 from reward_models.selectors import segment_arrays, training_preferences
+from reward_models.services.runs import run_start, usable_preference_count
 from reward_models.services.synthetic import (
     SYNTHETIC_GROUP,
     synthetic_annotator_create,
     synthetic_label,
     synthetic_labeling_start,
 )
-from reward_models.services.training import run_start, usable_preference_count
 
 from factories import (
     make_project,

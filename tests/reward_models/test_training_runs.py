@@ -11,7 +11,7 @@ from django.db import connection
 from annotation.core.errors import ClipwiseError, Conflict
 from annotation.services.trajectories import trajectory_rollout
 from reward_models.models import RewardModelRun
-from reward_models.services.training import run_cancel, run_start
+from reward_models.services.runs import run_cancel, run_start
 
 from factories import make_oracle_preferences, make_project, wait_until
 

@@ -15,7 +15,7 @@ from annotation.services.clips import clip_frames
 from annotation.services.trajectories import trajectory_rollout
 from reward_models.ml.bundle import load_bundle
 from reward_models.models import RewardModelRun
-from reward_models.services.training import run_start
+from reward_models.services.runs import run_start
 
 from factories import make_oracle_preferences, make_project, wait_until
 
