@@ -1,6 +1,8 @@
 """Training runs through the real train worker: start, progress, evaluation, bundle, cancel, one at a time."""
 
+import re
 import threading
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +13,7 @@ from django.db import connection
 from annotation.core.errors import ClipwiseError, Conflict
 from annotation.services.trajectories import trajectory_rollout
 from reward_models.models import RewardModelRun
+from reward_models.services.bundles import bundle_archive, bundle_dir
 from reward_models.services.runs import run_cancel, run_start
 
 from factories import make_oracle_preferences, make_project, wait_until
@@ -54,6 +57,12 @@ def test_a_run_trains_evaluates_and_exports_a_bundle(celery_worker, project):
     obs = np.zeros((4, 17), np.float32)
     assert bundle.reward(obs, np.zeros((4, 6), np.float32)).shape == (4,)
     assert (Path(settings.MEDIA_ROOT) / run.bundle_archive).stat().st_size > 1000
+    # Where downloads look: bundles/run-<id>-<random>/ and its zip beside it, files under run-<id>/.
+    assert re.fullmatch(rf"bundles/run-{run.pk}-[0-9a-f]{{8}}", run.bundle_path)
+    assert run.bundle_archive == run.bundle_path + ".zip"
+    assert bundle_dir(run) == directory and bundle_archive(run) == Path(settings.MEDIA_ROOT) / run.bundle_archive
+    with zipfile.ZipFile(bundle_archive(run)) as zf:
+        assert {f"run-{run.pk}/{p.name}" for p in directory.iterdir()} == set(zf.namelist())
 
 
 def test_cancel_stops_a_running_run(celery_worker, project):
