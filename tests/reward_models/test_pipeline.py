@@ -8,8 +8,8 @@ from annotation.labeling.pairs import pairs_sample
 from annotation.media.trajectories import trajectory_rollout
 from annotation.models import Clip, Judgement, Pair, Preference
 from reward_models.models import RewardModelRun, SyntheticAnnotator
+from reward_models.services.runs import run_start
 from reward_models.services.synthetic import synthetic_labeling_start
-from reward_models.services.training import run_start
 
 from factories import make_project, make_qualified, make_user, wait_until
 
