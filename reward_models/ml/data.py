@@ -8,6 +8,10 @@ A ``PreferenceData`` holds S unique segments of length L and N labeled pairs:
 - ``idx_a``, ``idx_b`` (N,) int64 indices into the segments; ``mu_a`` (N,) float32 label
   probability that A is preferred (1, 0, 0.5 for equal).
 
+Observations and actions are per step: ``segments_obs[s, t]`` is the observation in which
+``segments_act[s, t]`` was taken, so both have L steps (drop the observation after the last
+action). Mismatched shapes raise a ValueError that names both arrays and their sizes.
+
 Because every pair refers to segments by index, training computes each unique segment once
 per step however many pairs share it. Can't-tell judgements (mu None or NaN) are dropped by
 ``preference_data_from_pairs`` and counted in ``n_dropped``.
@@ -71,14 +75,20 @@ class PreferenceData:
             raise ValueError("mu_a contains NaN; build with preference_data_from_pairs to drop can't-tell pairs")
         if ((self.mu_a < 0) | (self.mu_a > 1)).any():
             raise ValueError("mu_a must lie in [0, 1]")
-        present = [t for t in self._segment_tensors() if t is not None]
-        if not present:
+        for name in ("segments_obs", "segments_act", "segments_emb", "segments_frames"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, Tensor):
+                dtype = torch.uint8 if name == "segments_frames" else torch.float32
+                setattr(self, name, torch.as_tensor(np.asarray(value), dtype=dtype))
+        if all(t is None for t in self._segment_tensors()):
             raise ValueError("PreferenceData needs segments_obs, segments_emb or segments_frames")
-        s, length = present[0].shape[:2]
-        for t in present:
-            assert t.shape[:2] == (s, length), f"segment tensors disagree on (S, L): {t.shape[:2]} vs {(s, length)}"
-        if self.segments_frames is not None:
-            assert self.segments_frames.dim() == 5 and self.segments_frames.shape[-1] == 3, self.segments_frames.shape
+        check_segment_shapes(
+            observations=self.segments_obs,
+            actions=self.segments_act,
+            embeddings=self.segments_emb,
+            frames=self.segments_frames,
+        )
+        s = self.num_segments
         if n and (
             min(int(self.idx_a.min()), int(self.idx_b.min())) < 0
             or max(int(self.idx_a.max()), int(self.idx_b.max())) >= s
@@ -169,6 +179,43 @@ class PreferenceData:
         )
 
 
+#: Dimensions after (S, L) of each segment array, for the shape messages.
+_TRAILING = {"observations": "obs_dim", "actions": "act_dim", "embeddings": "512", "frames": "H, W, 3"}
+_TRIM_HINT = (
+    "trim the observations to the steps the actions were taken in (e.g. obs[:, :-1] when the "
+    "observation after the last action is included), so that observation t is the one action t was taken in"
+)
+
+
+def check_segment_shapes(
+    *, observations: Any = None, actions: Any = None, embeddings: Any = None, frames: Any = None
+) -> None:
+    """Check that segment arrays are (S, L, ...) and agree on S and L; raise a ValueError saying what is wrong.
+
+    Args:
+        observations: (S, L, obs_dim); actions: (S, L, act_dim); embeddings: (S, L, 512);
+            frames: (S, L, H, W, 3). Any of them may be None.
+    """
+    arrays = {"observations": observations, "actions": actions, "embeddings": embeddings, "frames": frames}
+    present = {k: tuple(np.shape(v)) for k, v in arrays.items() if v is not None}
+    for name, shape in present.items():
+        want = 5 if name == "frames" else 3
+        if len(shape) != want or (name == "frames" and shape[-1] != 3):
+            raise ValueError(
+                f"{name} must be (segments, steps, {_TRAILING[name]}), got shape {shape}"
+                + (": stack the segments along a first axis" if len(shape) == want - 1 else "")
+            )
+    names = list(present)
+    for other in names[1:]:
+        first = names[0]
+        (s0, l0), (s1, l1) = present[first][:2], present[other][:2]
+        if s0 != s1:
+            raise ValueError(f"{first} holds {s0} segments, {other} {s1}: give every array one row per segment")
+        if l0 != l1:
+            hint = _TRIM_HINT if {first, other} == {"observations", "actions"} else "give them the same steps"
+            raise ValueError(f"{first} has {l0} steps per segment, {other} {l1}: {hint}")
+
+
 def _stack(values: list[Any], dtype: torch.dtype) -> Tensor:
     return torch.as_tensor(np.stack([np.asarray(v) for v in values]), dtype=dtype)
 
@@ -226,6 +273,7 @@ def preference_data_from_pairs(
             raise KeyError(f"no arrays for segments {missing[:5]}")
         return _stack([m[s] for s in ids], dtype)
 
+    _check_each_segment(ids, obs=obs, actions=actions, embeddings=embeddings, frames=frames)
     seg_obs = gather(obs, torch.float32)
     seg_act = gather(actions, torch.float32)
     seg_emb = gather(embeddings, torch.float32)
@@ -243,6 +291,28 @@ def preference_data_from_pairs(
         successes=None if successes is None else torch.tensor([float(successes[s]) for s in ids]),
         n_dropped=dropped,
     )
+
+
+def _check_each_segment(ids: list[SegmentId], **arrays: Mapping[SegmentId, Any] | None) -> None:
+    """Per segment, the arrays agree on the number of steps, and every segment has the same one."""
+    names = {"obs": "observations", "actions": "actions", "embeddings": "embeddings", "frames": "frames"}
+    given = {names[k]: m for k, m in arrays.items() if m is not None}
+    first_len: tuple[SegmentId, int] | None = None
+    for seg in ids:
+        lengths = {name: int(np.shape(m[seg])[0]) if np.ndim(m[seg]) else 0 for name, m in given.items() if seg in m}
+        if "observations" in lengths and "actions" in lengths and lengths["observations"] != lengths["actions"]:
+            raise ValueError(
+                f"segment {seg!r}: observations has {lengths['observations']} steps, actions "
+                f"{lengths['actions']}: {_TRIM_HINT}"
+            )
+        for name, n in lengths.items():
+            if first_len is None:
+                first_len = (seg, n)
+            elif n != first_len[1]:
+                raise ValueError(
+                    f"segment {seg!r} has {n} steps of {name}, segment {first_len[0]!r} {first_len[1]}: "
+                    "every segment must have the same number of steps"
+                )
 
 
 def split_pairs(n_pairs: int, val_fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -10,17 +10,35 @@ evaluate, restore best. What makes it cheap (PERFORMANCE-NOTES: equal work is FL
 - head-only fine-tuning precomputes the frozen trunk's features once;
 - early stopping on the ensemble's validation loss (patience), restoring the best epoch.
 
+After early stopping, fresh members are refit on every pair (validation pairs included) for
+the epochs the selection pass chose, so the returned model uses every label it was given; its
+time is at most 1/(1 - val_fraction) of the selection pass's (fewer epochs over more pairs).
+Input standardisation of fresh members is fitted on the segments of the pairs each pass trains
+on, never on held-out ones.
+
 Example::
 
-    from reward_models.ml.train import TrainConfig, train_reward_model
+    from reward_models.ml.data import PreferenceData
+    from reward_models.ml.train import TrainConfig, ensemble_returns, train_reward_model
+
+    data = PreferenceData(idx_a=ia, idx_b=ib, mu_a=mu, segments_obs=obs, segments_act=act)
     result = train_reward_model(TrainConfig(seed=1), data)
-    result.model            # Ensemble, best states restored, eval mode
-    result.best_metrics     # {"val/accuracy": ..., "val/loss": ..., ...}
+    result.model                 # the returned Ensemble (refit on every pair), eval mode
+    result.metrics               # describes result.model: train/accuracy, train/loss, train/pairs
+                                 # on the pairs it was trained on; selection/val/accuracy,
+                                 # selection/val/loss: the held-out estimate of the selection pass
+    result.refit_history         # per-epoch train/loss, train/accuracy of the refit
+    result.refit_skipped         # None, or why the returned model did not see every pair
+    returns = ensemble_returns(result.model, obs, act)  # (K, S) numpy segment returns
+
+Shapes: ``obs`` (S, L, obs_dim) and ``act`` (S, L, act_dim) hold one observation per action
+(trim the observation after the last action); a mismatch raises a ValueError that says so.
 """
 
 from __future__ import annotations
 
 import copy
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -31,7 +49,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from reward_models.ml.data import PreferenceData, bootstrap_weights, split_pairs
+from reward_models.ml.data import PreferenceData, bootstrap_weights, check_segment_shapes, split_pairs
 from reward_models.ml.loss import preference_accuracy, preference_loss, preference_nll, preference_probability
 from reward_models.ml.models import (
     Ensemble,
@@ -42,6 +60,8 @@ from reward_models.ml.models import (
     model_input_kind,
     per_step_reward,
 )
+
+logger = logging.getLogger(__name__)
 
 StoppedReason = Literal["early_stopping", "max_epochs", "cancelled"]
 
@@ -106,9 +126,10 @@ class TrainConfig:
     ``TrainResult.selected`` is the model they describe. On the reward bench it gained 1.9
     points of held-out accuracy at 300 labels and 1.0 at 700 on the mean of three training
     seeds, and nothing on the bench's own seed (bench/RESULTS.md). Needs a validation split."""
-    refit_max_pairs: int = 2000
-    """Refit only up to this many pairs: above it the held-out fifth is large enough that the
-    refit's extra time (up to the selection pass's again) buys little."""
+    refit_max_pairs: int | None = None
+    """None (default): always refit, so the returned model is trained on every label. A number
+    skips the refit above that many pairs (the refit costs at most 1/(1 - val_fraction) of the
+    selection pass); the result then says so in ``refit_skipped`` and a warning is logged."""
     model: ModelConfig = field(default_factory=ModelConfig)
     """Architecture of fresh members (unused when init_from is given)."""
 
@@ -142,7 +163,9 @@ class TrainResult:
     best_epochs: list[int]
     """Per-member epoch (1-based) whose state was restored; 0 means the initial weights."""
     best_metrics: dict[str, Any]
-    """Validation metrics of the restored model (val/... keys; empty without validation)."""
+    """Validation metrics (val/... keys; empty without validation) of the selection pass's
+    restored model, ``selected`` when there was a refit. Kept for callers that read it;
+    ``metrics`` describes the returned model and repeats these as selection/val/...."""
     stopped_reason: StoppedReason
     """Why training ended: early_stopping, max_epochs or cancelled (should_stop returned True)."""
     train_idx: np.ndarray
@@ -158,6 +181,19 @@ class TrainResult:
     epoch), which best_metrics and any held-out evaluation on val_idx describe. None otherwise."""
     refit_history: list[dict[str, Any]] = field(default_factory=list)
     """Per-epoch metrics of the refit pass (phase "refit", train/... only); empty without one."""
+    metrics: dict[str, Any] = field(default_factory=dict)
+    """Figures of the returned ``model``: train/accuracy, train/loss, train/member_accuracy,
+    train/member_loss, train/pairs, train/decisive_pairs on the pairs it was trained on (eval
+    mode, after training), train/epochs (epochs it trained), train/refit (whether it is the
+    refit) and train/all_pairs (whether it saw every pair); plus the selection pass's held-out
+    figures as selection/val/accuracy, selection/val/loss, ... (after a refit the returned model
+    has seen those pairs, so these are the estimate of its accuracy on new pairs)."""
+    trained_idx: np.ndarray | None = None
+    """Pair indices the returned model was trained on: every pair after a refit or without a
+    validation split, else train_idx."""
+    refit_skipped: str | None = None
+    """None when the returned model was trained on every pair; otherwise why not (refit off,
+    over refit_max_pairs, best epoch 0, cancelled)."""
 
 
 def train_reward_model(
@@ -314,14 +350,9 @@ def _train(
 
     # --- refit on every pair for the chosen epochs ------------------------------------------
     refit_epochs = max(best_epochs)
-    final, refit_history = selected, []
-    if (
-        stopped != "cancelled"
-        and config.refit
-        and len(val_idx) > 0
-        and refit_epochs > 0
-        and data.num_pairs <= config.refit_max_pairs
-    ):
+    final, final_fit, refit_history = selected, fit, []
+    skipped = _refit_skipped(config, stopped, data.num_pairs, len(train_idx), len(val_idx), refit_epochs)
+    if skipped is None and len(val_idx) > 0:
         all_idx = np.sort(np.concatenate([train_idx, val_idx]))
         refit = _Fit(config, data, init_from, base_model, base_returns, counters, all_idx, rng)
         states: list[dict[str, Tensor] | None] = [
@@ -351,6 +382,30 @@ def _train(
         if stopped != "cancelled":
             refit.restore([st for st in states if st is not None])
             final = Ensemble(refit.members, base=base_model).eval()
+            final_fit = refit
+        else:
+            skipped = "cancelled during the refit: the selection pass's model is returned"
+    if skipped is not None and stopped != "cancelled":
+        level = logging.INFO if not config.refit else logging.WARNING
+        logger.log(level, "the returned reward model was not trained on every pair: %s", skipped)
+
+    # --- describe the returned model ---------------------------------------------------------
+    trained_idx = np.arange(data.num_pairs) if final is not selected else train_idx
+    final_fit.ensemble.eval()
+    ra, rb = _pair_returns(
+        final_fit.segment_returns,
+        base_returns,
+        data.idx_a[trained_idx],
+        data.idx_b[trained_idx],
+        config.eval_batch_segments,
+        counters,
+        seg_len,
+    )
+    result_metrics: dict[str, Any] = _pair_metrics(ra, rb, data.mu_a[trained_idx], noise=config.noise, prefix="train")
+    result_metrics["train/epochs"] = len(refit_history) if final is not selected else max(best_epochs, default=0)
+    result_metrics["train/refit"] = final is not selected
+    result_metrics["train/all_pairs"] = len(trained_idx) == data.num_pairs
+    result_metrics.update({f"selection/{k}": v for k, v in best_metrics.items()})
     return TrainResult(
         model=final,
         history=history,
@@ -364,7 +419,67 @@ def _train(
         counters=counters,
         selected=selected if final is not selected else None,
         refit_history=refit_history,
+        metrics=result_metrics,
+        trained_idx=trained_idx,
+        refit_skipped=skipped,
     )
+
+
+def _refit_skipped(
+    config: TrainConfig, stopped: StoppedReason, n_pairs: int, n_train: int, n_val: int, refit_epochs: int
+) -> str | None:
+    """Why no refit runs (None: it runs, or no validation split kept any pair out)."""
+    if n_val == 0:
+        return None
+    if stopped == "cancelled":
+        return "cancelled before the refit: the selection pass's model is returned"
+    held_out = f"it was trained on {n_train} of the {n_pairs} pairs ({n_val} held out for validation)"
+    if not config.refit:
+        return f"refit is off (TrainConfig.refit=False): {held_out}"
+    if config.refit_max_pairs is not None and n_pairs > config.refit_max_pairs:
+        return f"{n_pairs} pairs exceed refit_max_pairs={config.refit_max_pairs}, so no refit ran: {held_out}"
+    if refit_epochs == 0:
+        return "the selection pass kept the initial weights (best epoch 0): no epoch to refit"
+    return None
+
+
+@torch.no_grad()
+def ensemble_returns(model: nn.Module, obs: Any, actions: Any = None, *, batch_segments: int = 256) -> np.ndarray:
+    """Predicted return of each segment for each ensemble member, base model included.
+
+    Args:
+        model: TrainResult.model (an Ensemble of K members) or a single state member (K = 1).
+        obs: (S, L, obs_dim) observations, numpy or torch; observation t is the one action t
+            was taken in.
+        actions: (S, L, act_dim) actions, required when the model reads actions.
+        batch_segments: segments per forward pass.
+
+    Returns:
+        float32 numpy array (K, S): sum over the L steps of each member's per-step reward
+        (unnormalised; the bundle's normalisation applies to per-step rewards).
+
+    Raises:
+        ValueError: the arrays are not (S, L, ...) or disagree on S or L.
+    """
+    check_segment_shapes(observations=obs, actions=actions)
+    if model_input_kind(model) != "state":
+        raise TypeError(f"ensemble_returns scores state models; this one reads {model_input_kind(model)}")
+    ensemble = model if isinstance(model, Ensemble) else Ensemble([model])
+    device = next(ensemble.parameters()).device
+    o = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=device)
+    a = None if actions is None else torch.as_tensor(np.asarray(actions), dtype=torch.float32, device=device)
+    was_training = ensemble.training
+    ensemble.eval()
+    try:
+        out = [
+            ensemble(o[i : i + batch_segments], None if a is None else a[i : i + batch_segments]).sum(-1)
+            for i in range(0, o.shape[0], batch_segments)
+        ]
+    finally:
+        ensemble.train(was_training)
+    if not out:
+        return np.zeros((ensemble.size, 0), np.float32)
+    return torch.cat(out, dim=-1).float().cpu().numpy()
 
 
 class _Fit:
@@ -387,7 +502,7 @@ class _Fit:
     ) -> None:
         device = torch.device(config.device)
         self.config, self.data, self.base_returns, self.counters, self.rng = config, data, base_returns, counters, rng
-        self.members = _initial_members(config, data, init_from)
+        self.members = _initial_members(config, data, init_from, _pair_segments(data, pair_idx))
         k = len(self.members)
         for kind_model in [self.members[0]] + ([base_model] if base_model is not None else []):
             if model_input_kind(kind_model) != data.kind:
@@ -459,8 +574,20 @@ class _Fit:
                 m.encoder.requires_grad_(False)  # type: ignore[union-attr]
 
 
-def _initial_members(config: TrainConfig, data: PreferenceData, init_from: nn.Module | None) -> list[nn.Module]:
-    """Fresh members seeded from config.seed, or deep copies of init_from's members."""
+def _pair_segments(data: PreferenceData, pair_idx: np.ndarray) -> Tensor:
+    """Sorted unique indices of the segments the selected pairs compare."""
+    idx = torch.as_tensor(np.asarray(pair_idx), dtype=torch.int64, device=data.idx_a.device)
+    return torch.unique(torch.cat([data.idx_a[idx], data.idx_b[idx]]))
+
+
+def _initial_members(
+    config: TrainConfig, data: PreferenceData, init_from: nn.Module | None, segments: Tensor
+) -> list[nn.Module]:
+    """Fresh members seeded from config.seed, or deep copies of init_from's members.
+
+    Fresh state members standardise their inputs with the statistics of ``segments`` (those
+    of the pairs they train on), never of held-out segments.
+    """
     if init_from is None:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
@@ -470,7 +597,7 @@ def _initial_members(config: TrainConfig, data: PreferenceData, init_from: nn.Mo
             ]
         if config.model.normalize_inputs and data.kind == "state":
             for m in members:
-                m.fit_input_normalization(*data.segment_inputs())  # type: ignore[operator]
+                m.fit_input_normalization(*data.segment_inputs(segments))  # type: ignore[operator]
         return members
     source = list(init_from.members) if isinstance(init_from, Ensemble) else [init_from]
     if len(source) == 1:

@@ -86,3 +86,23 @@ def test_subset_shares_segments_and_hash_tracks_labels(make_linear_data) -> None
     flipped = data.subset(np.arange(data.num_pairs))
     flipped.mu_a = 1.0 - flipped.mu_a
     assert data_hash(flipped) != h
+
+
+def test_builder_names_the_segment_whose_observations_and_actions_differ_in_length() -> None:
+    obs, act = _segments(["s1", "s2"])
+    obs["s2"] = np.concatenate([obs["s2"], obs["s2"][-1:]])  # 6 observations for 5 actions
+    with pytest.raises(ValueError, match=r"segment 's2': observations has 6 steps, actions 5: trim the observations"):
+        preference_data_from_pairs([("s1", "s2", 1.0)], obs=obs, actions=act)
+    obs, act = _segments(["s1", "s2"])
+    obs["s2"], act["s2"] = obs["s2"][:4], act["s2"][:4]
+    with pytest.raises(ValueError, match=r"segment 's2' has 4 steps of observations, segment 's1' 5"):
+        preference_data_from_pairs([("s1", "s2", 1.0)], obs=obs, actions=act)
+
+
+def test_numpy_segment_arrays_become_float32_tensors() -> None:
+    obs, act = _segments(["a", "b"])
+    data = PreferenceData(
+        idx_a=[0], idx_b=[1], mu_a=[1.0], segments_obs=np.stack([obs["a"], obs["b"]]).astype(np.float64),
+        segments_act=np.stack([act["a"], act["b"]]),
+    )  # fmt: skip
+    assert data.segments_obs.dtype == torch.float32 and data.segments_act.shape == (2, 5, 2)

@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from reward_models.ml.data import PreferenceData
-from reward_models.ml.evaluate import evaluate_model
+from reward_models.ml.evaluate import evaluate_model, segment_returns
 from reward_models.ml.models import ModelConfig, VisionReward
 from reward_models.ml.teachers import equal
-from reward_models.ml.train import TrainConfig, train_reward_model
+from reward_models.ml.train import TrainConfig, ensemble_returns, train_reward_model
 
 SMALL = ModelConfig(hidden_sizes=(64, 64))
 
@@ -31,8 +31,11 @@ def test_reaches_ninety_percent_on_linear_reward(make_linear_data) -> None:
     assert result.stopped_reason in {"early_stopping", "max_epochs"}
     assert len(result.val_idx) == round(0.2 * data.num_pairs)
     assert result.model.size == 3 and not result.model.training
-    member = result.model.members[0]  # fresh members standardize inputs with the data's statistics
-    torch.testing.assert_close(member.input_shift[:4], data.segments_obs.reshape(-1, 4).mean(0), atol=1e-5, rtol=0)
+    member = result.model.members[0]  # the refit standardizes inputs with its training segments' statistics
+    used = torch.unique(torch.cat([data.idx_a, data.idx_b]))
+    torch.testing.assert_close(
+        member.input_shift[:4], data.segments_obs[used].reshape(-1, 4).mean(0), atol=1e-5, rtol=0
+    )
     # held-out pairs over fresh segments, and the predicted returns track the true ones
     held_out = make_linear_data(n_pairs=300, n_segments=150, seed=99)
     metrics = evaluate_model(result.model, held_out)
@@ -183,3 +186,87 @@ def test_finetune_vision_trains_the_encoder() -> None:
     fresh_seed_state = train_reward_model(_fast(max_epochs=0, ensemble_size=2, val_fraction=0.0, model=cfg.model), data)
     w0 = fresh_seed_state.model.members[0].encoder.backbone.conv1.weight
     assert not torch.equal(member.encoder.backbone.conv1.weight, w0)
+
+
+def test_the_returned_model_is_trained_on_all_of_2500_pairs(make_linear_data, caplog) -> None:
+    data = make_linear_data(n_pairs=2520, n_segments=400)
+    assert data.num_pairs >= 2500
+    result = train_reward_model(_fast(max_epochs=2, patience=100), data)
+    assert result.refit_skipped is None and result.selected is not None
+    assert result.refit_history[-1]["refit/pairs"] == data.num_pairs
+    np.testing.assert_array_equal(result.trained_idx, np.arange(data.num_pairs))
+    assert result.metrics["train/pairs"] == data.num_pairs and result.metrics["train/all_pairs"] is True
+
+    # a limit set by hand still skips the refit, and says so in the result and the log
+    with caplog.at_level("WARNING", logger="reward_models.ml.train"):
+        limited = train_reward_model(_fast(max_epochs=2, patience=100, refit_max_pairs=2000), data)
+    assert limited.selected is None and limited.refit_history == []
+    assert "refit_max_pairs=2000" in limited.refit_skipped and f"of the {data.num_pairs} pairs" in limited.refit_skipped
+    assert "not trained on every pair" in caplog.text and "refit_max_pairs=2000" in caplog.text
+    np.testing.assert_array_equal(limited.trained_idx, limited.train_idx)
+    assert limited.metrics["train/all_pairs"] is False and limited.metrics["train/pairs"] == len(limited.train_idx)
+
+
+def test_result_metrics_describe_the_returned_model(make_linear_data) -> None:
+    data = make_linear_data(n_pairs=200, n_segments=100)
+    result = train_reward_model(_fast(max_epochs=10, patience=100), data)
+    # train/... figures are the returned (refit) model's, on every pair it trained on
+    every_pair = evaluate_model(result.model, data)
+    assert result.metrics["train/accuracy"] == pytest.approx(every_pair["eval/accuracy"], abs=1e-6)
+    assert result.metrics["train/refit"] is True and result.metrics["train/epochs"] == len(result.refit_history)
+    # the held-out estimate is the selection pass's, under its own name
+    held_out = evaluate_model(result.selected, data, pair_index=result.val_idx)
+    assert result.metrics["selection/val/accuracy"] == pytest.approx(held_out["eval/accuracy"], abs=1e-6)
+    assert result.metrics["selection/val/accuracy"] == result.best_metrics["val/accuracy"]  # old field kept
+    assert [h["epoch"] for h in result.refit_history] == list(range(1, result.metrics["train/epochs"] + 1))
+    assert all(np.isfinite(h["train/loss"]) for h in result.refit_history)
+
+    plain = train_reward_model(_fast(max_epochs=3, refit=False), data)
+    assert plain.refit_skipped.startswith("refit is off") and plain.metrics["train/refit"] is False
+
+
+def test_input_standardisation_is_fitted_on_the_training_split_only(make_linear_data) -> None:
+    data = make_linear_data(n_pairs=60, n_segments=120)  # many segments in no pair, some only in held-out pairs
+    result = train_reward_model(_fast(max_epochs=2, patience=100), data)
+
+    def stats(pair_idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        seg = torch.unique(torch.cat([data.idx_a[pair_idx], data.idx_b[pair_idx]]))
+        x = torch.cat([data.segments_obs[seg], data.segments_act[seg]], dim=-1).reshape(-1, 6).double()
+        return x.mean(0).float(), x.std(0, unbiased=False).float()
+
+    shift, scale = stats(result.train_idx)
+    for member in result.selected.members:  # the selection pass never saw the held-out segments
+        torch.testing.assert_close(member.input_shift, shift, atol=1e-5, rtol=0)
+        torch.testing.assert_close(member.input_scale, scale, atol=1e-5, rtol=0)
+    everything = data.segments_obs.reshape(-1, 4).mean(0)
+    assert not torch.allclose(result.selected.members[0].input_shift[:4], everything, atol=1e-3)
+    refit_shift, _ = stats(np.arange(data.num_pairs))  # the refit trains on every pair: their segments
+    torch.testing.assert_close(result.model.members[0].input_shift, refit_shift, atol=1e-5, rtol=0)
+
+
+def test_observations_one_step_longer_than_actions_are_refused_with_a_hint(make_linear_data) -> None:
+    data = make_linear_data(n_pairs=40, n_segments=20)
+    obs = torch.cat([data.segments_obs, data.segments_obs[:, -1:]], dim=1)  # the final observation kept
+    with pytest.raises(ValueError, match=r"observations has 11 steps per segment, actions 10: trim the observations"):
+        PreferenceData(
+            idx_a=data.idx_a, idx_b=data.idx_b, mu_a=data.mu_a, segments_obs=obs, segments_act=data.segments_act
+        )
+    with pytest.raises(ValueError, match=r"observations holds 19 segments, actions 20"):
+        PreferenceData(
+            idx_a=[0], idx_b=[1], mu_a=[1.0], segments_obs=data.segments_obs[:19], segments_act=data.segments_act
+        )
+    with pytest.raises(ValueError, match=r"observations must be \(segments, steps, obs_dim\), got shape \(10, 4\)"):
+        PreferenceData(idx_a=[0], idx_b=[0], mu_a=[1.0], segments_obs=data.segments_obs[0])
+    model = train_reward_model(_fast(max_epochs=1), data).model
+    with pytest.raises(ValueError, match="observations has 11 steps per segment, actions 10"):
+        ensemble_returns(model, obs.numpy(), data.segments_act.numpy())
+
+
+def test_ensemble_returns_gives_each_members_return_of_each_segment(make_linear_data) -> None:
+    data = make_linear_data(n_pairs=100, n_segments=50)
+    result = train_reward_model(_fast(max_epochs=3), data)
+    returns = ensemble_returns(result.model, data.segments_obs.numpy(), data.segments_act.numpy(), batch_segments=7)
+    assert returns.shape == (3, 50) and returns.dtype == np.float32
+    np.testing.assert_allclose(returns, segment_returns(result.model, data.segment_inputs()), rtol=1e-5, atol=1e-4)
+    true = data.true_returns.numpy()
+    assert np.corrcoef(returns.mean(0), true)[0, 1] > 0.8
