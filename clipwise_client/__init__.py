@@ -5,11 +5,13 @@
     client.upload_trajectory(3, "rollout.npz")
     client.export_dataset(3, "dataset.zip", agreement="unanimous")
 
-The client uses the standard library only; ``clipwise_client.gym`` needs gymnasium and
-numpy, ``clipwise_client.sb3`` needs stable-baselines3.
+The client uses the standard library only. ``clipwise_client.bundle`` loads reward-model
+bundles (extra ``onnx`` or ``safetensors``), ``clipwise_client.gym`` wraps Gymnasium
+environments (extra ``gym``), ``clipwise_client.sb3`` Stable-Baselines3 (extra ``sb3``), and
+``clipwise_client.follow.BundleFollower`` switches to a project's newest usable bundle.
 """
 
 from clipwise_client.client import Client, ClipwiseApiError, trajectory_npz
 
 __all__ = ["Client", "ClipwiseApiError", "trajectory_npz"]
-__version__ = "0.1.0"
+__version__ = "0.2.0"

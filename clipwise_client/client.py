@@ -283,7 +283,7 @@ class Client:
         return self._wait(lambda: self.run(run_id), lambda r: r["status"] in RUN_DONE, timeout, poll, progress)
 
     def download_bundle(self, run_id: int, directory: str | Path) -> Path:
-        """Download a finished run's bundle and unpack it into directory (load it with reward_models.ml.bundle.load_bundle)."""
+        """Download a finished run's bundle and unpack it into directory (load it with clipwise_client.bundle.load_bundle)."""
         directory = Path(directory)
         with tempfile.TemporaryFile() as tmp:
             got, expected = self._download(f"runs/{run_id}/bundle", tmp)
@@ -293,6 +293,33 @@ class Client:
             with zipfile.ZipFile(tmp) as zf:
                 _safe_extract(zf, directory)
         return directory
+
+    def latest_bundle(self, project_id: int, cache_dir: str | Path, *, usable_only: bool = True) -> Path | None:
+        """The newest succeeded (and, by default, usable) run's bundle, unpacked into cache_dir/run-<id>.
+
+        Lists the project's runs, picks the most recently finished one that succeeded with a
+        bundle, downloads and unpacks it once (an existing cache_dir/run-<id> is reused) and
+        returns its directory; None when the project has no such run yet.
+        """
+        runs = [
+            r
+            for r in self.runs(project_id)
+            if r["status"] == "succeeded" and r.get("bundle") and (r.get("usable") or not usable_only)
+        ]
+        if not runs:
+            return None
+        newest = max(runs, key=lambda r: (r.get("finished_at") or "", r["id"]))
+        target = Path(cache_dir) / f"run-{newest['id']}"
+        if (target / "config.json").is_file():
+            return target
+        partial = target.with_name(target.name + f".part-{uuid.uuid4().hex[:8]}")
+        try:
+            self.download_bundle(newest["id"], partial)
+            partial.replace(target)  # whole or not at all: a reader never sees half a bundle
+        finally:
+            if partial.exists():
+                shutil.rmtree(partial, ignore_errors=True)
+        return target
 
     # --- helpers --------------------------------------------------------------------------
 

@@ -1,4 +1,4 @@
-"""A Stable-Baselines3 callback that uploads the agent's rollouts to Clipwise for human comparison.
+"""Stable-Baselines3 pieces: upload the agent's rollouts for comparison, reward it with a bundle, follow newer bundles.
 
     from clipwise_client import Client
     from clipwise_client.sb3 import ClipwiseUploadCallback
@@ -165,3 +165,87 @@ class ClipwiseUploadCallback(BaseCallback):
 
     def _on_training_end(self) -> None:
         self.flush()
+
+
+class LearnedRewardVecEnv(VecEnvWrapper):
+    """An SB3 VecEnv whose rewards are the bundle's r(o_t, a_t), one model call per step for all environments.
+
+    Each info gains ``true_reward``, ``learned_reward`` and ``reward_bundle`` (the version that
+    rewarded the transition). SB3 resets a finished environment inside the same step, so every
+    step is a transition and is rewarded. Put it under VecNormalize, not over it: the bundle
+    reads the environment's own observations.
+
+    Args:
+        venv: the vector environment (DummyVecEnv or SubprocVecEnv).
+        bundle: a bundle directory, or an object with ``reward(obs, action) -> array``.
+        scale: multiplies the learned reward.
+    """
+
+    def __init__(self, venv: VecEnv, bundle, *, scale: float = 1.0) -> None:
+        from clipwise_client.gym import RewardSource
+
+        super().__init__(venv)
+        self._source = RewardSource(bundle, scale)
+        self._obs: np.ndarray | None = None
+        self._actions: np.ndarray | None = None
+
+    @property
+    def bundle(self):
+        """The reward model in use."""
+        return self._source.bundle
+
+    def set_bundle(self, bundle) -> None:
+        """Swap in a newer reward model; the next step uses it for every environment."""
+        self._source.set_bundle(bundle)
+
+    def reset(self):
+        """Reset every environment and remember the observations."""
+        obs = self.venv.reset()
+        self._obs = np.asarray(obs, dtype=np.float32).reshape(self.num_envs, -1)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Remember the actions, then pass them on."""
+        self._actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1)
+        self.venv.step_async(actions)
+
+    def step_wait(self):
+        """Rewards from the bundle for the observations the actions were taken in."""
+        obs, true_rewards, dones, infos = self.venv.step_wait()
+        if self._obs is None or self._actions is None:
+            raise RuntimeError("call reset() before step()")
+        learned = self._source.batch_reward(self._obs, self._actions)
+        for i, info in enumerate(infos):
+            info["true_reward"] = float(true_rewards[i])
+            info["learned_reward"] = float(learned[i])
+            info["reward_bundle"] = self._source.version
+        self._obs = np.asarray(obs, dtype=np.float32).reshape(self.num_envs, -1)
+        return obs, self._source.scale * learned, dones, infos
+
+
+class BundleFollowerCallback(BaseCallback):
+    """Every ``check_every`` steps, asks a BundleFollower for a newer bundle and swaps it into the wrappers.
+
+    Args:
+        follower: a clipwise_client.follow.BundleFollower (it also limits API calls to one per every_s).
+        wrappers: LearnedRewardVecEnv / LearnedRewardWrapper objects to update.
+        check_every: environment steps (all environments together) between checks.
+    """
+
+    def __init__(self, follower, *wrappers, check_every: int = 1000, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.follower = follower
+        self.wrappers = wrappers
+        self.check_every = check_every
+        self.switches: list[tuple[int, str | None]] = []
+        self._last = 0
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps - self._last >= self.check_every:
+            self._last = self.num_timesteps
+            if self.follower.update(*self.wrappers):
+                version = getattr(self.wrappers[0].bundle, "version", None) if self.wrappers else None
+                self.switches.append((int(self.num_timesteps), version))
+                if self.verbose:
+                    print(f"clipwise: reward bundle switched to {version} at step {self.num_timesteps}")
+        return True
