@@ -13,12 +13,12 @@ from rest_framework import serializers, status
 from rest_framework.parsers import JSONParser
 from rest_framework.response import Response
 
-from annotation.core.http import error_responses
 from annotation.access.drf import MlWrite
-from annotation.core.errors import Conflict
 from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi
-from annotation.models import Project
+from annotation.core.errors import Conflict
+from annotation.core.http import error_responses
 from annotation.datasets.filters import AGREEMENT_LEVELS, VOTER_KINDS
+from annotation.models import Project
 from reward_models.models import RewardModelRun
 from reward_models.services.bundles import bundle_archive, file_sha256
 from reward_models.services.runs import RANGES, TUNABLE, run_cancel, run_start

@@ -1,52 +1,22 @@
 """Read-side helpers of reward_models: segment arrays, preferences as training triples, agreement, phase."""
 
-from collections import defaultdict
 from collections.abc import Iterable
-from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-from django.core.files.storage import default_storage
 from django.db.models import Avg, Count, Q, QuerySet
 
 from annotation.datasets.selectors import preferences_by_voters
+from annotation.media.arrays import SegmentArrays, segments_with_arrays
 from annotation.models import Clip, Pair, Preference, Project, Segment
-from annotation.sim.rollout import from_npz
 
 #: Pairs whose preferences may train a model (gold and honeypot pairs test people, not robots).
 TRAINING_KINDS = (Pair.Kind.PRODUCTION, Pair.Kind.OVERLAP)
 
 
-@dataclass(frozen=True)
-class SegmentArrays:
-    """One segment's per-step arrays: observations (L, obs_dim), actions (L, act_dim), rewards (L,) or None."""
-
-    observations: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray | None
-    successes: np.ndarray | None
-
-
 def segment_arrays(*, segments: Iterable[Segment]) -> dict[int, SegmentArrays]:
-    """Slice each segment's window out of its trajectory file, reading every file once."""
-    by_traj: dict[int, list[Segment]] = defaultdict(list)
-    files: dict[int, str] = {}
-    for seg in segments:
-        by_traj[seg.trajectory_id].append(seg)
-        files[seg.trajectory_id] = seg.trajectory.data.name
-    out: dict[int, SegmentArrays] = {}
-    for traj_id, segs in by_traj.items():
-        with default_storage.open(files[traj_id], "rb") as fh:
-            arrays = from_npz(fh)
-        for seg in segs:
-            w = slice(seg.start, seg.start + seg.length)
-            out[seg.pk] = SegmentArrays(
-                observations=arrays.observations[w],
-                actions=arrays.actions[w],
-                rewards=None if arrays.rewards is None else arrays.rewards[w],
-                successes=None if arrays.successes is None else arrays.successes[w],
-            )
-    return out
+    """Each segment's arrays by segment id (annotation.media.arrays slices them), reading every file once."""
+    ordered = sorted(segments, key=lambda seg: (seg.trajectory_id, seg.pk))
+    return {seg.pk: arrays for seg, arrays in segments_with_arrays(ordered)}
 
 
 def project_segments(*, project: Project, ready_only: bool = False) -> QuerySet[Segment]:

@@ -22,9 +22,9 @@ import numpy as np
 from django.db import transaction
 from django.utils import timezone
 
-from annotation.models import Clip, Pair, Project
-from annotation.media.clips import clip_frames
 from annotation.labeling.pairs import pair_create
+from annotation.media.clips import clip_frames
+from annotation.models import Clip, Pair, Project
 from reward_models.models import RewardModelRun
 from reward_models.selectors import project_in_random_phase, project_segments, segment_arrays
 from reward_models.services.bundles import bundle_dir

@@ -18,8 +18,8 @@ from django.db import transaction
 from django.utils import timezone
 
 from annotation.core.jobs import enqueue
-from annotation.models import Clip, Segment
 from annotation.media.clips import clip_frames
+from annotation.models import Clip, Segment
 from config.celery import TASK_PROJECT_RESCORE
 from reward_models.models import RewardModelRun
 from reward_models.selectors import project_agreement, project_segments, segment_arrays, training_preferences

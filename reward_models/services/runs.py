@@ -11,8 +11,8 @@ from django.utils import timezone
 
 from annotation.core.errors import ClipwiseError, Conflict
 from annotation.core.jobs import enqueue
-from annotation.models import Clip, Project
 from annotation.datasets.filters import AGREEMENT_LEVELS, VOTER_KINDS
+from annotation.models import Clip, Project
 from config.celery import TASK_RUN_TRAIN
 from reward_models.models import RewardModelRun
 from reward_models.selectors import training_preferences
