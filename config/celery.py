@@ -9,7 +9,10 @@ from config.native_libs import preload
 
 preload()  # before any worker child renders: see config/native_libs.py
 
-os.environ.setdefault("DJANGO_SETTINGS_MODULE", "config.settings.dev")
+# Production by default, for the reason given in config/wsgi.py: a worker started without the
+# variable refuses (naming the missing value) rather than running on the demo's SQLite. Importing
+# the `config` package runs this line, so it is the default for every entry point but manage.py.
+os.environ.setdefault("DJANGO_SETTINGS_MODULE", "config.settings.production")
 
 #: The three queues, named in one place. Workers subscribe with ``-Q``.
 QUEUE_RENDER = "render"

@@ -1,9 +1,10 @@
-"""Settings shared by every environment; every value comes from the environment."""
+"""Settings shared by every environment, safe on their own: every value from the environment, no demo defaults."""
 
 import os
 from pathlib import Path
 
 import dj_database_url
+from django.core.exceptions import ImproperlyConfigured
 
 BASE_DIR = Path(__file__).resolve().parent.parent.parent
 VAR_DIR = Path(os.environ.get("CLIPWISE_VAR_DIR", BASE_DIR / "var"))
@@ -17,9 +18,38 @@ def env_bool(name: str, default: bool) -> bool:
     return value.strip().lower() in {"1", "true", "yes", "on"}
 
 
-SECRET_KEY = os.environ.get("SECRET_KEY", "clipwise-insecure-demo-key-change-me")
-DEBUG = env_bool("DEBUG", True)
-ALLOWED_HOSTS = [h for h in os.environ.get("ALLOWED_HOSTS", "127.0.0.1,localhost").split(",") if h]
+def env_int(name: str, default: int) -> int:
+    """Read an integer from the environment, refusing a value that is not one."""
+    value = os.environ.get(name, "").strip()
+    if not value:
+        return default
+    try:
+        return int(value)
+    except ValueError:
+        raise ImproperlyConfigured(f"{name} must be a whole number, not {value!r}.")
+
+
+def env_list(name: str, default: list[str]) -> list[str]:
+    """Read a comma-separated list from the environment (empty items dropped)."""
+    value = os.environ.get(name)
+    if value is None:
+        return default
+    return [item.strip() for item in value.split(",") if item.strip()]
+
+
+def env_required(name: str, hint: str) -> str:
+    """Read a value that has no safe default, refusing to start without it."""
+    value = os.environ.get(name, "").strip()
+    if not value:
+        raise ImproperlyConfigured(f"{name} must be set: {hint}")
+    return value
+
+
+#: No built-in key: config.settings.production requires a strong one, dev and test set their own.
+#: Left empty, Django refuses to sign anything ("The SECRET_KEY setting must not be empty").
+SECRET_KEY = os.environ.get("SECRET_KEY", "")
+DEBUG = env_bool("DEBUG", False)
+ALLOWED_HOSTS = env_list("ALLOWED_HOSTS", [])
 
 INSTALLED_APPS = [
     "django.contrib.admin",
@@ -66,23 +96,19 @@ TEMPLATES = [
     },
 ]
 
-DATABASES = {
-    "default": dj_database_url.parse(
-        os.environ.get("DATABASE_URL", f"sqlite:///{VAR_DIR / 'clipwise.sqlite3'}"),
-        conn_max_age=int(os.environ.get("DB_CONN_MAX_AGE", "60")),
-    )
-}
+DATABASE_URL = env_required(
+    "DATABASE_URL",
+    "it must point at PostgreSQL, for example postgres://clipwise:PASSWORD@127.0.0.1:5432/clipwise "
+    "(the demo's settings, DJANGO_SETTINGS_MODULE=config.settings.dev, default to SQLite under var/).",
+)
+DATABASES = {"default": dj_database_url.parse(DATABASE_URL, conn_max_age=env_int("DB_CONN_MAX_AGE", 60))}
 if DATABASES["default"]["ENGINE"].endswith("postgresql"):
     # Server-side binding lets psycopg prepare a statement after a few runs on a connection:
     # the lease and submit statements then skip PostgreSQL's planner (2-4 ms each) on the hot path.
     DATABASES["default"].setdefault("OPTIONS", {}).update(
         server_side_binding=env_bool("DB_SERVER_SIDE_BINDING", True),
-        prepare_threshold=int(os.environ.get("DB_PREPARE_THRESHOLD", "5")) or None,
+        prepare_threshold=env_int("DB_PREPARE_THRESHOLD", 5) or None,
     )
-if DATABASES["default"]["ENGINE"].endswith("sqlite3"):
-    # The demo runs a worker beside the web process: wait for locks instead of failing.
-    DATABASES["default"].setdefault("OPTIONS", {})["timeout"] = 30
-    DATABASES["default"]["CONN_MAX_AGE"] = 0
 
 DEFAULT_AUTO_FIELD = "django.db.models.BigAutoField"
 
@@ -113,18 +139,13 @@ LOGIN_REDIRECT_URL = "home"
 LOGOUT_REDIRECT_URL = "login"
 
 # --- Celery -----------------------------------------------------------------------
-CELERY_BROKER_URL = os.environ.get("CELERY_BROKER_URL", "filesystem://")
-if CELERY_BROKER_URL.startswith("filesystem"):
-    _broker_dir = VAR_DIR / "broker"
-    CELERY_BROKER_TRANSPORT_OPTIONS = {
-        "data_folder_in": str(_broker_dir),
-        "data_folder_out": str(_broker_dir),
-        "control_folder": str(_broker_dir / "control"),
-        "store_processed": False,
-    }
-else:
-    # Longer than the longest task (training's hard limit), so a late ack is safe.
-    CELERY_BROKER_TRANSPORT_OPTIONS = {"visibility_timeout": 4 * 3600}
+CELERY_BROKER_URL = env_required(
+    "CELERY_BROKER_URL",
+    "it must point at Redis, for example redis://:PASSWORD@127.0.0.1:6379/0 "
+    "(the demo's settings, DJANGO_SETTINGS_MODULE=config.settings.dev, default to a file-system broker under var/).",
+)
+# Longer than the longest task (training's hard limit), so a late ack is safe.
+CELERY_BROKER_TRANSPORT_OPTIONS = {"visibility_timeout": 4 * 3600}
 CELERY_TASK_IGNORE_RESULT = True
 #: Results are off by default (progress lives in the database); the tests read some back.
 CELERY_RESULT_BACKEND = os.environ.get("CELERY_RESULT_BACKEND") or None
@@ -187,14 +208,15 @@ SPECTACULAR_SETTINGS = {
 #: Requests per API token (or per session user on ML endpoints): "<n>/<second|minute|hour|day>".
 CLIPWISE_API_TOKEN_RATE = os.environ.get("CLIPWISE_API_TOKEN_RATE", "600/minute")
 #: Key of the per-project salted hash that stands for an annotator in the ML API and exports.
-CLIPWISE_ANONYMISATION_KEY = os.environ.get("CLIPWISE_ANONYMISATION_KEY", SECRET_KEY)
+#: Dev and test settings recompute it after setting their own SECRET_KEY.
+CLIPWISE_ANONYMISATION_KEY = os.environ.get("CLIPWISE_ANONYMISATION_KEY") or SECRET_KEY
 
 # --- Clipwise ---------------------------------------------------------------------
 #: Upload limits for trajectory .npz files.
-CLIPWISE_UPLOAD_MAX_BYTES = int(os.environ.get("CLIPWISE_UPLOAD_MAX_BYTES", str(50 * 1024 * 1024)))
-CLIPWISE_UPLOAD_MAX_STEPS = int(os.environ.get("CLIPWISE_UPLOAD_MAX_STEPS", "100000"))
+CLIPWISE_UPLOAD_MAX_BYTES = env_int("CLIPWISE_UPLOAD_MAX_BYTES", 50 * 1024 * 1024)
+CLIPWISE_UPLOAD_MAX_STEPS = env_int("CLIPWISE_UPLOAD_MAX_STEPS", 100000)
 #: How often a failed render is retried before the clip stays failed.
-CLIPWISE_RENDER_MAX_ATTEMPTS = int(os.environ.get("CLIPWISE_RENDER_MAX_ATTEMPTS", "3"))
+CLIPWISE_RENDER_MAX_ATTEMPTS = env_int("CLIPWISE_RENDER_MAX_ATTEMPTS", 3)
 
 LOGGING = {
     "version": 1,
@@ -204,5 +226,11 @@ LOGGING = {
     "root": {"handlers": ["console"], "level": os.environ.get("LOG_LEVEL", "INFO")},
     "loggers": {"django.db.backends": {"level": "WARNING"}},
 }
-#: Serve /media/ from Django (demo, tests). Production puts nginx in front and turns this off.
-CLIPWISE_SERVE_MEDIA = env_bool("CLIPWISE_SERVE_MEDIA", True)
+#: Serve /media/ from Django: on in the demo and tests; elsewhere nginx serves it (deploy/nginx).
+CLIPWISE_SERVE_MEDIA = env_bool("CLIPWISE_SERVE_MEDIA", False)
+
+# --- Security headers (safe everywhere; HTTPS-only settings are in production.py) -------
+X_FRAME_OPTIONS = "DENY"
+SECURE_CONTENT_TYPE_NOSNIFF = True
+SECURE_REFERRER_POLICY = os.environ.get("SECURE_REFERRER_POLICY", "same-origin")
+CSRF_TRUSTED_ORIGINS = env_list("CSRF_TRUSTED_ORIGINS", [])

@@ -1,7 +1,37 @@
-"""Demo and development settings: SQLite, a file-system Celery broker, local media."""
+"""Demo and development settings (`make demo`): SQLite, a file-system Celery broker, local media, DEBUG on."""
 
-from config.settings.base import *  # noqa: F403
-from config.settings.base import VAR_DIR
+import os
+from pathlib import Path
+
+# The demo needs no services: its database and broker live under var/ unless the environment
+# names others (the benchmarks point DATABASE_URL at PostgreSQL and the broker at Redis).
+_var_dir = Path(os.environ.get("CLIPWISE_VAR_DIR", Path(__file__).resolve().parents[2] / "var"))
+os.environ.setdefault("DATABASE_URL", f"sqlite:///{_var_dir / 'clipwise.sqlite3'}")
+os.environ.setdefault("CELERY_BROKER_URL", "filesystem://")
+
+from config.settings.base import *  # noqa: E402,F403
+from config.settings.base import CELERY_BROKER_URL, DATABASES, VAR_DIR, env_bool, env_list  # noqa: E402
+
+DEBUG = env_bool("DEBUG", True)
+#: A key for the demo only: config.settings.production refuses it.
+SECRET_KEY = os.environ.get("SECRET_KEY") or "clipwise-insecure-dev-key-never-use-in-production"
+CLIPWISE_ANONYMISATION_KEY = os.environ.get("CLIPWISE_ANONYMISATION_KEY") or SECRET_KEY
+ALLOWED_HOSTS = env_list("ALLOWED_HOSTS", ["127.0.0.1", "localhost"])
+CLIPWISE_SERVE_MEDIA = env_bool("CLIPWISE_SERVE_MEDIA", True)
+
+if DATABASES["default"]["ENGINE"].endswith("sqlite3"):
+    # The demo runs a worker beside the web process: wait for locks instead of failing.
+    DATABASES["default"].setdefault("OPTIONS", {})["timeout"] = 30
+    DATABASES["default"]["CONN_MAX_AGE"] = 0
+
+if CELERY_BROKER_URL.startswith("filesystem"):
+    _broker_dir = VAR_DIR / "broker"
+    CELERY_BROKER_TRANSPORT_OPTIONS = {
+        "data_folder_in": str(_broker_dir),
+        "data_folder_out": str(_broker_dir),
+        "control_folder": str(_broker_dir / "control"),
+        "store_processed": False,
+    }
 
 VAR_DIR.mkdir(parents=True, exist_ok=True)
 (VAR_DIR / "broker").mkdir(parents=True, exist_ok=True)

@@ -1,28 +1,49 @@
-"""Production settings: refuse to start with DEBUG on or without a real SECRET_KEY."""
-
-import os
+"""Production settings: HTTPS-only cookies and headers, and a refusal to start on any unsafe value."""
 
 from django.core.exceptions import ImproperlyConfigured
 
 from config.settings.base import *  # noqa: F403
-from config.settings.base import DEBUG, SECRET_KEY, env_bool
+from config.settings.base import (
+    ALLOWED_HOSTS,
+    CELERY_BROKER_URL,
+    DATABASES,
+    DEBUG,
+    SECRET_KEY,
+    env_bool,
+    env_int,
+)
+
+_SEE = "Set it in the environment (deploy/clipwise.env.example lists every value)."
 
 if DEBUG:
-    raise ImproperlyConfigured("DEBUG must be off in production: set DEBUG=0.")
-if not os.environ.get("SECRET_KEY") or SECRET_KEY.startswith("clipwise-insecure") or len(SECRET_KEY) < 40:
+    raise ImproperlyConfigured(f"DEBUG must be off in production: set DEBUG=0. {_SEE}")
+# The same bar as `manage.py check --deploy` (security.W009): 50 characters, 5 different ones.
+if len(SECRET_KEY) < 50 or len(set(SECRET_KEY)) < 5 or SECRET_KEY.startswith(("clipwise-insecure", "django-insecure")):
     raise ImproperlyConfigured(
-        "SECRET_KEY must be set to a random value of at least 40 characters in production, "
-        'for example: python -c "import secrets; print(secrets.token_urlsafe(50))"'
+        "SECRET_KEY must be set to a random value of at least 50 characters in production, "
+        f'for example: python -c "import secrets; print(secrets.token_urlsafe(50))". {_SEE}'
     )
-if not os.environ.get("DATABASE_URL"):
-    raise ImproperlyConfigured("DATABASE_URL must point at PostgreSQL in production.")
-if not os.environ.get("CELERY_BROKER_URL"):
-    raise ImproperlyConfigured("CELERY_BROKER_URL must point at Redis in production.")
+if not ALLOWED_HOSTS:
+    raise ImproperlyConfigured(
+        f"ALLOWED_HOSTS must list the site's host names, for example clipwise.example.org. {_SEE}"
+    )
+if not DATABASES["default"]["ENGINE"].endswith("postgresql"):
+    raise ImproperlyConfigured(f"DATABASE_URL must point at PostgreSQL in production (postgres://...). {_SEE}")
+if not CELERY_BROKER_URL.startswith(("redis://", "rediss://")):
+    raise ImproperlyConfigured(f"CELERY_BROKER_URL must point at Redis in production (redis://...). {_SEE}")
 
+# --- HTTPS: nginx terminates TLS and says so in X-Forwarded-Proto (deploy/nginx/clipwise.conf) ---
+SECURE_PROXY_SSL_HEADER = ("HTTP_X_FORWARDED_PROTO", "https")
+#: Redirect plain HTTP to HTTPS here too (nginx already does for port 80).
+SECURE_SSL_REDIRECT = env_bool("SECURE_SSL_REDIRECT", True)
+#: Browsers remember to use HTTPS only for this long. Start lower (3600) while trying TLS out;
+#: preload lists require a year, subdomains included.
+SECURE_HSTS_SECONDS = env_int("SECURE_HSTS_SECONDS", 365 * 24 * 3600)
+SECURE_HSTS_INCLUDE_SUBDOMAINS = env_bool("SECURE_HSTS_INCLUDE_SUBDOMAINS", True)
+SECURE_HSTS_PRELOAD = env_bool("SECURE_HSTS_PRELOAD", True)
 SESSION_COOKIE_SECURE = True
 CSRF_COOKIE_SECURE = True
-SECURE_PROXY_SSL_HEADER = ("HTTP_X_FORWARDED_PROTO", "https")
-SECURE_CONTENT_TYPE_NOSNIFF = True
+
 STORAGES = {
     "default": {"BACKEND": "django.core.files.storage.FileSystemStorage"},
     "staticfiles": {"BACKEND": "whitenoise.storage.CompressedManifestStaticFilesStorage"},

@@ -1,4 +1,4 @@
-"""Test settings: PostgreSQL and Redis from the environment, defaulting to 127.0.0.1."""
+"""Test settings: PostgreSQL and Redis from the environment, defaulting to 127.0.0.1; a fixed test key."""
 
 import os
 
@@ -7,7 +7,14 @@ os.environ.setdefault("CELERY_BROKER_URL", "redis://127.0.0.1:6379/15")
 os.environ.setdefault("CELERY_RESULT_BACKEND", os.environ["CELERY_BROKER_URL"])
 
 from config.settings.base import *  # noqa: E402,F403
-from config.settings.base import VAR_DIR  # noqa: E402
+from config.settings.base import VAR_DIR, env_bool, env_list  # noqa: E402
+
+DEBUG = env_bool("DEBUG", False)
+SECRET_KEY = os.environ.get("SECRET_KEY") or "clipwise-insecure-test-key-never-use-in-production"
+CLIPWISE_ANONYMISATION_KEY = os.environ.get("CLIPWISE_ANONYMISATION_KEY") or SECRET_KEY
+# The test client's "testserver" and the live server's host are added by Django and pytest-django.
+ALLOWED_HOSTS = env_list("ALLOWED_HOSTS", ["127.0.0.1", "localhost"])
+CLIPWISE_SERVE_MEDIA = env_bool("CLIPWISE_SERVE_MEDIA", True)
 
 PASSWORD_HASHERS = ["django.contrib.auth.hashers.MD5PasswordHasher"]
 MEDIA_ROOT = VAR_DIR / "test-media"

@@ -1,33 +1,17 @@
-"""Production settings refuse to start unsafely and say what to set."""
+"""Production settings refuse to start unsafely, say what to set, and pass `check --deploy`."""
 
-import os
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
-GOOD = {
-    "DJANGO_SETTINGS_MODULE": "config.settings.production",
-    "SECRET_KEY": "k" * 20 + "9f3a8c7d2e1b0a4f6c5d8e7f",
-    "DEBUG": "0",
-    "DATABASE_URL": "postgres://clipwise@127.0.0.1:5432/clipwise",
-    "CELERY_BROKER_URL": "redis://127.0.0.1:6379/0",
-    "ALLOWED_HOSTS": "clipwise.example.org",
-}
+from config_helpers import GOOD, run_python
 
 
-def _check(env: dict[str, str]) -> subprocess.CompletedProcess:
-    base = {k: v for k, v in os.environ.items() if k not in GOOD}
-    return subprocess.run(
-        [sys.executable, "-c", "import django; django.setup(); from django.conf import settings; print(settings.DEBUG)"],
-        cwd=ROOT, env={**base, **env}, capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+def _debug(env: dict[str, str]) -> subprocess.CompletedProcess:
+    return run_python("import django; django.setup(); from django.conf import settings; print(settings.DEBUG)", env)
 
 
 def test_production_starts_with_real_settings():
-    result = _check(GOOD)
+    result = _debug(GOOD)
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.strip() == "False"
 
@@ -38,14 +22,57 @@ def test_production_starts_with_real_settings():
         ({"DEBUG": "1"}, "DEBUG must be off in production"),
         ({"SECRET_KEY": ""}, "SECRET_KEY must be set"),
         ({"SECRET_KEY": "short"}, "SECRET_KEY must be set"),
-        ({"DATABASE_URL": ""}, "DATABASE_URL must point at PostgreSQL"),
-        ({"CELERY_BROKER_URL": ""}, "CELERY_BROKER_URL must point at Redis"),
+        ({"SECRET_KEY": "clipwise-insecure-dev-key-never-use-in-production-" + "x" * 10}, "SECRET_KEY must be set"),
+        ({"ALLOWED_HOSTS": ""}, "ALLOWED_HOSTS must list the site's host names"),
+        ({"DATABASE_URL": ""}, "DATABASE_URL must be set"),
+        ({"DATABASE_URL": "sqlite:////tmp/clipwise.sqlite3"}, "DATABASE_URL must point at PostgreSQL"),
+        ({"CELERY_BROKER_URL": ""}, "CELERY_BROKER_URL must be set"),
+        ({"CELERY_BROKER_URL": "filesystem://"}, "CELERY_BROKER_URL must point at Redis"),
     ],
-    ids=["debug on", "no secret", "weak secret", "no database", "no broker"],
-)
+    ids=["debug on", "no secret", "weak secret", "dev secret", "no hosts", "no database", "sqlite", "no broker",
+         "file-system broker"],
+)  # fmt: skip
 def test_production_refuses_unsafe_settings(change, message):
-    env = {**GOOD, **change}
-    env = {k: v for k, v in env.items() if v != ""}
-    result = _check(env)
+    env = {k: v for k, v in {**GOOD, **change}.items() if v != ""}
+    result = _debug(env)
     assert result.returncode != 0
     assert message in result.stderr
+
+
+def test_production_passes_check_deploy_with_a_realistic_environment():
+    result = run_python("", GOOD, "check", "--deploy", "--fail-level", "WARNING")
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
+    assert "System check identified no issues" in result.stdout
+
+
+def test_check_deploy_catches_an_operator_turning_https_redirect_off():
+    result = run_python("", {**GOOD, "SECURE_SSL_REDIRECT": "0"}, "check", "--deploy", "--fail-level", "WARNING")
+    assert result.returncode != 0
+    assert "security.W008" in result.stderr + result.stdout
+
+
+def test_production_sends_hsts_secure_cookies_and_security_headers():
+    code = (
+        "import django; django.setup(); from django.conf import settings as s; "
+        "print(s.SECURE_HSTS_SECONDS, s.SECURE_HSTS_INCLUDE_SUBDOMAINS, s.SECURE_HSTS_PRELOAD, s.SECURE_SSL_REDIRECT, "
+        "s.SESSION_COOKIE_SECURE, s.CSRF_COOKIE_SECURE, s.SECURE_CONTENT_TYPE_NOSNIFF, s.SECURE_REFERRER_POLICY, "
+        "s.X_FRAME_OPTIONS, s.CSRF_TRUSTED_ORIGINS, s.SECURE_PROXY_SSL_HEADER)"
+    )
+    result = run_python(code, GOOD)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.split(" ", 10)[:10] == [
+        "31536000", "True", "True", "True", "True", "True", "True", "same-origin", "DENY",
+        "['https://clipwise.example.org']",
+    ]  # fmt: skip
+    assert "HTTP_X_FORWARDED_PROTO" in result.stdout
+
+
+def test_hsts_options_come_from_the_environment():
+    env = {**GOOD, "SECURE_HSTS_SECONDS": "3600", "SECURE_HSTS_INCLUDE_SUBDOMAINS": "0", "SECURE_HSTS_PRELOAD": "0"}
+    code = (
+        "import django; django.setup(); from django.conf import settings as s; "
+        "print(s.SECURE_HSTS_SECONDS, s.SECURE_HSTS_INCLUDE_SUBDOMAINS, s.SECURE_HSTS_PRELOAD)"
+    )
+    result = run_python(code, env)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.split() == ["3600", "False", "False"]
