@@ -1,25 +1,34 @@
 # The production stack described as services (one image, several roles). Build: docker compose build.
+# Every secret comes from clipwise.env (copy clipwise.env.example): nothing secret is written here.
+# Certificates: CLIPWISE_CERTS_DIR (default /etc/letsencrypt) is mounted read-only into nginx.
 name: clipwise
 x-app: &app
   build: { context: .., dockerfile: deploy/Dockerfile }
   env_file: clipwise.env
-  environment:
-    DATABASE_URL: postgres://clipwise:clipwise@db:5432/clipwise
-    CELERY_BROKER_URL: redis://redis:6379/0
   volumes: [media:/var/lib/clipwise/media]
   depends_on: [db, redis]
 services:
   db:
     image: postgres:15
-    environment: { POSTGRES_USER: clipwise, POSTGRES_PASSWORD: clipwise, POSTGRES_DB: clipwise }
+    env_file: clipwise.env  # POSTGRES_USER, POSTGRES_PASSWORD, POSTGRES_DB
     volumes: [pgdata:/var/lib/postgresql/data]
   redis:
     image: redis:7
-    command: ["redis-server", "--save", "", "--appendonly", "no"]
+    env_file: clipwise.env  # REDIS_PASSWORD
+    # A password (refusing to start without one) and an append-only file, so queued tasks survive
+    # a restart. $$ leaves the variable to the container's shell.
+    command:
+      - sh
+      - -c
+      - >-
+        : "$${REDIS_PASSWORD:?set REDIS_PASSWORD in clipwise.env}" &&
+        exec redis-server --requirepass "$$REDIS_PASSWORD" --appendonly yes --appendfsync everysec --save ""
+    volumes: [redisdata:/data]
   web:
     <<: *app
     command: sh -c "python manage.py migrate --noinput && python manage.py collectstatic --noinput && gunicorn config.wsgi -c deploy/gunicorn.conf.py --bind 0.0.0.0:8000"
     volumes: [media:/var/lib/clipwise/media, static:/var/lib/clipwise/static]
+    expose: ["8000"]  # to nginx on the compose network; not published on the host
   render:
     <<: *app
     command: celery -A config worker -Q render --concurrency=2 -n render@%h
@@ -35,6 +44,12 @@ services:
   nginx:
     image: nginx:1.27
     ports: ["80:80", "443:443"]
-    volumes: [./nginx/clipwise.conf:/etc/nginx/conf.d/default.conf:ro, media:/var/lib/clipwise/media:ro, static:/var/lib/clipwise/static:ro]
+    volumes:
+      - ./nginx/clipwise.conf:/etc/nginx/conf.d/default.conf:ro
+      - ./nginx/upstream-compose.conf:/etc/nginx/conf.d/clipwise-upstream.conf:ro
+      - ./nginx/security-headers.conf:/etc/nginx/snippets/clipwise-security-headers.conf:ro
+      - ${CLIPWISE_CERTS_DIR:-/etc/letsencrypt}:/etc/letsencrypt:ro
+      - media:/var/lib/clipwise/media:ro
+      - static:/var/lib/clipwise/static:ro
     depends_on: [web]
-volumes: { pgdata: {}, media: {}, static: {} }
+volumes: { pgdata: {}, redisdata: {}, media: {}, static: {} }

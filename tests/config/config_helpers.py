@@ -35,3 +35,9 @@ def run(args: list[str], env: dict[str, str]) -> subprocess.CompletedProcess:
 def run_python(code: str, env: dict[str, str], *args: str) -> subprocess.CompletedProcess:
     """Run Python code (or manage.py with args when code is empty) in a fresh process whose settings read only `env`."""
     return run(["-c", code] if code else ["manage.py", *args], env)
+
+
+def env_example() -> dict[str, str]:
+    """The values of deploy/clipwise.env.example (comments and commented-out defaults left out)."""
+    lines = (ROOT / "deploy" / "clipwise.env.example").read_text().splitlines()
+    return dict(line.split("=", 1) for line in lines if line.strip() and not line.startswith("#"))

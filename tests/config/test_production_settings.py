@@ -3,7 +3,7 @@
 import subprocess
 
 import pytest
-from config_helpers import GOOD, run_python
+from config_helpers import GOOD, env_example, run_python
 
 
 def _debug(env: dict[str, str]) -> subprocess.CompletedProcess:
@@ -39,10 +39,17 @@ def test_production_refuses_unsafe_settings(change, message):
     assert message in result.stderr
 
 
-def test_production_passes_check_deploy_with_a_realistic_environment():
-    result = run_python("", GOOD, "check", "--deploy", "--fail-level", "WARNING")
+def test_production_passes_check_deploy_with_the_env_example_and_a_real_key():
+    env = {**env_example(), "SECRET_KEY": GOOD["SECRET_KEY"]}
+    result = run_python("", env, "check", "--deploy", "--fail-level", "WARNING")
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
     assert "System check identified no issues" in result.stdout
+
+
+def test_the_env_example_is_refused_until_a_secret_key_is_set():
+    result = run_python("", env_example(), "check", "--deploy")
+    assert result.returncode != 0
+    assert "SECRET_KEY must be set to a random value of at least 50 characters" in result.stderr
 
 
 def test_check_deploy_catches_an_operator_turning_https_redirect_off():
