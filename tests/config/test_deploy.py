@@ -97,3 +97,9 @@ def test_nginx_sends_hsts_and_security_headers_on_every_answer(compose):
     for block in locations:
         if "add_header" in block:
             assert f"include {SECURITY_SNIPPET};" in block
+
+
+def test_the_real_env_file_is_kept_out_of_git_and_out_of_the_image():
+    assert "clipwise.env" in (DEPLOY / ".gitignore").read_text().split()
+    assert "deploy/clipwise.env" in (DEPLOY / "Dockerfile.dockerignore").read_text().split()
+    assert "COPY . ." in (DEPLOY / "Dockerfile").read_text()  # so the ignore file above is what keeps it out
