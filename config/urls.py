@@ -5,7 +5,7 @@ from django.contrib import admin
 from django.contrib.auth import views as auth_views
 from django.urls import include, path, re_path
 
-from frontend.media import serve_media
+from frontend.views.media import serve_media
 
 admin.site.site_header = "Clipwise administration"
 admin.site.site_title = "Clipwise admin"

@@ -298,11 +298,18 @@ def scatter_chart(
     return _svg(width, height, label, body)
 
 
+def nice_step(span: float, *, count: int = 5, multiples: Sequence[float] = (1, 2, 5)) -> float:
+    """A grid step of m x 10^k (m one of multiples, or 10) giving about count lines over span; 0.5 if span is empty."""
+    if not span or not math.isfinite(span) or span <= 0:
+        return 0.5
+    raw = span / count
+    power = 10 ** math.floor(math.log10(raw))
+    return next(m * power for m in (*multiples, 10) if m * power >= raw)
+
+
 def _nice_ticks(value: float, n: int = 4) -> list[float]:
     """Round grid values from 0 to at least value: steps of 1, 2, 2.5 or 5 x 10^k, about n of them."""
     if value <= 0:
         return [0.0, 1.0]
-    raw = value / n
-    magnitude = 10 ** math.floor(math.log10(raw))
-    step = next(m * magnitude for m in (1, 2, 2.5, 5, 10) if m * magnitude >= raw)
+    step = nice_step(value, count=n, multiples=(1, 2, 2.5, 5))
     return [i * step for i in range(math.ceil(value / step - 1e-9) + 1)]

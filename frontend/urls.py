@@ -2,35 +2,34 @@
 
 from django.urls import path
 
-from frontend import tokens, views
+from frontend.views import annotator, dashboard, home, runs, tokens
 
 urlpatterns = [
-    path("", views.home, name="home"),
-    path("join/<str:token>/", views.join, name="join"),
-    path("projects/<int:pk>/", views.project_detail, name="project-detail"),
-    path("projects/<int:pk>/progress.json", views.project_progress, name="project-progress"),
-    path("projects/<int:pk>/work/", views.work, name="work"),
-    path("projects/<int:pk>/label/", views.label, name="label"),
-    path("projects/<int:pk>/qualification/", views.qualification_start, name="qualification-start"),
-    path("projects/<int:pk>/qualification/<int:attempt_id>/", views.qualification_take, name="qualification-take"),
+    path("", home.home, name="home"),
+    path("join/<str:token>/", annotator.join, name="join"),
+    path("projects/<int:pk>/", home.project_detail, name="project-detail"),
+    path("projects/<int:pk>/progress.json", home.project_progress, name="project-progress"),
+    path("projects/<int:pk>/work/", annotator.work, name="work"),
+    path("projects/<int:pk>/label/", annotator.label, name="label"),
+    path("projects/<int:pk>/qualification/", annotator.qualification_start, name="qualification-start"),
+    path(
+        "projects/<int:pk>/qualification/<int:attempt_id>/",
+        annotator.qualification_take,
+        name="qualification-take",
+    ),
     path(
         "projects/<int:pk>/qualification/<int:attempt_id>/submit",
-        views.qualification_submit,
+        annotator.qualification_submit,
         name="qualification-submit",
     ),
     path(
         "projects/<int:pk>/qualification/<int:attempt_id>/result",
-        views.qualification_result,
+        annotator.qualification_result,
         name="qualification-result",
     ),
     path("account/api-tokens/", tokens.api_tokens, name="api-tokens"),
     path("account/api-tokens/<int:pk>/revoke", tokens.api_token_revoke, name="api-token-revoke"),
-]
-
-# PM dashboard (frontend/dashboard.py)
-from frontend import dashboard  # noqa: E402
-
-urlpatterns += [
+    # The PM dashboard
     path("projects/<int:pk>/dashboard/", dashboard.project_dashboard, name="dashboard"),
     path("projects/<int:pk>/dashboard/settings", dashboard.dashboard_settings, name="dashboard-settings"),
     path("projects/<int:pk>/dashboard/refresh", dashboard.dashboard_refresh, name="dashboard-refresh"),
@@ -39,11 +38,7 @@ urlpatterns += [
         dashboard.dashboard_membership,
         name="dashboard-membership",
     ),
-]
-
-from frontend import runs  # noqa: E402
-
-urlpatterns += [
+    # Reward models
     path("projects/<int:pk>/runs/", runs.project_runs, name="project-runs"),
     path("projects/<int:pk>/runs/status.json", runs.project_runs_status, name="project-runs-status"),
     path("projects/<int:pk>/runs/synthetic", runs.project_synthetic_start, name="project-synthetic-start"),

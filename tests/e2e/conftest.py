@@ -46,7 +46,7 @@ def page(browser):
 
 @pytest.fixture(autouse=True)
 def media_with_ranges(monkeypatch):
-    """Serve media from the live server with HTTP Range support, as nginx and frontend.media do.
+    """Serve media from the live server with HTTP Range support, as nginx and frontend.views.media do.
 
     Django's live server answers /media/ itself with django.views.static.serve, which ignores
     Range, so Chromium treats the clips as unseekable streams and no player could seek them.
@@ -54,7 +54,7 @@ def media_with_ranges(monkeypatch):
     from django.conf import settings
     from django.test import testcases
 
-    from frontend.media import serve_media
+    from frontend.views.media import serve_media
 
     monkeypatch.setattr(
         testcases._MediaFilesHandler,

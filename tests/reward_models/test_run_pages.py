@@ -92,7 +92,8 @@ def test_a_pm_starts_watches_and_downloads_a_run(celery_worker):
     assert f"/runs/{run.pk}/bundle.zip" in listing and "usable</span>" in listing
     status = pm.get(f"/projects/{project.pk}/runs/status.json").json()
     assert status["runs"][0] == {
-        "id": run.pk, "status": "succeeded", "status_display": "Succeeded", "epoch": run.epoch, "max_epochs": 30,
+        "id": run.pk, "status": "succeeded", "status_display": "Succeeded", "phase": "succeeded", "epoch": run.epoch,
+        "max_epochs": 30,
         "percent": 100, "progress": f"Epoch {run.epoch} of at most 30.", "finished": True,
         "accuracy": run.metrics["eval/accuracy"], "usable": True,
     }  # fmt: skip

@@ -1,25 +1,17 @@
 """The API tokens page: a PM or ML engineer lists, creates (secret shown once) and revokes their tokens."""
 
-from django.contrib.auth.decorators import login_required
-from django.core.exceptions import PermissionDenied
 from django.shortcuts import get_object_or_404, redirect, render
 from django.views.decorators.http import require_POST
 
-from annotation.api_auth import user_may_use_ml_api
 from annotation.core.errors import ClipwiseError
 from annotation.models import ApiToken
 from annotation.services.tokens import token_create, token_revoke, tokens_of
+from frontend.permissions import ml_role_required
 
 
-def _require_role(user) -> None:
-    if not user_may_use_ml_api(user):
-        raise PermissionDenied("API tokens are for project managers and ML engineers.")
-
-
-@login_required
+@ml_role_required
 def api_tokens(request):
     """List the user's tokens; a POST creates one and shows its secret on this response only."""
-    _require_role(request.user)
     context: dict = {"error": None, "secret": None, "created": None, "name": ""}
     if request.method == "POST":
         context["name"] = request.POST.get("name", "")
@@ -40,11 +32,10 @@ def api_tokens(request):
     return response
 
 
-@login_required
+@ml_role_required
 @require_POST
 def api_token_revoke(request, pk: int):
     """Revoke one of the user's tokens."""
-    _require_role(request.user)
     token = get_object_or_404(ApiToken, pk=pk, user=request.user)
     token_revoke(token=token, by=request.user)
     return redirect("api-tokens")

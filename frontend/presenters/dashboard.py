@@ -1,114 +1,16 @@
-"""The PM dashboard: a project's progress, agreement, annotator quality and cost, with the PM's actions.
-
-Views are thin: they read the project's QualitySnapshot and a few live counts through the
-selectors of annotation and qualification, shape them for the page (``_dashboard_context``),
-and call one service per POST. Only PMs (staff, or the "project manager" group) get in.
-"""
+"""The PM dashboard's data: context assembly, annotator rows and the charts, from the snapshot and live counts."""
 
 from decimal import Decimal
-from functools import wraps
 from urllib.parse import urlencode
 
-from django.contrib import messages
-from django.contrib.auth.views import redirect_to_login
-from django.core.exceptions import PermissionDenied
-from django.shortcuts import get_object_or_404, redirect, render
 from django.urls import reverse
-from django.views.decorators.http import require_GET, require_POST
 
-from annotation.core.errors import ClipwiseError
 from annotation.models import AggregationMethod, Membership, Pair, Project
-from annotation.quality import annotator_flags, flagged_counts, parse_time, project_progress
-from annotation.roles import PROJECT_MANAGER, user_has_role
+from annotation.quality import FLAG_AGREEMENT, annotator_flags, flagged_counts, parse_time, project_progress
 from annotation.selectors import project_clip_counts
-from annotation.services.invitations import membership_set_status
-from annotation.services.quality import (
-    project_quality_settings_update,
-    quality_snapshot_for_page,
-    quality_snapshot_refresh,
-)
+from annotation.services.quality import quality_snapshot_for_page
 from frontend import charts
 from qualification.selectors import honeypot_accuracy_by_annotator, qualification_figures
-
-#: Membership actions offered on the dashboard, and the status each sets.
-ACTIONS = {"pause": Membership.Status.PAUSED, "resume": Membership.Status.ACTIVE, "remove": Membership.Status.REMOVED}
-
-
-def pm_required(view):
-    """Only project managers: others signed in get 403, visitors go to the login page."""
-
-    @wraps(view)
-    def wrapper(request, *args, **kwargs):
-        if not request.user.is_authenticated:
-            return redirect_to_login(request.get_full_path())
-        if not (request.user.is_staff or user_has_role(request.user, PROJECT_MANAGER)):
-            raise PermissionDenied("Only project managers can open the dashboard.")
-        return view(request, *args, **kwargs)
-
-    return wrapper
-
-
-@require_GET
-@pm_required
-def project_dashboard(request, pk: int):
-    """The dashboard page of one project."""
-    project = get_object_or_404(Project, pk=pk)
-    return render(request, "frontend/dashboard.html", _dashboard_context(project=project))
-
-
-@require_POST
-@pm_required
-def dashboard_settings(request, pk: int):
-    """Set the project's price per comparison and aggregation method."""
-    project = get_object_or_404(Project, pk=pk)
-    try:
-        project_quality_settings_update(
-            project=project,
-            price_per_comparison=request.POST.get("price_per_comparison"),
-            aggregation_method=request.POST.get("aggregation_method") or None,
-        )
-    except ClipwiseError as exc:
-        messages.error(request, exc.message)
-    else:
-        messages.success(
-            request,
-            f"Saved: {project.price_per_comparison} per comparison, aggregation by {project.get_aggregation_method_display()}.",
-        )
-    return redirect(reverse("dashboard", args=[project.pk]) + "#settings")
-
-
-@require_POST
-@pm_required
-def dashboard_refresh(request, pk: int):
-    """Recompute the project's quality figures now."""
-    project = get_object_or_404(Project, pk=pk)
-    snapshot = quality_snapshot_refresh(project=project, force=True)
-    messages.success(
-        request, f"Figures recomputed from {snapshot.judgement_count:,} judgements in {snapshot.compute_ms} ms."
-    )
-    return redirect("dashboard", pk=project.pk)
-
-
-@require_POST
-@pm_required
-def dashboard_membership(request, pk: int, membership_id: int):
-    """Pause, resume or remove one annotator on the project."""
-    membership = get_object_or_404(
-        Membership.objects.select_related("user", "project"), pk=membership_id, project_id=pk
-    )
-    action = request.POST.get("action", "")
-    if action not in ACTIONS:
-        messages.error(request, f"Unknown action {action!r}; use pause, resume or remove.")
-        return redirect("dashboard", pk=pk)
-    reason = (
-        ""
-        if action == "resume"
-        else f"{'Paused' if action == 'pause' else 'Removed'} by {request.user.username} on the dashboard"
-    )
-    membership_set_status(membership=membership, status=ACTIONS[action], reason=reason)
-    verb = {"pause": "paused", "resume": "can work again", "remove": "removed from the project"}[action]
-    messages.success(request, f"{membership.user.username} {verb}.")
-    return redirect(reverse("dashboard", args=[pk]) + "#annotators")
 
 
 def _admin(name: str, **query) -> str:
@@ -120,7 +22,8 @@ def _share(n: float, d: float) -> float | None:
     return n / d if d else None
 
 
-def _dashboard_context(*, project: Project) -> dict:
+def dashboard_context(*, project: Project) -> dict:
+    """Everything the dashboard page shows about the project, from its quality snapshot and live counts."""
     snapshot, count_now = quality_snapshot_for_page(project=project)
     data = snapshot.data
     alpha = data["alpha"]
@@ -130,7 +33,7 @@ def _dashboard_context(*, project: Project) -> dict:
     flagged = flagged_counts(project=project)
     qual = qualification_figures(project=project)
     price = project.price_per_comparison
-    rows = _annotator_rows(project=project, data=data, honeypots=honeypots, flagged=flagged)
+    rows = annotator_rows(project=project, data=data, honeypots=honeypots, flagged=flagged)
     below = alpha["value"] is not None and alpha["value"] < project.alpha_target
     return {
         "project": project,
@@ -160,7 +63,7 @@ def _dashboard_context(*, project: Project) -> dict:
         "rows": rows,
         "rows_flagged": sum(1 for r in rows if r["flags"]),
         "flagged_total": sum(flagged.values()),
-        "charts": _charts(project=project, data=data, rows=rows),
+        "charts": dashboard_charts(project=project, data=data, rows=rows),
         "links": {
             "overlap_pairs": _admin("annotation_pair_changelist", project__id__exact=project.pk, kind__exact="overlap"),
             "pairs": _admin("annotation_pair_changelist", project__id__exact=project.pk),
@@ -179,7 +82,8 @@ def _dashboard_context(*, project: Project) -> dict:
     }
 
 
-def _annotator_rows(*, project: Project, data: dict, honeypots: dict, flagged: dict) -> list[dict]:
+def annotator_rows(*, project: Project, data: dict, honeypots: dict, flagged: dict) -> list[dict]:
+    """One row per member: figures, shares, flags and admin links; flagged and active members first."""
     figures_of = data["annotators"]
     project_alpha = data["alpha"]["value"]
     rows = []
@@ -241,7 +145,8 @@ def _annotator_rows(*, project: Project, data: dict, honeypots: dict, flagged: d
     return rows
 
 
-def _charts(*, project: Project, data: dict, rows: list[dict]) -> dict:
+def dashboard_charts(*, project: Project, data: dict, rows: list[dict]) -> dict:
+    """The dashboard's SVG charts by name: alpha per block and per day, throughput, answers, sides, annotators."""
     alpha = data["alpha"]
     out = {}
     ci = alpha["ci"]
@@ -326,6 +231,6 @@ def _charts(*, project: Project, data: dict, rows: list[dict]) -> dict:
             label="Annotators: agreement with the majority against Dawid-Skene's estimate of their accuracy",
             x_label="agrees with the others' majority",
             y_label="estimated accuracy",
-            x_ref=0.6,
+            x_ref=FLAG_AGREEMENT,
         )
     return out

@@ -1,0 +1,83 @@
+"""The PM dashboard: a project's progress, agreement, annotator quality and cost, with the PM's actions.
+
+Views are thin: the page's data comes from ``frontend.presenters.dashboard``, and each POST calls
+one service. Only project managers get in (``frontend.permissions.pm_required``).
+"""
+
+from django.contrib import messages
+from django.shortcuts import get_object_or_404, redirect, render
+from django.urls import reverse
+from django.views.decorators.http import require_GET, require_POST
+
+from annotation.core.errors import ClipwiseError
+from annotation.models import Membership, Project
+from annotation.services.invitations import membership_set_status
+from annotation.services.quality import project_quality_settings_update, quality_snapshot_refresh
+from frontend.permissions import pm_required
+from frontend.presenters.dashboard import dashboard_context
+
+#: Membership actions offered on the dashboard, and the status each sets.
+ACTIONS = {"pause": Membership.Status.PAUSED, "resume": Membership.Status.ACTIVE, "remove": Membership.Status.REMOVED}
+
+
+@require_GET
+@pm_required
+def project_dashboard(request, pk: int):
+    """The dashboard page of one project."""
+    project = get_object_or_404(Project, pk=pk)
+    return render(request, "frontend/dashboard.html", dashboard_context(project=project))
+
+
+@require_POST
+@pm_required
+def dashboard_settings(request, pk: int):
+    """Set the project's price per comparison and aggregation method."""
+    project = get_object_or_404(Project, pk=pk)
+    try:
+        project_quality_settings_update(
+            project=project,
+            price_per_comparison=request.POST.get("price_per_comparison"),
+            aggregation_method=request.POST.get("aggregation_method") or None,
+        )
+    except ClipwiseError as exc:
+        messages.error(request, exc.message)
+    else:
+        messages.success(
+            request,
+            f"Saved: {project.price_per_comparison} per comparison, aggregation by {project.get_aggregation_method_display()}.",
+        )
+    return redirect(reverse("dashboard", args=[project.pk]) + "#settings")
+
+
+@require_POST
+@pm_required
+def dashboard_refresh(request, pk: int):
+    """Recompute the project's quality figures now."""
+    project = get_object_or_404(Project, pk=pk)
+    snapshot = quality_snapshot_refresh(project=project, force=True)
+    messages.success(
+        request, f"Figures recomputed from {snapshot.judgement_count:,} judgements in {snapshot.compute_ms} ms."
+    )
+    return redirect("dashboard", pk=project.pk)
+
+
+@require_POST
+@pm_required
+def dashboard_membership(request, pk: int, membership_id: int):
+    """Pause, resume or remove one annotator on the project."""
+    membership = get_object_or_404(
+        Membership.objects.select_related("user", "project"), pk=membership_id, project_id=pk
+    )
+    action = request.POST.get("action", "")
+    if action not in ACTIONS:
+        messages.error(request, f"Unknown action {action!r}; use pause, resume or remove.")
+        return redirect("dashboard", pk=pk)
+    reason = (
+        ""
+        if action == "resume"
+        else f"{'Paused' if action == 'pause' else 'Removed'} by {request.user.username} on the dashboard"
+    )
+    membership_set_status(membership=membership, status=ACTIONS[action], reason=reason)
+    verb = {"pause": "paused", "resume": "can work again", "remove": "removed from the project"}[action]
+    messages.success(request, f"{membership.user.username} {verb}.")
+    return redirect(reverse("dashboard", args=[pk]) + "#annotators")

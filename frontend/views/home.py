@@ -1,0 +1,47 @@
+"""The home page (projects for a PM, memberships for an annotator) and a project's page with its clips."""
+
+from django.contrib.auth.decorators import login_required
+from django.http import HttpRequest, HttpResponse, JsonResponse
+from django.shortcuts import get_object_or_404, render
+
+from annotation.models import Clip, Membership, Project
+from annotation.selectors import project_clip_counts, project_clips, project_list_with_progress
+from frontend.permissions import pm_required, user_is_pm
+from qualification.services import qualification_status
+
+CLIPS_PER_PAGE = 60
+
+
+@login_required
+def home(request: HttpRequest) -> HttpResponse:
+    """PMs see every project with its progress; annotators see the projects they are admitted to."""
+    if user_is_pm(request.user):
+        return render(request, "frontend/home.html", {"projects": project_list_with_progress()})
+    memberships = (
+        Membership.objects.filter(user=request.user)
+        .exclude(status=Membership.Status.REMOVED)
+        .select_related("project")
+        .order_by("project__name")
+    )
+    rows = [(m, qualification_status(annotator=request.user, project=m.project)) for m in memberships]
+    return render(request, "frontend/annotator_home.html", {"rows": rows})
+
+
+@pm_required
+def project_detail(request: HttpRequest, pk: int) -> HttpResponse:
+    """A project's clip progress and a grid of its ready clips."""
+    project = get_object_or_404(Project, pk=pk)
+    counts = project_clip_counts(project=project)
+    clips = list(project_clips(project=project, status=Clip.Status.READY)[: CLIPS_PER_PAGE + 1])
+    return render(
+        request,
+        "frontend/project_detail.html",
+        {"project": project, "counts": counts, "clips": clips[:CLIPS_PER_PAGE], "more": len(clips) > CLIPS_PER_PAGE},
+    )
+
+
+@pm_required
+def project_progress(request: HttpRequest, pk: int) -> JsonResponse:
+    """Clip counts by status as JSON, polled by the project page while clips render."""
+    project = get_object_or_404(Project, pk=pk)
+    return JsonResponse(project_clip_counts(project=project))
