@@ -1,7 +1,8 @@
 // The comparison page: lease a pair, play it in lockstep, take the answer from a key or a button,
 // send it in the background (retried with the same client id) and show the next pair at once:
 // one lease ahead is always fetched and its clips preloaded while the current pair is on screen.
-import { PairPlayer, bindPairKeys, csrfToken, instructionsToggle, preloadPair, toast, uuid4 } from "./pair_player.js";
+import { csrfToken, postJsonWithRetry, uuid4 } from "./http.js";
+import { PairPlayer, bindPairKeys, instructionsToggle, preloadPair, toast } from "./pair_player.js";
 
 /** Retry delays (ms) for an answer that did not reach the server. */
 const RETRY_MS = [500, 1000, 2000, 4000, 8000, 10000, 10000, 15000, 15000, 30000];
@@ -226,35 +227,21 @@ class LabelPage {
   async send(body) {
     this.sending += 1;
     try {
-      for (let attempt = 0; ; attempt++) {
-        let res = null;
-        try {
-          res = await fetch(this.urls.submit, {
-            method: "POST",
-            credentials: "same-origin",
-            headers: { "Content-Type": "application/json", Accept: "application/json", "X-CSRFToken": csrfToken() },
-            body: JSON.stringify(body),
-          });
-        } catch {
-          res = null;
-        }
-        if (res && res.ok) return;
-        if (res && res.status < 500 && res.status !== 429) {
-          const data = await res.json().catch(() => ({}));
-          this.count -= 1;
-          this.counter.textContent = String(this.count);
-          toast(this.toasts, `Answer not saved: ${data.detail || `the server answered ${res.status}.`}`, { kind: "error" });
-          return;
-        }
-        if (attempt >= RETRY_MS.length) {
-          toast(this.toasts, "An answer could not be sent: the server is unreachable. Reload the page when you are back online.", {
-            kind: "error",
-            ms: 15000,
-          });
-          return;
-        }
-        if (attempt === 2) toast(this.toasts, "Connection trouble: still trying to save your answer…", { kind: "warn" });
-        await new Promise((r) => setTimeout(r, RETRY_MS[attempt]));
+      const sent = await postJsonWithRetry(this.urls.submit, body, {
+        retryMs: RETRY_MS,
+        onRetry: (attempt) => {
+          if (attempt === 2) toast(this.toasts, "Connection trouble: still trying to save your answer…", { kind: "warn" });
+        },
+      });
+      if (sent.outcome === "refused") {
+        this.count -= 1;
+        this.counter.textContent = String(this.count);
+        toast(this.toasts, `Answer not saved: ${sent.data.detail || `the server answered ${sent.response.status}.`}`, { kind: "error" });
+      } else if (sent.outcome === "unreachable") {
+        toast(this.toasts, "An answer could not be sent: the server is unreachable. Reload the page when you are back online.", {
+          kind: "error",
+          ms: 15000,
+        });
       }
     } finally {
       this.sending -= 1;

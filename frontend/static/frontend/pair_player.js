@@ -462,23 +462,6 @@ export function bindPairKeys(onAction) {
   };
 }
 
-/** The CSRF token from Django's csrftoken cookie (or the page's hidden input). */
-export function csrfToken() {
-  const m = document.cookie.match(/(?:^|;\s*)csrftoken=([^;]+)/);
-  if (m) return decodeURIComponent(m[1]);
-  return document.querySelector("input[name=csrfmiddlewaretoken]")?.value || "";
-}
-
-/** A random v4 UUID, also outside secure contexts where crypto.randomUUID is missing. */
-export function uuid4() {
-  if (crypto.randomUUID) return crypto.randomUUID();
-  const b = crypto.getRandomValues(new Uint8Array(16));
-  b[6] = (b[6] & 0x0f) | 0x40;
-  b[8] = (b[8] & 0x3f) | 0x80;
-  const h = [...b].map((x) => x.toString(16).padStart(2, "0")).join("");
-  return `${h.slice(0, 8)}-${h.slice(8, 12)}-${h.slice(12, 16)}-${h.slice(16, 20)}-${h.slice(20)}`;
-}
-
 /** Show a short message in the page's [data-toasts] area; it goes away by itself. */
 export function toast(container, message, { kind = "info", ms = 6000 } = {}) {
   if (!container) return;

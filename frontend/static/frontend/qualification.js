@@ -1,7 +1,8 @@
 // The qualification test: a start screen with the instructions, then each item on the same lockstep
 // player and keys as real work, "Item k of n", and a submit button once every answer is saved.
 // Right and wrong are never shown here: only the server knows them, and it says so after submit.
-import { PairPlayer, bindPairKeys, csrfToken, instructionsToggle, preloadPair, toast } from "./pair_player.js";
+import { postJsonWithRetry } from "./http.js";
+import { PairPlayer, bindPairKeys, instructionsToggle, preloadPair, toast } from "./pair_player.js";
 
 const RETRY_MS = [500, 1000, 2000, 4000, 8000, 10000, 15000];
 
@@ -146,42 +147,23 @@ class QualificationTest {
     this.sending += 1;
     this.refreshDone();
     try {
-      for (let attempt = 0; ; attempt++) {
-        let res = null;
-        try {
-          res = await fetch(this.answerUrl(item.token), {
-            method: "POST",
-            credentials: "same-origin",
-            headers: { "Content-Type": "application/json", Accept: "application/json", "X-CSRFToken": csrfToken() },
-            body: JSON.stringify(body),
-          });
-        } catch {
-          res = null;
-        }
-        if (res && res.ok) {
-          this.saved.add(item.token);
+      const sent = await postJsonWithRetry(this.answerUrl(item.token), body, { retryMs: RETRY_MS });
+      if (sent.outcome === "saved") {
+        this.saved.add(item.token);
+      } else if (sent.outcome === "refused") {
+        if (sent.data.code === "submitted") {
+          window.location.reload(); // submitted elsewhere: the server shows the result instead
           return;
         }
-        if (res && res.status < 500 && res.status !== 429) {
-          const data = await res.json().catch(() => ({}));
-          if (data.code === "submitted") {
-            window.location.reload(); // submitted elsewhere: the server shows the result instead
-            return;
-          }
-          item.answeredLocally = false;
-          toast(this.toasts, `Answer to item ${item.position} not saved: ${data.detail || `the server answered ${res.status}.`}`, {
-            kind: "error",
-          });
-          return;
-        }
-        if (attempt >= RETRY_MS.length) {
-          item.answeredLocally = false;
-          toast(this.toasts, `Answer to item ${item.position} could not be sent. Check your connection; you will be asked it again.`, {
-            kind: "error",
-          });
-          return;
-        }
-        await new Promise((r) => setTimeout(r, RETRY_MS[attempt]));
+        item.answeredLocally = false;
+        toast(this.toasts, `Answer to item ${item.position} not saved: ${sent.data.detail || `the server answered ${sent.response.status}.`}`, {
+          kind: "error",
+        });
+      } else {
+        item.answeredLocally = false;
+        toast(this.toasts, `Answer to item ${item.position} could not be sent. Check your connection; you will be asked it again.`, {
+          kind: "error",
+        });
       }
     } finally {
       this.sending -= 1;
