@@ -1,9 +1,15 @@
-"""The demo project: HalfCheetah trajectories from a random and a gait policy, clearly different."""
+"""The demo project: HalfCheetah trajectories from a random and a gait policy, gold pairs, pairs to label, a sign-up link."""
 
 from collections.abc import Callable
 
-from annotation.models import Project, Trajectory
+import numpy as np
+
+from annotation.models import Clip, Invitation, Pair, Project, Segment, Trajectory
+from annotation.services.invitations import invitation_create
 from annotation.services.trajectories import trajectory_rollout
+from qualification.honeypots import pairs_sample_with_honeypots
+from qualification.models import GoldPair
+from qualification.services import gold_pair_create
 
 DEMO_PROJECT_NAME = "HalfCheetah: run forward smoothly"
 DEMO_INSTRUCTIONS = """\
@@ -55,14 +61,6 @@ def demo_work_build(*, project: Project, log: Callable[[str], object] = print) -
 
     Needs rendered clips: call it after the demo's clips are ready. Reuses what exists.
     """
-    import numpy as np
-
-    from annotation.models import Clip, Invitation, Pair, Segment
-    from annotation.services.invitations import invitation_create
-    from qualification.honeypots import pairs_sample_with_honeypots
-    from qualification.models import GoldPair
-    from qualification.services import gold_pair_create
-
     rng = np.random.default_rng(2017)
     have = GoldPair.objects.filter(pair__project=project).count()
     if have < DEMO_GOLD_PAIRS:

@@ -18,8 +18,8 @@ from django.core.management.base import BaseCommand
 from annotation.core.jobs import enqueue_now
 from annotation.models import Clip, Project
 from annotation.roles import PROJECT_MANAGER
-from annotation.services.demo import DEMO_PROJECT_NAME, demo_project_build, demo_work_build
 from config.celery import TASK_CLIP_RENDER
+from frontend.demo import DEMO_PROJECT_NAME, demo_project_build, demo_work_build
 
 PM_USERNAME = "pm"
 
