@@ -19,6 +19,7 @@ from annotation.core.errors import Conflict
 from annotation.core.http import error_responses
 from annotation.datasets.filters import AGREEMENT_LEVELS, VOTER_KINDS
 from annotation.models import Project
+from reward_models.ml.thresholds import USABLE_ACCURACY
 from reward_models.models import RewardModelRun
 from reward_models.services.bundles import bundle_archive, file_sha256
 from reward_models.services.runs import RANGES, TUNABLE, run_cancel, run_start
@@ -51,7 +52,7 @@ class RunSerializer(serializers.Serializer):
         child=serializers.DictField(), help_text="Per-epoch metrics (train/loss, val/accuracy, ...)."
     )
     metrics = serializers.DictField(help_text="Evaluation of the finished run (eval/accuracy, eval/usable, ...).")
-    usable = serializers.BooleanField(help_text="Held-out accuracy above 75%.")
+    usable = serializers.BooleanField(help_text=f"Held-out accuracy above {USABLE_ACCURACY:.0%}.")
     n_preferences = serializers.IntegerField()
     label_counts = serializers.DictField()
     error = serializers.CharField(allow_blank=True)

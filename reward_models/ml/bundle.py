@@ -38,7 +38,6 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import Tensor, nn
 
-from reward_models.ml.evaluate import USABLE_ACCURACY
 from reward_models.ml.models import (
     Ensemble,
     MlpReward,
@@ -48,6 +47,7 @@ from reward_models.ml.models import (
     model_input_kind,
 )
 from reward_models.ml.normalize import RewardNormalization
+from reward_models.ml.thresholds import USABLE_ACCURACY
 
 BUNDLE_FORMAT = 1
 WEIGHTS_FILE = "model.safetensors"

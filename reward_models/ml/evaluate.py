@@ -18,9 +18,7 @@ from torch import Tensor, nn
 from reward_models.ml.data import PreferenceData
 from reward_models.ml.loss import preference_probability
 from reward_models.ml.models import Ensemble
-
-#: A model is usable when its held-out accuracy on decisive pairs is above this.
-USABLE_ACCURACY = 0.75
+from reward_models.ml.thresholds import USABLE_ACCURACY
 
 
 @torch.no_grad()

@@ -35,7 +35,6 @@ if TYPE_CHECKING:
     from reward_models.ml.bundle import RewardBundle
 
 #: Re-exported for frontend/runs.py until its import moves to reward_models.selectors (then delete).
-__all__ = ["project_in_random_phase", "project_rescore"]
 
 logger = logging.getLogger(__name__)
 

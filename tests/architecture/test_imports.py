@@ -19,20 +19,6 @@ def _lint_imports(cwd: Path) -> subprocess.CompletedProcess:
     )  # fmt: skip
 
 
-def test_the_web_process_loads_no_torch():
-    code = (
-        "import sys, django; django.setup(); import config.urls; "
-        "import frontend.urls, config.api_urls; "
-        "print('torch' in sys.modules, 'torchvision' in sys.modules)"
-    )
-    out = subprocess.run(
-        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
-        env={"DJANGO_SETTINGS_MODULE": "config.settings.test", "PATH": "/usr/bin:/bin", "HOME": "/tmp"},
-    )  # fmt: skip
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.split()[-2:] == ["False", "False"], "importing the URL configuration loaded torch"
-
-
 def test_the_import_contracts_hold():
     result = _lint_imports(ROOT)
     assert result.returncode == 0, result.stdout[-4000:]

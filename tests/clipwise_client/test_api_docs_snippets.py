@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from annotation.access.roles import ANNOTATOR
+from annotation.datasets.exports import export_build, export_create
+from annotation.datasets.filters import dataset_filters_parse
 from annotation.models import Choice
-from annotation.roles import ANNOTATOR
-from annotation.services.datasets import dataset_filters_parse
-from annotation.services.exports import export_build, export_create
 
 from factories import make_judged_pairs, make_project, make_ready_segments, make_user
 

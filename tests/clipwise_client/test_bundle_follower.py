@@ -11,8 +11,8 @@ from bundle_factory import train_bundle
 from django.conf import settings
 from django.utils import timezone
 
-from annotation.roles import ML_ENGINEER
-from annotation.services.tokens import token_create
+from annotation.access.roles import ML_ENGINEER
+from annotation.access.tokens import token_create
 from clipwise_client import Client
 from clipwise_client.bundle import load_bundle
 from clipwise_client.follow import BundleFollower

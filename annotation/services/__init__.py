@@ -1,1 +1,0 @@
-"""Write-side domain logic of annotation, split by sub-domain."""
