@@ -20,9 +20,10 @@ demo: venv system-deps  ## Build the demo project, render its clips, serve http:
 test: venv system-deps test-deps  ## The whole suite on PostgreSQL and Redis, with a real Celery worker
 	DJANGO_SETTINGS_MODULE=config.settings.test $(BIN)/python -m pytest $(PYTEST_ARGS)
 
-lint:
+lint: venv  ## ruff, and the import contracts of docs/ARCHITECTURE.md (pyproject.toml [tool.importlinter])
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	PYTHONPATH=. $(BIN)/lint-imports
 
 schema:  ## Regenerate docs/openapi.yaml from the code (a test checks it is current)
 	DJANGO_SETTINGS_MODULE=config.settings.dev $(BIN)/python manage.py spectacular --validate --fail-on-warn --file docs/openapi.yaml

@@ -548,7 +548,7 @@ def main(argv: list[str] | None = None) -> int:
         )  # fmt: skip
         log(f"wrote {args.dump_data}: {n_speed} mistake-teacher pairs, {len(held.pairs)} held-out pairs")
         return 0
-    # product defaults: lr 1e-4, batch 64, <=100 epochs, patience 20, K=3, refit on all pairs up to 2,000
+    # product defaults: lr 1e-4, batch 64, <=100 epochs, patience 20, K=3, then a refit on all pairs
     epochs = {} if args.max_epochs is None else {"max_epochs": args.max_epochs}
     cfg = TrainConfig(seed=args.seed, refit=not args.no_refit, noise=args.noise, **epochs)
     extra_seeds = [int(x) for x in args.train_seeds.split(",") if x.strip()]

@@ -89,13 +89,13 @@ def dataset_filters_parse(*, data: dict | None) -> DatasetFilters:
         )
     values: dict = {}
     agreement = data.get("agreement", "majority")
-    if agreement not in AGREEMENT_LEVELS:
+    if not isinstance(agreement, str) or agreement not in AGREEMENT_LEVELS:
         raise ClipwiseError(
             f"agreement: must be one of {', '.join(AGREEMENT_LEVELS)}, not {agreement!r}.", field="agreement"
         )
     values["agreement"] = agreement
     voters = data.get("voters", "all")
-    if voters not in VOTER_KINDS:
+    if not isinstance(voters, str) or voters not in VOTER_KINDS:
         raise ClipwiseError(f"voters: must be one of {', '.join(VOTER_KINDS)}, not {voters!r}.", field="voters")
     values["voters"] = voters
     for key in ("include_equal", "include_incomparable"):
@@ -109,14 +109,17 @@ def dataset_filters_parse(*, data: dict | None) -> DatasetFilters:
             raise ClipwiseError("min_annotator_quality: must be a number from 0 to 1.", field="min_annotator_quality")
         values["min_annotator_quality"] = float(quality)
     metric = data.get("quality_metric", "agreement")
-    if metric not in _QUALITY_METRICS:
+    if not isinstance(metric, str) or metric not in _QUALITY_METRICS:
         raise ClipwiseError(f"quality_metric: must be one of {', '.join(_QUALITY_METRICS)}.", field="quality_metric")
     values["quality_metric"] = metric
     for key in ("created_after", "created_before"):
         raw = data.get(key)
         if raw is None:
             continue
-        when = raw if isinstance(raw, datetime) else (parse_datetime(raw) if isinstance(raw, str) else None)
+        try:
+            when = raw if isinstance(raw, datetime) else (parse_datetime(raw) if isinstance(raw, str) else None)
+        except ValueError:  # well formed but not a date, e.g. month 13
+            when = None
         if when is None:
             raise ClipwiseError(f"{key}: must be an ISO 8601 date and time, e.g. 2026-12-01T00:00:00Z.", field=key)
         if timezone.is_naive(when):

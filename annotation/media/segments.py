@@ -1,4 +1,4 @@
-"""annotation.media.segments."""
+"""Cutting a stored trajectory into segments of the project's length, each with a pending clip and its render queued."""
 
 import numpy as np
 from django.db import transaction

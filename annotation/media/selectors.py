@@ -1,4 +1,4 @@
-"""Read-side queries behind the ML engineers' REST API: projects, trajectories, segments, pairs, judgements."""
+"""Reads of projects, trajectories, segments and clips: counts for the pages and the ML API."""
 
 from django.db.models import Count, IntegerField, OuterRef, Q, QuerySet, Subquery
 
@@ -24,10 +24,15 @@ def ml_projects() -> QuerySet[Project]:
     ).order_by("name")
 
 
-def trajectory_clip_counts(*, trajectory: Trajectory) -> dict[str, int]:
-    """A trajectory's clips by status (every status present) and their total."""
+def clip_counts(*, project: Project | None = None, trajectory: Trajectory | None = None) -> dict[str, int]:
+    """Clips of a project or of one trajectory by status (every status present), and their total."""
+    clips = (
+        Clip.objects.filter(segment__trajectory=trajectory)
+        if trajectory
+        else Clip.objects.filter(segment__project=project)
+    )
     counts = dict.fromkeys(Clip.Status.values, 0)
-    for row in Clip.objects.filter(segment__trajectory=trajectory).values("status").annotate(n=Count("id")):
+    for row in clips.values("status").annotate(n=Count("id")):
         counts[row["status"]] = row["n"]
     counts["total"] = sum(counts[s] for s in Clip.Status.values)
     return counts
@@ -62,16 +67,6 @@ def project_list_with_progress() -> QuerySet[Project]:
         clips_failed=Count("segments__clip", filter=Q(segments__clip__status=Clip.Status.FAILED)),
         trajectories_total=Count("trajectories", distinct=True),
     )
-
-
-def project_clip_counts(*, project: Project) -> dict[str, int]:
-    """Clip counts of a project by status, with every status present."""
-    counts = dict.fromkeys(Clip.Status.values, 0)
-    rows = Clip.objects.filter(segment__project=project).values("status").annotate(n=Count("id"))
-    for row in rows:
-        counts[row["status"]] = row["n"]
-    counts["total"] = sum(counts[s] for s in Clip.Status.values)
-    return counts
 
 
 def project_clips(*, project: Project, status: str | None = None) -> QuerySet[Clip]:

@@ -5,7 +5,7 @@ from urllib.parse import urlencode
 
 from django.urls import reverse
 
-from annotation.media.selectors import project_clip_counts
+from annotation.media.selectors import clip_counts
 from annotation.models import AggregationMethod, Membership, Pair, Project
 from annotation.quality.figures import parse_time, project_progress
 from annotation.quality.flags import FLAG_AGREEMENT, annotator_flags, flagged_counts
@@ -29,7 +29,7 @@ def dashboard_context(*, project: Project) -> dict:
     data = snapshot.data
     alpha = data["alpha"]
     progress = project_progress(project=project)
-    clips = project_clip_counts(project=project)
+    clips = clip_counts(project=project)
     honeypots = honeypot_accuracy_by_annotator(project=project)
     flagged = flagged_counts(project=project)
     qual = qualification_figures(project=project)

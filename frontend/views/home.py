@@ -4,7 +4,7 @@ from django.contrib.auth.decorators import login_required
 from django.http import HttpRequest, HttpResponse, JsonResponse
 from django.shortcuts import get_object_or_404, render
 
-from annotation.media.selectors import project_clip_counts, project_clips, project_list_with_progress
+from annotation.media.selectors import clip_counts, project_clips, project_list_with_progress
 from annotation.models import Clip, Membership, Project
 from frontend.permissions import pm_required, user_is_pm
 from qualification.services import qualification_status
@@ -31,7 +31,7 @@ def home(request: HttpRequest) -> HttpResponse:
 def project_detail(request: HttpRequest, pk: int) -> HttpResponse:
     """A project's clip progress and a grid of its ready clips."""
     project = get_object_or_404(Project, pk=pk)
-    counts = project_clip_counts(project=project)
+    counts = clip_counts(project=project)
     clips = list(project_clips(project=project, status=Clip.Status.READY)[: CLIPS_PER_PAGE + 1])
     return render(
         request,
@@ -44,4 +44,4 @@ def project_detail(request: HttpRequest, pk: int) -> HttpResponse:
 def project_progress(request: HttpRequest, pk: int) -> JsonResponse:
     """Clip counts by status as JSON, polled by the project page while clips render."""
     project = get_object_or_404(Project, pk=pk)
-    return JsonResponse(project_clip_counts(project=project))
+    return JsonResponse(clip_counts(project=project))

@@ -22,7 +22,7 @@ def _lint_imports(cwd: Path) -> subprocess.CompletedProcess:
 def test_the_import_contracts_hold():
     result = _lint_imports(ROOT)
     assert result.returncode == 0, result.stdout[-4000:]
-    assert "broken" not in result.stdout.lower().split("contracts:")[-1]
+    assert "BROKEN" not in result.stdout
 
 
 @pytest.mark.slow
@@ -34,7 +34,7 @@ def test_a_pure_module_that_imports_django_breaks_a_contract(tmp_path):
     result = _lint_imports(tree)
     assert result.returncode != 0
     assert "Pure packages import no Django, DRF or Celery BROKEN" in " ".join(result.stdout.split())
-    assert "annotation.labeling.rules -> django.db" in result.stdout
+    assert "annotation.labeling.rules is not allowed to import django" in result.stdout
 
 
 def test_every_function_local_import_of_a_project_module_says_why():

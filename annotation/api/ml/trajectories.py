@@ -10,7 +10,7 @@ from annotation.access.drf import MlWrite
 from annotation.api.base import READ_ERRORS, MlApi, _project
 from annotation.api.ml.projects import ClipCountsSerializer
 from annotation.core.http import error_responses
-from annotation.media.selectors import trajectory_clip_counts, trajectory_render_status
+from annotation.media.selectors import clip_counts, trajectory_render_status
 from annotation.media.trajectories import trajectory_create_from_upload
 from annotation.models import Trajectory
 
@@ -36,7 +36,7 @@ class TrajectorySerializer(serializers.Serializer):
 
 
 def _trajectory_data(trajectory: Trajectory) -> dict:
-    counts = trajectory_clip_counts(trajectory=trajectory)
+    counts = clip_counts(trajectory=trajectory)
     return {
         "id": trajectory.pk,
         "project": trajectory.project_id,
