@@ -36,19 +36,64 @@ def alpha_nominal(counts: np.ndarray) -> float | None:
     return value if np.isfinite(value) else None
 
 
+def unit_coincidences(counts: np.ndarray) -> np.ndarray:
+    """Each unit's contribution to Krippendorff's coincidence matrix: (n_units, K, K), zero below two answers.
+
+    For a unit with value counts n (m answers), o_ck = (n_c n_k - [c = k] n_c) / (m - 1). The
+    matrix of the whole set is the sum over units, so leaving answers or units out, or
+    resampling units, changes a sum instead of requiring a recount.
+    """
+    counts = np.asarray(counts, dtype=np.float64)
+    m = counts.sum(axis=1)
+    outer = counts[:, :, None] * counts[:, None, :]
+    idx = np.arange(counts.shape[1])
+    outer[:, idx, idx] -= counts
+    scale = np.where(m >= 2, 1.0 / np.maximum(m - 1, 1), 0.0)
+    return outer * scale[:, None, None]
+
+
+def alpha_from_coincidences(coincidences: np.ndarray) -> np.ndarray:
+    """Nominal alpha of one (K, K) coincidence matrix or of a stack (..., K, K); NaN where undefined.
+
+    alpha = 1 - D_o / D_e with D_o = n - sum_c o_cc and D_e = (n^2 - sum_c n_c^2) / (n - 1), where
+    n_c are the matrix's row sums and n their total: the same figure as alpha_nominal.
+    """
+    o = np.asarray(coincidences, dtype=np.float64)
+    n_c = o.sum(axis=-1)
+    n = n_c.sum(axis=-1)
+    observed = n - np.trace(o, axis1=-2, axis2=-1)
+    expected = (n * n - (n_c * n_c).sum(axis=-1)) / np.where(n > 1, n - 1, np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        value = 1.0 - observed / expected
+    defined = (n > 1) & ((n_c > 1e-12).sum(axis=-1) >= 2) & (expected > 1e-12)
+    return np.where(defined, value, np.nan)
+
+
 def alpha_bootstrap(
     counts: np.ndarray, *, rng: np.random.Generator, n_resamples: int = 1000, level: float = 0.95
 ) -> tuple[float, float] | None:
-    """A percentile bootstrap interval of alpha, resampling units (pairs) with replacement."""
+    """A percentile bootstrap interval of alpha, resampling units (pairs) with replacement.
+
+    Each resample's coincidence matrix is the resampled units' contributions summed (one matrix
+    product per batch of resamples), so the cost grows with units x resamples, not with a full
+    alpha computation per resample. The draws are the same as resampling the counts themselves.
+    """
     counts = np.asarray(counts)
     pairable = counts[counts.sum(axis=1) >= 2]
-    if len(pairable) < 2:
+    n_units = len(pairable)
+    if n_units < 2:
         return None
+    per_unit = unit_coincidences(pairable).reshape(n_units, -1)
     draws = []
-    for _ in range(n_resamples):
-        value = alpha_nominal(pairable[rng.integers(0, len(pairable), size=len(pairable))])
-        if value is not None:
-            draws.append(value)
+    batch = max(1, min(n_resamples, 20_000_000 // max(n_units, 1)))
+    for start in range(0, n_resamples, batch):
+        size = min(batch, n_resamples - start)
+        weights = np.empty((size, n_units))
+        for row in range(size):
+            weights[row] = np.bincount(rng.integers(0, n_units, size=n_units), minlength=n_units)
+        k = pairable.shape[1]
+        values = alpha_from_coincidences((weights @ per_unit).reshape(size, k, k))
+        draws.extend(values[np.isfinite(values)].tolist())
     if not draws:
         return None
     tail = (1 - level) / 2
@@ -65,20 +110,24 @@ def alpha_without_each(
     n_workers: int,
     n_values: int = N_VALUES,
 ) -> np.ndarray:
-    """Alpha of the whole set with each annotator's answers left out: (n_workers,), NaN where undefined."""
+    """Alpha of the whole set with each annotator's answers left out: (n_workers,), NaN where undefined.
+
+    From one coincidence matrix: leaving an annotator out changes only the units they answered,
+    so their alpha is that of the total minus, per answer, the unit's contribution with and
+    without it (one pass over the answers, not one alpha computation per annotator).
+    """
+    units = np.asarray(units, dtype=np.int64)
+    labels = np.asarray(labels, dtype=np.int64)
+    workers = np.asarray(workers, dtype=np.int64)
     counts = value_counts(units=units, labels=labels, n_units=n_units, n_values=n_values)
-    out = np.full(n_workers, np.nan)
-    order = np.argsort(workers, kind="stable")
-    bounds = np.searchsorted(workers[order], np.arange(n_workers + 1))
-    for w in range(n_workers):
-        mine = order[bounds[w] : bounds[w + 1]]
-        if len(mine) == 0:
-            continue
-        without = counts.copy()
-        np.subtract.at(without, (units[mine], labels[mine]), 1)
-        value = alpha_nominal(without)
-        out[w] = np.nan if value is None else value
-    return out
+    total = unit_coincidences(counts).sum(axis=0)
+    with_answer = unit_coincidences(counts[units])
+    without_answer = unit_coincidences(counts[units] - np.eye(n_values, dtype=np.int64)[labels])
+    removed = np.zeros((n_workers, n_values, n_values))
+    np.add.at(removed, workers, with_answer - without_answer)
+    out = alpha_from_coincidences(total[None] - removed)
+    answered = np.bincount(workers, minlength=n_workers) > 0
+    return np.where(answered, out, np.nan)
 
 
 def majority_labels(counts: np.ndarray) -> np.ndarray:

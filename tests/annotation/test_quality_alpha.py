@@ -186,3 +186,42 @@ def test_alpha_over_time_is_windowed_by_each_pairs_last_answer_and_cumulative():
     )
     assert by_day[1]["cumulative"] == pytest.approx(everything)
     assert by_day[0]["cumulative"] == pytest.approx(1.0)
+
+
+def _random_answers(rng, n_units, n_workers):
+    truth = rng.integers(0, 3, n_units)
+    rows = []
+    for u in range(n_units):
+        for w in rng.choice(n_workers, size=int(rng.integers(1, min(6, n_workers) + 1)), replace=False):
+            rows.append((u, w, truth[u] if rng.random() < 0.8 else rng.integers(0, 3)))
+    units, workers, labels = (np.array(col, dtype=np.int64) for col in zip(*rows, strict=True))
+    return units, workers, labels
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_leave_one_out_alpha_from_one_coincidence_matrix_equals_recounting_each_annotator(seed):
+    rng = np.random.default_rng(seed)
+    n_units, n_workers = int(rng.integers(5, 200)), int(rng.integers(2, 25))
+    units, workers, labels = _random_answers(rng, n_units, n_workers)
+    fast = crowd.alpha_without_each(units=units, workers=workers, labels=labels, n_units=n_units, n_workers=n_workers)
+    counts = crowd.value_counts(units=units, labels=labels, n_units=n_units)
+    for w in range(n_workers):
+        mine = workers == w
+        without = counts.copy()
+        np.subtract.at(without, (units[mine], labels[mine]), 1)
+        slow = crowd.alpha_nominal(without) if mine.any() else None
+        assert (slow is None and np.isnan(fast[w])) or fast[w] == pytest.approx(slow, abs=1e-9), w
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_bootstrap_from_unit_contributions_equals_recounting_every_resample(seed):
+    rng = np.random.default_rng(seed)
+    units, _, labels = _random_answers(rng, 120, 10)
+    counts = crowd.value_counts(units=units, labels=labels, n_units=120)
+    pairable = counts[counts.sum(axis=1) >= 2]
+    draw = np.random.default_rng(11)
+    slow = [crowd.alpha_nominal(pairable[draw.integers(0, len(pairable), size=len(pairable))]) for _ in range(150)]
+    expected = np.quantile(np.array([v for v in slow if v is not None]), [0.025, 0.975])
+    assert crowd.alpha_bootstrap(counts, rng=np.random.default_rng(11), n_resamples=150) == pytest.approx(
+        tuple(expected), abs=1e-9
+    )
