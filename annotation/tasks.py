@@ -4,11 +4,12 @@ from celery import shared_task
 from django.conf import settings
 
 from annotation.core.errors import ClipwiseError
+from annotation.core.jobs import enqueue_now
 from annotation.datasets.exports import export_build
 from annotation.labeling import judging, leasing
 from annotation.media import clips, trajectories
 from annotation.models import Project, Trajectory
-from annotation.quality.snapshot import quality_snapshot_refresh
+from annotation.quality.snapshot import QUALITY_REFRESH_DELAY_S, quality_refresh_running, quality_snapshot_refresh
 from config.celery import (
     TASK_CLIP_RENDER,
     TASK_DATASET_EXPORT_BUILD,
@@ -73,12 +74,27 @@ def dataset_export_build(export_id: int) -> str:
     return export_build(export_id=export_id)
 
 
+REFRESH_TIME_LIMIT_S = 180
+
+
 @shared_task(
-    name=TASK_PROJECT_QUALITY_REFRESH, acks_late=True, reject_on_worker_lost=True, soft_time_limit=120, time_limit=180
+    name=TASK_PROJECT_QUALITY_REFRESH,
+    acks_late=True,
+    reject_on_worker_lost=True,
+    soft_time_limit=REFRESH_TIME_LIMIT_S - 60,
+    time_limit=REFRESH_TIME_LIMIT_S,
 )
 def project_quality_refresh(project_id: int) -> int:
-    """Recompute a project's quality figures (default queue); idempotent: returns early when they are current."""
+    """Recompute a project's quality figures (quality queue); idempotent: returns early when they are current.
+
+    At most one refresh of a project runs at a time: one that finds another running is queued
+    again for later, so the votes that arrived meanwhile are counted by the next one.
+    """
     project = Project.objects.filter(pk=project_id).first()
     if project is None:
         return 0
-    return quality_snapshot_refresh(project=project).judgement_count
+    with quality_refresh_running(project_id=project_id, lease_s=REFRESH_TIME_LIMIT_S) as alone:
+        if not alone:
+            enqueue_now(TASK_PROJECT_QUALITY_REFRESH, project_id, countdown=QUALITY_REFRESH_DELAY_S)
+            return -1
+        return quality_snapshot_refresh(project=project).judgement_count

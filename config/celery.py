@@ -14,10 +14,15 @@ preload()  # before any worker child renders: see config/native_libs.py
 # the `config` package runs this line, so it is the default for every entry point but manage.py.
 os.environ.setdefault("DJANGO_SETTINGS_MODULE", "config.settings.production")
 
-#: The three queues, named in one place. Workers subscribe with ``-Q``.
+#: The queues, named in one place. Workers subscribe with ``-Q``. Quality refreshes read every
+#: judgement of a project, so they have a queue of their own: the default queue's beat sweeps
+#: (lease expiry every minute) never wait behind them.
 QUEUE_RENDER = "render"
 QUEUE_TRAIN = "train"
 QUEUE_DEFAULT = "default"
+QUEUE_QUALITY = "quality"
+#: Every queue, for a single worker that does all the work (the demo, the tests): ``-Q`` + ",".join(...).
+ALL_QUEUES = (QUEUE_DEFAULT, QUEUE_QUALITY, QUEUE_RENDER, QUEUE_TRAIN)
 
 #: Task names, published by name (annotation.core.jobs.enqueue) so no service imports a tasks
 #: module. Each task declares the same name with ``@shared_task(name=...)``.
@@ -34,10 +39,11 @@ TASK_RETRAIN_CHECK = "reward_models.tasks.retrain_check"
 
 app = Celery("clipwise")
 app.config_from_object("django.conf:settings", namespace="CELERY")
-app.conf.task_queues = (Queue(QUEUE_DEFAULT), Queue(QUEUE_RENDER), Queue(QUEUE_TRAIN))
+app.conf.task_queues = tuple(Queue(name) for name in ALL_QUEUES)
 app.conf.task_default_queue = QUEUE_DEFAULT
 app.conf.task_routes = {
     TASK_CLIP_RENDER: {"queue": QUEUE_RENDER},
+    TASK_PROJECT_QUALITY_REFRESH: {"queue": QUEUE_QUALITY},
     TASK_SYNTHETIC_LABEL: {"queue": QUEUE_DEFAULT},
     TASK_RETRAIN_CHECK: {"queue": QUEUE_DEFAULT},
     "reward_models.tasks.*": {"queue": QUEUE_TRAIN},

@@ -38,6 +38,9 @@ services:
   default:
     <<: *app
     command: celery -A config worker -Q default --concurrency=2 -n default@%h
+  quality:  # its own queue: lease expiry on the default queue never waits behind a refresh
+    <<: *app
+    command: celery -A config worker -Q quality --concurrency=1 -n quality@%h
   beat:
     <<: *app
     command: celery -A config beat --schedule=/tmp/celerybeat-schedule

@@ -67,7 +67,7 @@ class Service:
         self.procs = [
             subprocess.Popen([sys.executable, "manage.py", "runserver", f"127.0.0.1:{self.port}", "--noreload"],
                              cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True),
-            subprocess.Popen([sys.executable, "-m", "celery", "-A", "config", "worker", "-Q", "default,render,train",
+            subprocess.Popen([sys.executable, "-m", "celery", "-A", "config", "worker", "-Q", "default,quality,render,train",
                               "-c", "2", "--loglevel", "WARNING"],
                              cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True),
         ]  # fmt: skip

@@ -11,6 +11,7 @@ from urllib.parse import urlsplit
 
 import pytest
 
+from config.celery import ALL_QUEUES
 from config.native_libs import preload
 
 preload()  # the suite renders with EGL and trains with PyTorch in one process
@@ -80,7 +81,7 @@ def celery_worker(django_db_setup, django_db_blocker):
     log_path.parent.mkdir(parents=True, exist_ok=True)
     log = open(log_path, "wb")  # noqa: SIM115
     proc = subprocess.Popen(
-        [sys.executable, "-m", "celery", "-A", "config", "worker", "-Q", "default,render,train",
+        [sys.executable, "-m", "celery", "-A", "config", "worker", "-Q", ",".join(ALL_QUEUES),
          "-c", "2", "--loglevel", "INFO", "-n", f"test-{os.getpid()}@%h", "--without-mingle", "--without-gossip"],
         cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent,
     )  # fmt: skip

@@ -2,6 +2,8 @@
 
 import logging
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import timedelta
 
 from django.core.cache import cache
@@ -103,3 +105,28 @@ def quality_refresh_soon(*, project_id: int) -> bool:
 def pair_aggregated_receiver(sender, *, project_id: int, **kwargs) -> None:
     """Receiver of annotation.core.signals.pair_aggregated: the project's figures are out of date."""
     quality_refresh_soon(project_id=project_id)
+
+
+@contextmanager
+def quality_refresh_running(*, project_id: int, lease_s: float) -> Iterator[bool]:
+    """Hold the project's refresh lock while the block runs; yields False when another holder has it.
+
+    The lock is a cache key with a timeout (lease_s, the task's hard limit), so a worker that
+    died holding it frees it by itself. A cache that cannot be reached yields True (run anyway):
+    two refreshes at once waste work but store the same figures.
+    """
+    key = f"quality-refresh-running:{project_id}"
+    try:
+        alone = cache.add(key, 1, timeout=lease_s)
+    except Exception:  # noqa: BLE001 - no cache: run without the lock
+        log.warning("No cache for the quality refresh lock of project %s; refreshing without it", project_id)
+        yield True
+        return
+    try:
+        yield alone
+    finally:
+        if alone:
+            try:
+                cache.delete(key)
+            except Exception:  # noqa: BLE001 - the timeout frees it
+                log.warning("Could not free the quality refresh lock of project %s", project_id)

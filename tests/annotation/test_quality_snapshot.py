@@ -168,3 +168,24 @@ def test_the_sqlite_fallback_gives_the_same_annotator_figures_as_the_postgresql_
         assert portable["median_ms"] == pytest.approx(sql["median_ms"])
         assert portable["active_s"] == pytest.approx(sql["active_s"])
         assert portable["last_at"].isoformat() == sql["last_at"]
+
+
+def test_a_refresh_that_finds_another_running_is_queued_again_instead_of_computing(
+    project_with_votes, computes, monkeypatch
+):
+    project, _ = project_with_votes
+    sent = []
+    monkeypatch.setattr(celery_app, "send_task", lambda name, **kw: sent.append((name, kw["args"], kw["countdown"])))
+    with quality_service.quality_refresh_running(project_id=project.pk, lease_s=60) as alone:
+        assert alone
+        assert tasks.project_quality_refresh(project.pk) == -1  # another refresh holds the project
+    assert computes == []
+    assert sent == [(TASK_PROJECT_QUALITY_REFRESH, (project.pk,), quality_service.QUALITY_REFRESH_DELAY_S)]
+    assert tasks.project_quality_refresh(project.pk) == 2  # the lock is free again
+    assert len(computes) == 1
+
+
+def test_quality_refreshes_go_to_their_own_queue_not_the_default_one():
+    route = celery_app.amqp.router.route({}, TASK_PROJECT_QUALITY_REFRESH, (), {})
+    assert route["queue"].name == "quality"
+    assert celery_app.amqp.router.route({}, "annotation.tasks.leases_expire", (), {})["queue"].name == "default"

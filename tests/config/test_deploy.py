@@ -31,7 +31,7 @@ def test_no_password_or_secret_is_written_in_the_compose_file(compose):
         environment = service.get("environment") or {}
         keys = environment if isinstance(environment, dict) else [e.split("=")[0] for e in environment]
         assert not [k for k in keys if re.search("PASSWORD|SECRET|_URL", k)], name
-    for name in ("db", "redis", "web", "render", "train", "default", "beat"):
+    for name in ("db", "redis", "web", "render", "train", "default", "quality", "beat"):
         assert compose["services"][name]["env_file"] == "clipwise.env", name
 
 

@@ -18,7 +18,7 @@ from django.core.management.base import BaseCommand
 from annotation.access.roles import PROJECT_MANAGER
 from annotation.core.jobs import enqueue_now
 from annotation.models import Clip, Project
-from config.celery import TASK_CLIP_RENDER
+from config.celery import ALL_QUEUES, TASK_CLIP_RENDER
 from frontend.demo import DEMO_PROJECT_NAME, demo_project_build, demo_work_build
 
 PM_USERNAME = "pm"
@@ -82,7 +82,7 @@ class Command(BaseCommand):
         env.setdefault("MUJOCO_GL", "egl")
         log = open(log_path, "ab")  # noqa: SIM115 (kept open for the worker's lifetime)
         return subprocess.Popen(
-            [sys.executable, "-m", "celery", "-A", "config", "worker", "-Q", "default,render,train",
+            [sys.executable, "-m", "celery", "-A", "config", "worker", "-Q", ",".join(ALL_QUEUES),
              "-c", str(concurrency), "--loglevel", "INFO", "-n", "demo@%h"],
             stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
         )  # fmt: skip
