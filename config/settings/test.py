@@ -19,5 +19,6 @@ CLIPWISE_SERVE_MEDIA = env_bool("CLIPWISE_SERVE_MEDIA", True)
 PASSWORD_HASHERS = ["django.contrib.auth.hashers.MD5PasswordHasher"]
 MEDIA_ROOT = VAR_DIR / "test-media"
 (VAR_DIR / "static").mkdir(parents=True, exist_ok=True)
-# Throttle counters of one run must not meet another run's (ids restart with each test database).
-CACHES["default"]["KEY_PREFIX"] = f"clipwise-test-{os.getpid()}"  # noqa: F405
+# Throttle counters of one run must not meet another run's (ids restart with each test database);
+# the web processes a test starts share the test run's prefix through CLIPWISE_TEST_CACHE_PREFIX.
+CACHES["default"]["KEY_PREFIX"] = os.environ.get("CLIPWISE_TEST_CACHE_PREFIX") or f"clipwise-test-{os.getpid()}"  # noqa: F405
