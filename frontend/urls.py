@@ -2,11 +2,33 @@
 
 from django.urls import path
 
-from frontend.views import annotator, dashboard, home, runs, tokens
+from frontend.views import annotator, annotators, dashboard, exports, home, invitations, projects, runs, tokens, uploads
 
 urlpatterns = [
     path("", home.home, name="home"),
     path("join/<str:token>/", annotator.join, name="join"),
+    # Project managers: create and run a project without the admin
+    path("projects/new/", projects.project_new, name="project-new"),
+    path("projects/<int:pk>/settings/", projects.project_edit, name="project-edit"),
+    path("projects/<int:pk>/status", projects.project_status, name="project-status"),
+    path("markdown/preview", projects.markdown_preview, name="markdown-preview"),
+    path("projects/<int:pk>/invitations/", invitations.invitations, name="invitations"),
+    path("projects/<int:pk>/invitations/email", invitations.invitations_email, name="invitations-email"),
+    path(
+        "projects/<int:pk>/invitations/<int:invitation_id>/revoke",
+        invitations.invitation_revoke_view,
+        name="invitation-revoke",
+    ),
+    path("projects/<int:pk>/annotators/<int:user_id>/", annotators.annotator_page, name="annotator"),
+    path(
+        "projects/<int:pk>/annotators/<int:user_id>/status",
+        annotators.annotator_status,
+        name="annotator-status",
+    ),
+    path("projects/<int:pk>/upload/", uploads.upload, name="upload"),
+    path("projects/<int:pk>/exports/", exports.exports, name="exports"),
+    path("projects/<int:pk>/exports/status.json", exports.exports_status, name="exports-status"),
+    path("projects/<int:pk>/exports/<int:export_id>/download", exports.export_download, name="export-download"),
     path("projects/<int:pk>/", home.project_detail, name="project-detail"),
     path("projects/<int:pk>/progress.json", home.project_progress, name="project-progress"),
     path("projects/<int:pk>/work/", annotator.work, name="work"),

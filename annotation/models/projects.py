@@ -29,6 +29,12 @@ class Project(models.Model):
         ACTIVE = "active", "Active (ensemble disagreement)"
 
     name = models.CharField(max_length=200, unique=True)
+    criterion = models.CharField(
+        max_length=200,
+        blank=True,
+        help_text="One line saying what “better” means, shown above the clips (for example "
+        "“runs forward faster and more smoothly”).",
+    )
     instructions = models.TextField(
         blank=True,
         help_text="Markdown shown to annotators before the qualification test and one click away while labeling.",
@@ -75,6 +81,9 @@ class Project(models.Model):
     lease_minutes = models.PositiveSmallIntegerField(default=5)
     alpha_target = models.FloatField(default=0.7)
     price_per_comparison = models.DecimalField(max_digits=8, decimal_places=4, default=0)
+    currency = models.CharField(
+        max_length=3, default="USD", help_text="ISO 4217 code of the price per comparison, for example USD or EUR."
+    )
     aggregation_method = models.CharField(
         max_length=16,
         choices=AggregationMethod.choices,
@@ -173,10 +182,14 @@ class Invitation(models.Model):
     max_uses = models.PositiveIntegerField(null=True, blank=True, help_text="Empty: unlimited (an open sign-up link).")
     uses = models.PositiveIntegerField(default=0)
     expires_at = models.DateTimeField(null=True, blank=True)
+    revoked_at = models.DateTimeField(
+        null=True, blank=True, help_text="When a PM revoked the link; it no longer works."
+    )
     created_by = models.ForeignKey(settings.AUTH_USER_MODEL, null=True, on_delete=models.SET_NULL, related_name="+")
     created_at = models.DateTimeField(auto_now_add=True)
 
     class Meta:
+        ordering = ["-created_at"]
         constraints = [
             models.CheckConstraint(
                 condition=Q(max_uses__isnull=True) | Q(uses__lte=models.F("max_uses")),

@@ -1,7 +1,9 @@
-"""Changing a project's quality settings (aggregation method, flags) from the dashboard."""
+"""Creating a project and changing its settings: the PM's project form, pause/resume, and the dashboard's quality settings."""
 
 from decimal import Decimal, InvalidOperation
+from typing import Any
 
+from django.core.exceptions import ValidationError
 from django.db import transaction
 
 from annotation.core.errors import ClipwiseError
@@ -42,4 +44,83 @@ def project_quality_settings_update(
         if aggregation_method is not None and changed:
             project_aggregation_apply(project=project)
             transaction.on_commit(lambda: quality_refresh_soon(project_id=project.pk))
+    return project
+
+
+#: The settings a PM sets on the project form; everything else keeps its default or is set elsewhere.
+PROJECT_FORM_FIELDS = (
+    "name",
+    "criterion",
+    "instructions",
+    "votes_per_pair",
+    "overlap_fraction",
+    "honeypot_rate",
+    "qualification_size",
+    "qualification_pass_mark",
+    "qualification_cooldown_minutes",
+    "qualification_max_attempts",
+    "lease_minutes",
+    "price_per_comparison",
+    "currency",
+)
+#: Set only when the project is created: clips and segments already made depend on them.
+PROJECT_CREATE_ONLY_FIELDS = ("environment",)
+
+
+def _validated_save(project: Project, *, fields: list[str] | None) -> Project:
+    """Run the model's checks and save; the first problem becomes a ClipwiseError naming its field."""
+    try:
+        project.full_clean()
+    except ValidationError as exc:
+        field, errors = next(iter(exc.message_dict.items()))
+        raise ClipwiseError(" ".join(errors), field=None if field == "__all__" else field) from exc
+    project.save(update_fields=fields)
+    return project
+
+
+def _apply(project: Project, values: dict[str, Any], allowed: tuple[str, ...]) -> list[str]:
+    unknown = sorted(set(values) - set(allowed))
+    if unknown:
+        raise ClipwiseError(f"These settings cannot be set here: {', '.join(unknown)}.", field=unknown[0])
+    for name, value in values.items():
+        setattr(project, name, value.strip() if isinstance(value, str) and name != "instructions" else value)
+    if "currency" in values:
+        project.currency = (project.currency or "").upper()
+        if len(project.currency) != 3 or not project.currency.isalpha():
+            raise ClipwiseError(
+                "Write the currency as its three-letter code, for example USD or EUR.", field="currency"
+            )
+    if "name" in values and not project.name:
+        raise ClipwiseError("Give the project a name.", field="name")
+    if "name" in values and Project.objects.filter(name__iexact=project.name).exclude(pk=project.pk).exists():
+        raise ClipwiseError(f"A project called {project.name!r} exists already; choose another name.", field="name")
+    changed = list(values)
+    # A split pair may collect more votes than it needs, never fewer.
+    if project.max_votes_per_pair < project.votes_per_pair:
+        project.max_votes_per_pair = project.votes_per_pair
+        changed.append("max_votes_per_pair")
+    return changed
+
+
+def project_create(*, created_by, values: dict[str, Any]) -> Project:
+    """A new active project with the PM's settings (PROJECT_FORM_FIELDS and the environment)."""
+    project = Project(created_by=created_by if getattr(created_by, "is_authenticated", False) else None)
+    _apply(project, values, PROJECT_FORM_FIELDS + PROJECT_CREATE_ONLY_FIELDS)
+    with transaction.atomic():
+        return _validated_save(project, fields=None)
+
+
+def project_update(*, project: Project, values: dict[str, Any]) -> Project:
+    """Change a project's settings from the project form; new vote counts apply to pairs sampled afterwards."""
+    changed = _apply(project, values, PROJECT_FORM_FIELDS)
+    with transaction.atomic():
+        return _validated_save(project, fields=changed or None)
+
+
+def project_set_status(*, project: Project, status: str) -> Project:
+    """Pause a project (no pairs are handed out; open leases run out) or make it active again."""
+    if status not in (Project.Status.ACTIVE, Project.Status.PAUSED):
+        raise ClipwiseError("A project can be paused or made active from this page.", field="status")
+    Project.objects.filter(pk=project.pk).update(status=status)
+    project.status = status
     return project

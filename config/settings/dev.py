@@ -36,3 +36,6 @@ if CELERY_BROKER_URL.startswith("filesystem"):
 VAR_DIR.mkdir(parents=True, exist_ok=True)
 (VAR_DIR / "broker").mkdir(parents=True, exist_ok=True)
 (VAR_DIR / "static").mkdir(parents=True, exist_ok=True)
+
+# Invitation emails are printed by the web process instead of sent (the demo contacts nothing outside).
+EMAIL_BACKEND = os.environ.get("EMAIL_BACKEND", "django.core.mail.backends.console.EmailBackend")

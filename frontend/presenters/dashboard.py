@@ -77,7 +77,7 @@ def dashboard_context(*, project: Project) -> dict:
             "failed_clips": _admin(
                 "annotation_clip_changelist", status__exact="failed", segment__project__id__exact=project.pk
             ),
-            "project": reverse("admin:annotation_project_change", args=[project.pk]),
+            "project": reverse("project-edit", args=[project.pk]),
             "reward_models": reverse("project-runs", args=[project.pk]),
         },
     }
@@ -128,6 +128,7 @@ def annotator_rows(*, project: Project, data: dict, honeypots: dict, flagged: di
                 "flagged": flagged.get(m.user_id, 0),
                 "flags": flags,
                 "last_at": parse_time(f.get("last_at")),
+                "page": reverse("annotator", args=[project.pk, m.user_id]),
                 "admin_judgements": _admin(
                     "annotation_judgement_changelist",
                     pair__project__id__exact=project.pk,

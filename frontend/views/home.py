@@ -5,7 +5,7 @@ from django.http import HttpRequest, HttpResponse, JsonResponse
 from django.shortcuts import get_object_or_404, render
 
 from annotation.media.selectors import clip_counts, project_clips, project_list_with_progress
-from annotation.models import Clip, Membership, Project
+from annotation.models import Clip, Membership, Project, Trajectory
 from frontend.permissions import pm_required, user_is_pm
 from qualification.services import qualification_status
 
@@ -42,6 +42,10 @@ def project_detail(request: HttpRequest, pk: int) -> HttpResponse:
 
 @pm_required
 def project_progress(request: HttpRequest, pk: int) -> JsonResponse:
-    """Clip counts by status as JSON, polled by the project page while clips render."""
+    """Clip counts by status as JSON, polled while clips render; ?trajectory=ID counts that trajectory's clips only."""
     project = get_object_or_404(Project, pk=pk)
+    trajectory_id = request.GET.get("trajectory", "")
+    if trajectory_id:
+        trajectory = get_object_or_404(Trajectory, pk=trajectory_id if trajectory_id.isdigit() else 0, project=project)
+        return JsonResponse(clip_counts(trajectory=trajectory))
     return JsonResponse(clip_counts(project=project))

@@ -1,0 +1,80 @@
+"""Forms of the PM pages: they parse and show fields; the writes go through the services."""
+
+from django import forms
+
+from annotation.models import Project
+from annotation.quality.project_settings import PROJECT_CREATE_ONLY_FIELDS, PROJECT_FORM_FIELDS
+
+HELP = {
+    "criterion": "One line annotators always see above the clips: “Pick the clip where the robot …”.",
+    "instructions": "Markdown. Shown before the qualification test and one key away while labeling.",
+    "votes_per_pair": "Answers each pair collects before its majority becomes a preference (new pairs).",
+    "overlap_fraction": "Share of new pairs that everyone answers, to measure agreement (0 to 1).",
+    "honeypot_rate": "Share of served pairs that are gold pairs in disguise (0 to 1).",
+    "qualification_size": "Gold pairs in the qualification test.",
+    "qualification_pass_mark": "Share of test answers that must be right; the score must be above it (0 to 1).",
+    "qualification_cooldown_minutes": "Wait between two attempts at the test.",
+    "qualification_max_attempts": "Attempts an annotator gets at the test.",
+    "lease_minutes": "How long a served pair is held for one annotator before it goes back to the pool.",
+    "price_per_comparison": "Paid per judgement by a person.",
+    "currency": "Three-letter code, for example USD or EUR.",
+}
+
+
+class ProjectForm(forms.ModelForm):
+    """The project's settings a PM may change; the environment only when the project is created."""
+
+    class Meta:
+        model = Project
+        fields = list(PROJECT_CREATE_ONLY_FIELDS + PROJECT_FORM_FIELDS)
+        widgets = {
+            "criterion": forms.TextInput(attrs={"placeholder": "runs forward faster and more smoothly"}),
+            "instructions": forms.Textarea(attrs={"rows": 14, "data-markdown-source": ""}),
+            "overlap_fraction": forms.NumberInput(attrs={"step": "0.01", "min": "0", "max": "1"}),
+            "honeypot_rate": forms.NumberInput(attrs={"step": "0.01", "min": "0", "max": "1"}),
+            "qualification_pass_mark": forms.NumberInput(attrs={"step": "0.01", "min": "0", "max": "1"}),
+            "currency": forms.TextInput(attrs={"size": 3, "maxlength": 3}),
+        }
+        help_texts = HELP
+
+    def __init__(self, *args, creating: bool, **kwargs):
+        super().__init__(*args, **kwargs)
+        if not creating:
+            for name in PROJECT_CREATE_ONLY_FIELDS:
+                del self.fields[name]
+
+    def _post_clean(self):
+        """Type checks only: the service runs the model's rules and says which field broke one."""
+
+
+class InvitationForm(forms.Form):
+    """A new sign-up link: how many may join with it, and until when."""
+
+    max_uses = forms.IntegerField(
+        label="Capacity",
+        required=False,
+        min_value=1,
+        help_text="How many people may join with this link; empty: no limit.",
+    )
+    expires_at = forms.DateTimeField(
+        label="Expires",
+        required=False,
+        widget=forms.DateTimeInput(attrs={"type": "datetime-local"}),
+        help_text="UTC; empty: never.",
+    )
+
+
+class InvitationEmailForm(forms.Form):
+    """Single-use links mailed to a list of addresses."""
+
+    emails = forms.CharField(
+        label="Email addresses",
+        widget=forms.Textarea(attrs={"rows": 4, "placeholder": "ada@example.org, bo@example.org"}),
+        help_text="One per line, or separated by commas. Each gets a link for one person.",
+    )
+    expires_at = forms.DateTimeField(
+        label="Expires",
+        required=False,
+        widget=forms.DateTimeInput(attrs={"type": "datetime-local"}),
+        help_text="UTC; empty: never.",
+    )

@@ -1,0 +1,68 @@
+"""Trajectory upload for project managers: a file input whose upload shows its progress, then the new clips render.
+
+The page's ES module (``static/frontend/upload.js``) sends the file with XMLHttpRequest and reads the JSON
+answer; without JavaScript the form posts normally and the answer is a message on the page.
+"""
+
+from django.contrib import messages
+from django.http import HttpRequest, HttpResponse, JsonResponse
+from django.shortcuts import get_object_or_404, redirect, render
+
+from annotation.core.errors import ClipwiseError
+from annotation.media.trajectories import trajectory_create_from_upload
+from annotation.models import Project, Trajectory
+from frontend.permissions import pm_required
+
+#: Sources a PM can give an uploaded trajectory.
+UPLOAD_SOURCES = (Trajectory.Source.UPLOAD, Trajectory.Source.POLICY, Trajectory.Source.TELEOP)
+
+
+def _wants_json(request: HttpRequest) -> bool:
+    return "application/json" in request.headers.get("Accept", "")
+
+
+@pm_required
+def upload(request: HttpRequest, pk: int) -> HttpResponse:
+    """The upload page; a POST stores the .npz through the upload service and queues its clips."""
+    project = get_object_or_404(Project, pk=pk)
+    if request.method == "POST":
+        try:
+            training_step = request.POST.get("training_step", "").strip()
+            if training_step and not training_step.isdigit():
+                raise ClipwiseError(
+                    "The training step is a whole number; leave it empty if unknown.", field="training_step"
+                )
+            source = request.POST.get("source", Trajectory.Source.UPLOAD)
+            if source not in UPLOAD_SOURCES:
+                raise ClipwiseError(f"Choose a source: {', '.join(UPLOAD_SOURCES)}.", field="source")
+            file = request.FILES.get("file")
+            if file is None:
+                raise ClipwiseError("Choose an .npz file to upload.", field="file")
+            trajectory = trajectory_create_from_upload(
+                project=project,
+                fileobj=file,
+                source=source,
+                policy_name=request.POST.get("policy_name", "").strip()[:200],
+                training_step=int(training_step) if training_step else None,
+                user=request.user,
+            )
+        except ClipwiseError as exc:
+            if _wants_json(request):
+                return JsonResponse({"detail": exc.message, "code": exc.code, "field": exc.field}, status=400)
+            messages.error(request, exc.message)
+            return redirect("upload", pk=pk)
+        segments = trajectory.segments.count()
+        text = f"Stored trajectory {trajectory.pk}: {trajectory.length} steps, {segments} segments; their clips are rendering."
+        if _wants_json(request):
+            return JsonResponse(
+                {"trajectory": trajectory.pk, "length": trajectory.length, "segments": segments, "message": text},
+                status=201,
+            )
+        messages.success(request, text)
+        return redirect("upload", pk=pk)
+    recent = Trajectory.objects.filter(project=project).order_by("-id")[:10]
+    return render(
+        request,
+        "frontend/pm/upload.html",
+        {"project": project, "sources": [(s, Trajectory.Source(s).label) for s in UPLOAD_SOURCES], "recent": recent},
+    )
