@@ -21,8 +21,26 @@ HELP = {
 }
 
 
+def _share(label: str) -> forms.FloatField:
+    return forms.FloatField(
+        label=label, min_value=0, max_value=1, widget=forms.NumberInput(attrs={"step": "0.01", "min": "0", "max": "1"})
+    )
+
+
 class ProjectForm(forms.ModelForm):
     """The project's settings a PM may change; the environment only when the project is created."""
+
+    votes_per_pair = forms.IntegerField(label="Votes per pair", min_value=1, max_value=50)
+    overlap_fraction = _share("Overlap share")
+    honeypot_rate = _share("Honeypot share")
+    qualification_size = forms.IntegerField(label="Test size (gold pairs)", min_value=1, max_value=200)
+    qualification_pass_mark = _share("Pass mark")
+    qualification_cooldown_minutes = forms.IntegerField(label="Cooldown between attempts (minutes)", min_value=0)
+    qualification_max_attempts = forms.IntegerField(label="Attempts allowed", min_value=1, max_value=100)
+    lease_minutes = forms.IntegerField(label="Lease time (minutes)", min_value=1, max_value=240)
+    price_per_comparison = forms.DecimalField(
+        label="Price per comparison", min_value=0, max_value=9999, decimal_places=4, max_digits=8
+    )
 
     class Meta:
         model = Project
@@ -30,18 +48,26 @@ class ProjectForm(forms.ModelForm):
         widgets = {
             "criterion": forms.TextInput(attrs={"placeholder": "runs forward faster and more smoothly"}),
             "instructions": forms.Textarea(attrs={"rows": 14, "data-markdown-source": ""}),
-            "overlap_fraction": forms.NumberInput(attrs={"step": "0.01", "min": "0", "max": "1"}),
-            "honeypot_rate": forms.NumberInput(attrs={"step": "0.01", "min": "0", "max": "1"}),
-            "qualification_pass_mark": forms.NumberInput(attrs={"step": "0.01", "min": "0", "max": "1"}),
             "currency": forms.TextInput(attrs={"size": 3, "maxlength": 3}),
         }
-        help_texts = HELP
+        labels = {"criterion": "Task criterion (what “better” means)"}
 
     def __init__(self, *args, creating: bool, **kwargs):
         super().__init__(*args, **kwargs)
         if not creating:
             for name in PROJECT_CREATE_ONLY_FIELDS:
                 del self.fields[name]
+        for name, field in self.fields.items():
+            field.help_text = HELP.get(name, field.help_text)
+            if name in self.declared_fields:  # declared fields do not take the model's value by themselves
+                self.initial.setdefault(name, getattr(self.instance, name))
+
+    def clean_currency(self) -> str:
+        """Three letters, upper case."""
+        code = (self.cleaned_data.get("currency") or "").strip().upper()
+        if len(code) != 3 or not code.isalpha():
+            raise forms.ValidationError("Write the currency as its three-letter code, for example USD or EUR.")
+        return code
 
     def _post_clean(self):
         """Type checks only: the service runs the model's rules and says which field broke one."""
@@ -53,7 +79,7 @@ class InvitationForm(forms.Form):
     max_uses = forms.IntegerField(
         label="Capacity",
         required=False,
-        min_value=1,
+        widget=forms.NumberInput(attrs={"min": "1"}),  # below 1 is refused by invitation_create, with its reason
         help_text="How many people may join with this link; empty: no limit.",
     )
     expires_at = forms.DateTimeField(
