@@ -20,6 +20,12 @@ def _pm_pages(pk: int) -> list[str]:
         f"/projects/{pk}/dashboard/",
         f"/projects/{pk}/runs/",
         f"/projects/{pk}/runs/status.json",
+        "/projects/new/",
+        f"/projects/{pk}/settings/",
+        f"/projects/{pk}/invitations/",
+        f"/projects/{pk}/upload/",
+        f"/projects/{pk}/exports/",
+        f"/projects/{pk}/exports/status.json",
     ]
 
 
