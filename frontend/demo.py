@@ -12,6 +12,7 @@ from qualification.models import GoldPair
 from qualification.services import gold_pair_create
 
 DEMO_PROJECT_NAME = "HalfCheetah: run forward smoothly"
+DEMO_CRITERION = "runs forward (to the right) faster and more smoothly"
 DEMO_INSTRUCTIONS = """\
 You will see two short clips of a simulated cheetah robot side by side.
 
@@ -37,7 +38,12 @@ def demo_project_build(*, log: Callable[[str], object] = print) -> Project:
     project, created = Project.objects.get_or_create(
         name=DEMO_PROJECT_NAME,
         # HalfCheetah steps at 20 Hz: 20 fps shows every state once, with no repeated frames.
-        defaults={"environment": "HalfCheetah-v5", "instructions": DEMO_INSTRUCTIONS, "fps": 20},
+        defaults={
+            "environment": "HalfCheetah-v5",
+            "instructions": DEMO_INSTRUCTIONS,
+            "criterion": DEMO_CRITERION,
+            "fps": 20,
+        },
     )
     log(("Created" if created else "Reusing") + f" project {project.name!r}.")
     for policy, seed in DEMO_ROLLOUTS:

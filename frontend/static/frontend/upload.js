@@ -17,6 +17,8 @@ if (form && box) {
     button.disabled = true;
     box.hidden = false;
     $("[data-upload-message]").textContent = "";
+    $("[data-upload-label]").textContent = "0%";
+    $("[data-upload-bar]").style.width = "0%";
     for (const el of box.querySelectorAll("[data-render-block]")) el.hidden = true;
     const xhr = new XMLHttpRequest();
     xhr.open("POST", form.action || window.location.href);
