@@ -1,4 +1,9 @@
-"""The three roles as Django groups, kept in step with the models after every migrate."""
+"""The three roles as Django groups, kept in step with the models after every migrate.
+
+Only superusers manage users, groups and permissions: no role holds a permission of the
+``auth`` app, and one granted by hand to a role's group is taken back on the next migrate
+(a PM who could change users could make themselves superuser or set others' passwords).
+"""
 
 from django.contrib.auth.models import Group, Permission
 
@@ -24,13 +29,14 @@ def roles_ensure(**_kwargs) -> None:
     pm, _ = Group.objects.get_or_create(name=PROJECT_MANAGER)
     pm_perms = Permission.objects.filter(content_type__app_label__in=PM_APPS)
     pm.permissions.add(*pm_perms)
-    user_perms = Permission.objects.filter(content_type__app_label="auth", codename__in=["view_user", "change_user"])
-    pm.permissions.add(*user_perms)
     ml, _ = Group.objects.get_or_create(name=ML_ENGINEER)
     for app, codename in ML_PERMS:
         perm = Permission.objects.filter(content_type__app_label=app, codename=codename).first()
         if perm:
             ml.permissions.add(perm)
+    auth_perms = Permission.objects.filter(content_type__app_label="auth")
+    for group in Group.objects.filter(name__in=(ANNOTATOR, PROJECT_MANAGER, ML_ENGINEER)):
+        group.permissions.remove(*auth_perms)
 
 
 def user_has_role(user, role: str) -> bool:

@@ -15,6 +15,7 @@ from django.utils import timezone
 
 from annotation.media.arrays import segment_window, trajectory_arrays_load
 from annotation.models import Clip, Project
+from annotation.rendering.mjcf import MAX_MJCF_BYTES
 from annotation.rendering.renderer import RenderConfig, get_renderer
 from annotation.sim.envs import env_spec
 
@@ -38,24 +39,22 @@ def render_config_for(project: Project) -> RenderConfig:
     return RenderConfig(width=project.render_width, height=project.render_height, fps=project.fps)
 
 
-def mjcf_path_for(project: Project) -> str | None:
-    """A local path of the project's uploaded MJCF model, or None to render the environment's own."""
+def mjcf_xml_for(project: Project) -> str | None:
+    """The project's uploaded MJCF model as text, or None to render the environment's own.
+
+    The text goes to the renderer, which compiles it from memory: nothing of the model is
+    read from the render worker's disk by MuJoCo.
+    """
     if not project.mjcf_model:
         return None
-    return _local_copy(project.mjcf_model.name)
+    return _stored_text(project.mjcf_model.name)
 
 
 @lru_cache(maxsize=16)
-def _local_copy(name: str) -> str:
-    """The stored file's path on this machine; files of a remote storage are copied once per name."""
-    try:
-        return default_storage.path(name)
-    except NotImplementedError:  # not a file-system storage
-        target = Path(tempfile.gettempdir()) / "clipwise-mjcf" / name
-        target.parent.mkdir(parents=True, exist_ok=True)
-        with default_storage.open(name, "rb") as src, open(target, "wb") as dst:
-            dst.write(src.read())
-        return str(target)
+def _stored_text(name: str) -> str:
+    """A stored MJCF file's text, read once per name (an upload always gets a new generated name)."""
+    with default_storage.open(name, "rb") as fh:
+        return fh.read(MAX_MJCF_BYTES + 1).decode("utf-8", errors="replace")
 
 
 @lru_cache(maxsize=16)
@@ -102,7 +101,7 @@ def clip_render(*, clip_id: int) -> str:
             length=segment.length,
         )
         config = render_config_for(project)
-        renderer = get_renderer(project.environment, config, xml_path=mjcf_path_for(project))
+        renderer = get_renderer(project.environment, config, xml=mjcf_xml_for(project))
         with tempfile.TemporaryDirectory(prefix="clipwise-render-") as tmp:
             result = renderer.render_segment(
                 window.qpos, window.qvel, src_dt=env_spec(project.environment).dt, out_dir=Path(tmp)

@@ -1,5 +1,7 @@
 """Projects and the people on them: Project, its aggregation method, Membership, Invitation."""
 
+import uuid
+
 from django.conf import settings
 from django.core.exceptions import ValidationError
 from django.db import models
@@ -7,6 +9,14 @@ from django.db.models import Q
 
 from annotation.rendering.mjcf import MAX_MJCF_BYTES, MjcfError, check_mjcf
 from annotation.sim.envs import SUPPORTED_ENVS
+
+
+def mjcf_upload_to(instance, filename: str) -> str:
+    """Where an uploaded MJCF model is stored: a generated name with the .xml extension, never the upload's name.
+
+    An upload named colours2.html must not be kept (and served) as HTML from the site's origin.
+    """
+    return f"models/{uuid.uuid4().hex}.xml"
 
 
 class AggregationMethod(models.TextChoices):
@@ -41,7 +51,7 @@ class Project(models.Model):
     )
     mjcf_model = models.FileField(
         "MJCF model",
-        upload_to="models/",
+        upload_to=mjcf_upload_to,
         blank=True,
         help_text="Optional self-contained MJCF file that replaces the environment's model in clips rendered after "
         "the upload: the same joints with other looks (colours, lights, floor). Checked when uploaded.",

@@ -15,6 +15,7 @@ if it is imported before anything else imports mujoco).
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import math
 import os
@@ -28,7 +29,8 @@ import mujoco
 import numpy as np
 
 from annotation.rendering.encode import ClipEncoder, save_frames, save_poster, shrink
-from annotation.sim.envs import make_env, mujoco_warnings_to_logging
+from annotation.rendering.mjcf import MjcfError, mjcf_compile
+from annotation.sim.envs import make_env
 
 _X264_PRESETS = (
     "ultrafast",
@@ -155,13 +157,17 @@ class RenderResult:
     """Distinct source steps rendered (a frame repeats when fps exceeds the step rate)."""
 
 
-def _load_model(env_id: str, xml_path: str | os.PathLike | None) -> mujoco.MjModel:
-    if xml_path is not None:
+def _load_model(env_id: str, xml: str | None) -> mujoco.MjModel:
+    """The environment's model, or the uploaded MJCF text compiled from memory by mjcf_compile.
+
+    The upload check compiles the same way, so the workers render exactly what was checked; an
+    upload stored before the check was this strict is refused here rather than read from disk.
+    """
+    if xml is not None:
         try:
-            with mujoco_warnings_to_logging():
-                return mujoco.MjModel.from_xml_path(os.fspath(xml_path))
-        except Exception as exc:  # mujoco raises ValueError with the compiler's message
-            raise RenderError(f"could not load MJCF model {Path(xml_path).name}: {exc}") from exc
+            return mjcf_compile(xml)
+        except MjcfError as exc:
+            raise RenderError(f"could not load the project's MJCF model: {exc}") from exc
 
     env = make_env(env_id)
     try:
@@ -173,19 +179,17 @@ def _load_model(env_id: str, xml_path: str | os.PathLike | None) -> mujoco.MjMod
 class ClipRenderer:
     """Renders segments of one environment's model with one config, in the thread that made it."""
 
-    def __init__(
-        self, env_id: str, config: RenderConfig | None = None, *, xml_path: str | os.PathLike | None = None
-    ) -> None:
-        """Build the model (the env's, or the MJCF at xml_path) and an offscreen renderer for it.
+    def __init__(self, env_id: str, config: RenderConfig | None = None, *, xml: str | None = None) -> None:
+        """Build the model (the env's, or the MJCF text xml) and an offscreen renderer for it.
 
         Raises:
-            UnknownEnvironment: env_id is not supported and no xml_path was given.
+            UnknownEnvironment: env_id is not supported and no xml was given.
             RenderError: the model cannot be loaded or the GL context cannot start.
         """
         self.env_id = env_id
         self.config = config = config or RenderConfig()
         self.owner = _thread_key()
-        model = _load_model(env_id, xml_path)
+        model = _load_model(env_id, xml)
         model.vis.quality.shadowsize = config.shadowsize
         model.vis.quality.offsamples = config.offsamples
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), config.width)
@@ -369,21 +373,19 @@ def _thread_key() -> tuple[int, int]:
     return pid, _local.serial
 
 
-def get_renderer(
-    env_id: str, config: RenderConfig | None = None, *, xml_path: str | os.PathLike | None = None
-) -> ClipRenderer:
-    """The calling thread's renderer for (env_id, config, xml_path), created on first use.
+def get_renderer(env_id: str, config: RenderConfig | None = None, *, xml: str | None = None) -> ClipRenderer:
+    """The calling thread's renderer for (env_id, config, MJCF text xml), created on first use.
 
-    Cached per (process id, thread, env_id, config, xml_path); see the module
+    Cached per (process id, thread, env_id, config, digest of xml); see the module
     docstring for why. Entries of other processes (inherited through fork) and of
     threads that have ended are kept but never used or closed.
     """
     config = config or RenderConfig()
-    key = (*_thread_key(), env_id, config, None if xml_path is None else os.fspath(xml_path))
+    key = (*_thread_key(), env_id, config, None if xml is None else hashlib.sha256(xml.encode()).hexdigest())
     with _cache_lock:
         renderer = _cache.get(key)
     if renderer is None:
-        renderer = ClipRenderer(env_id, config, xml_path=xml_path)
+        renderer = ClipRenderer(env_id, config, xml=xml)
         with _cache_lock:
             _cache[key] = renderer
     return renderer

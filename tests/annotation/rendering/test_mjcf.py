@@ -1,5 +1,6 @@
 """An uploaded MJCF model: checked when a PM uploads it, then used by the render workers."""
 
+import re
 from pathlib import Path
 
 import gymnasium
@@ -37,13 +38,25 @@ def test_accepts_the_environments_model_with_other_looks():
     [
         (
             "<mujoco><include file='/etc/hostname'/></mujoco>",
-            r'refers to other files \(<include file="/etc/hostname">\)',
+            r"refers to other files \(<include>\)",
         ),
         (
             "<mujoco><asset><mesh name='m' file='../../secret.stl'/></asset></mujoco>",
-            r'<mesh file="../../secret.stl">.*self-contained',
+            r"<mesh file>.*self-contained",
         ),
-        ("<mujoco><compiler meshdir='/srv'/></mujoco>", r'<compiler meshdir="/srv">'),
+        ("<mujoco><compiler meshdir='/srv'/></mujoco>", r"<compiler meshdir>"),
+        (
+            "<mujoco><asset><texture name='t' type='2d' file='/srv/clipwise/floor.png'/></asset></mujoco>",
+            r"<texture file>",
+        ),
+        (
+            "<?xml version='1.0'?><!DOCTYPE mujoco [<!ENTITY e \"<include file='/etc/hostname'/>\">]>"
+            "<mujoco>&e;</mujoco>",
+            r"DOCTYPE.*entities are not allowed",
+        ),
+        ("<!DOCTYPE mujoco SYSTEM 'file:///etc/passwd'><mujoco/>", r"DOCTYPE"),
+        ("<mujoco><extension><plugin plugin='mujoco.sdf.torus'/></extension></mujoco>", r"<extension> \(plugins\)"),
+        ("<mujoco xmlns:x='urn:x'><x:include file='/etc/hostname'/></mujoco>", r"with a namespace"),
         ("<mujoco><asset><texture name='t' type='cube' fileright='x.png'/></asset></mujoco>", r"fileright"),
         ("<mujoco><worldbody>", r"not valid XML"),
         ("<robot name='urdf'/>", r"root element is <robot>; an MJCF model starts with <mujoco>"),
@@ -54,6 +67,27 @@ def test_accepts_the_environments_model_with_other_looks():
 def test_refuses_what_the_workers_could_not_render_safely(xml, message):
     with pytest.raises(MjcfError, match=message):
         check_mjcf(xml.encode(), "HalfCheetah-v5")
+
+
+@pytest.mark.parametrize(
+    "xml",
+    [
+        "<mujoco><include file='/etc/hostname'/></mujoco>",
+        "<mujoco><include file='/no/such/dir/x.xml'/></mujoco>",
+        "<mujoco><asset><texture name='t' type='2d' file='/etc/hostname'/></asset></mujoco>",
+        "<!DOCTYPE m [<!ENTITY e SYSTEM '/etc/hostname'>]><mujoco>&e;</mujoco>",
+    ],
+)
+def test_error_messages_never_name_a_server_path_nor_tell_whether_it_exists(xml):
+    with pytest.raises(MjcfError) as caught:
+        check_mjcf(xml.encode(), "HalfCheetah-v5")
+    assert "/etc" not in str(caught.value) and "/no/such" not in str(caught.value)
+
+
+def test_mujoco_compile_messages_are_shown_without_paths():
+    # A compile error that is not a file reference still reaches the PM, names and line included.
+    with pytest.raises(MjcfError, match=r"invalid keyword: 'nonsense' Element 'geom', line 1"):
+        check_mjcf(b"<mujoco><worldbody><geom type='nonsense'/></worldbody></mujoco>", "HalfCheetah-v5")
 
 
 def test_refuses_an_oversized_file_before_parsing_it():
@@ -80,8 +114,51 @@ def test_admin_shows_the_error_and_keeps_the_project_unchanged(client):
     response = client.post(url, data)
     assert response.status_code == 302, (response.context["adminform"].form.errors, response.context.get("errors"))
     project.refresh_from_db()
-    assert project.mjcf_model.name.startswith("models/red")
+    assert re.fullmatch(r"models/[0-9a-f]{32}\.xml", project.mjcf_model.name), project.mjcf_model.name
     project.full_clean()  # a stored model is read back from the storage and still passes
+
+
+@pytest.mark.django_db
+def test_a_model_uploaded_as_html_is_stored_as_xml_and_downloads_as_an_attachment(client):
+    project = make_project()
+    client.force_login(make_user("root", is_staff=True, is_superuser=True))
+    url = f"/admin/annotation/project/{project.pk}/change/"
+    form = client.get(url).context["adminform"].form
+    data = {name: form[name].value() for name in form.fields if form[name].value() is not None}
+    data["mjcf_model"] = SimpleUploadedFile("colours2.html", red_cheetah().encode(), content_type="text/html")
+    assert client.post(url, data).status_code == 302
+    project.refresh_from_db()
+    name = project.mjcf_model.name
+    assert re.fullmatch(r"models/[0-9a-f]{32}\.xml", name) and "colours2" not in name
+
+    response = client.get(project.mjcf_model.url)
+    assert response.status_code == 200
+    assert response["Content-Disposition"].startswith("attachment")
+    assert response["X-Content-Type-Options"] == "nosniff"
+    assert "html" not in response["Content-Type"] and "xml" not in response["Content-Type"]
+    assert b"".join(response.streaming_content).startswith(red_cheetah().encode()[:20])
+
+
+@pytest.mark.django_db
+def test_rendered_clip_media_is_still_served_inline(client, settings, tmp_path):
+    settings.MEDIA_ROOT = tmp_path
+    (tmp_path / "clips" / "ab").mkdir(parents=True)
+    (tmp_path / "clips" / "ab" / "clip.mp4").write_bytes(b"\x00" * 64)
+    (tmp_path / "clips" / "ab" / "page.html").write_bytes(b"<script>alert(1)</script>")
+    client.force_login(make_user("ann"))
+    video = client.get("/media/clips/ab/clip.mp4")
+    assert video["Content-Type"] == "video/mp4"
+    assert not video.get("Content-Disposition", "").startswith("attachment")
+    page = client.get("/media/clips/ab/page.html")
+    assert page["Content-Type"] == "application/octet-stream" and page["Content-Disposition"].startswith("attachment")
+
+
+def test_the_renderer_refuses_a_stored_model_that_reads_files():
+    # An upload stored before the check was strict is refused by the worker, not read from disk.
+    from annotation.rendering.renderer import ClipRenderer, RenderError
+
+    with pytest.raises(RenderError, match=r"could not load the project's MJCF model.*DOCTYPE"):
+        ClipRenderer("HalfCheetah-v5", xml="<!DOCTYPE m [<!ENTITY e SYSTEM '/etc/hostname'>]><mujoco>&e;</mujoco>")
 
 
 def _mean_rgb(project: Project) -> np.ndarray:

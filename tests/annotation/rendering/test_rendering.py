@@ -191,17 +191,14 @@ def test_render_config_rejects_bad_values(kwargs):
 
 
 def test_renders_an_uploaded_mjcf_model(tmp_path):
-    xml = tmp_path / "box.xml"
-    xml.write_text(
-        """<mujoco>
+    xml = """<mujoco>
           <worldbody>
             <light pos="0 0 3" dir="0 0 -1"/>
             <geom type="plane" size="5 5 0.1" rgba="0.2 0.6 0.2 1"/>
             <body name="box" pos="0 0 0.5"><freejoint/><geom type="box" size="0.2 0.2 0.2" rgba="0.9 0.2 0.1 1"/></body>
           </worldbody>
         </mujoco>"""
-    )
-    renderer = ClipRenderer("custom-box", RenderConfig(width=64, height=64), xml_path=xml)
+    renderer = ClipRenderer("custom-box", RenderConfig(width=64, height=64), xml=xml)
     try:
         qpos = np.tile([0, 0, 0.5, 1, 0, 0, 0], (4, 1)).astype(float)
         qpos[:, 0] = np.linspace(0, 3, 4)
@@ -210,7 +207,6 @@ def test_renders_an_uploaded_mjcf_model(tmp_path):
         assert frames.shape[0] == res.n_frames == 12 and frames.std() > 10
     finally:
         renderer.close()
-    bad = tmp_path / "bad.xml"
-    bad.write_text("<mujoco><worldbody><geom type='nonsense'/></worldbody></mujoco>")
-    with pytest.raises(RenderError, match="could not load MJCF model bad.xml"):
-        ClipRenderer("custom", RenderConfig(), xml_path=bad)
+    bad = "<mujoco><worldbody><geom type='nonsense'/></worldbody></mujoco>"
+    with pytest.raises(RenderError, match="could not load the project's MJCF model: MuJoCo cannot compile"):
+        ClipRenderer("custom", RenderConfig(), xml=bad)
