@@ -7,6 +7,10 @@ from django.urls import include, path, re_path
 
 from frontend.views.media import serve_media
 
+#: API paths answer Django-level errors as JSON with the uniform body (annotation.core.http).
+handler400 = "annotation.core.http.bad_request"
+handler500 = "annotation.core.http.server_error"
+
 admin.site.site_header = "Clipwise administration"
 admin.site.site_title = "Clipwise admin"
 

@@ -2550,10 +2550,13 @@ components:
           maxLength: 200
         training_step:
           type: integer
+          maximum: 9223372036854775807
           minimum: 0
+          format: int64
           nullable: true
         metadata:
-          description: A JSON object, sent as a string.
+          description: 'A JSON object, sent as a string: at most 20 levels deep and
+            64 KiB, no NUL characters or lone surrogates.'
       required:
       - file
     VotersEnum:

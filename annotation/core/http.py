@@ -1,14 +1,61 @@
-"""REST plumbing shared by every API: the uniform error body and handler, and the schema class."""
+"""REST plumbing shared by every API: the uniform error body and handler, and the schema class.
+
+Every API answer that is an error is JSON with the uniform body, a 500 included: an exception
+no handler knows is logged with its traceback and answered {"detail", "code": "server_error"}
+(``unexpected_error_response`` inside DRF views, ``server_error`` as Django's handler500 and
+``bad_request`` as its handler400 for the paths under /api/).
+"""
+
+import logging
 
 from django.core.exceptions import PermissionDenied as DjangoPermissionDenied
-from django.http import Http404
+from django.http import Http404, HttpRequest, HttpResponse, JsonResponse
+from django.views import defaults
 from drf_spectacular.openapi import AutoSchema
 from drf_spectacular.utils import OpenApiResponse
 from rest_framework import exceptions, serializers
 from rest_framework.response import Response
 from rest_framework.views import exception_handler as drf_exception_handler
+from rest_framework.views import set_rollback
 
 from annotation.core.errors import ClipwiseError
+
+logger = logging.getLogger(__name__)
+
+#: The body of every API 500: it says what to do and names nothing of the server.
+SERVER_ERROR_BODY = {
+    "detail": "Something went wrong on the server; the error was logged. Try again, "
+    "and tell the site's administrator if it keeps happening.",
+    "code": "server_error",
+}
+#: Paths whose Django-level errors are answered as JSON.
+API_PREFIX = "/api/"
+
+
+def unexpected_error_response(exc: BaseException, context) -> Response:
+    """A 500 with the uniform body for an exception no handler knows; logged with its traceback."""
+    request = (context or {}).get("request")
+    logger.error(
+        "unexpected error in %s %s", getattr(request, "method", "?"), getattr(request, "path", "?"), exc_info=exc
+    )
+    set_rollback()
+    return Response(dict(SERVER_ERROR_BODY), status=500)
+
+
+def server_error(request: HttpRequest) -> HttpResponse:
+    """Django's handler500: the uniform JSON body under /api/, Django's own page elsewhere."""
+    if request.path.startswith(API_PREFIX):
+        return JsonResponse(SERVER_ERROR_BODY, status=500)
+    return defaults.server_error(request)
+
+
+def bad_request(request: HttpRequest, exception: Exception) -> HttpResponse:
+    """Django's handler400 (a suspicious or oversized request): JSON under /api/, Django's page elsewhere."""
+    if request.path.startswith(API_PREFIX):
+        return JsonResponse(
+            {"detail": "The request was refused as malformed or too large.", "code": "bad_request"}, status=400
+        )
+    return defaults.bad_request(request, exception)
 
 
 def exception_handler(exc, context):
@@ -18,7 +65,10 @@ def exception_handler(exc, context):
         if exc.field:
             body["field"] = exc.field
         return Response(body, status=exc.status_code)
-    return drf_exception_handler(exc, context)
+    response = drf_exception_handler(exc, context)
+    if response is None:
+        return unexpected_error_response(exc, context)
+    return response
 
 
 def _first_error(detail, path: str = "") -> tuple[str, str, str]:
@@ -42,7 +92,7 @@ def uniform_exception_handler(exc, context):
         exc = exceptions.PermissionDenied()
     response = drf_exception_handler(exc, context)
     if response is None:
-        return None
+        return unexpected_error_response(exc, context)
     if isinstance(exc, exceptions.ValidationError):
         field, message, code = _first_error(exc.detail)
         body = {"detail": f"{field}: {message}" if field else message, "code": code}

@@ -2,6 +2,7 @@
 
 import hashlib
 import io
+import json
 import logging
 from pathlib import Path
 
@@ -20,6 +21,83 @@ from annotation.sim.validation import TrajectoryInvalid, validate_npz
 
 logger = logging.getLogger(__name__)
 
+#: Largest training_step stored (the column is a signed 64-bit integer).
+TRAINING_STEP_MAX = 2**63 - 1
+#: How deep a trajectory's metadata may nest, and how large it may be as JSON.
+METADATA_MAX_DEPTH = 20
+METADATA_MAX_BYTES = 64 * 1024
+
+
+def _metadata_strings(value, depth: int):
+    """Every key and string in a JSON value; raises ClipwiseError when it nests deeper than allowed."""
+    if depth > METADATA_MAX_DEPTH:
+        raise ClipwiseError(
+            f"metadata nests deeper than {METADATA_MAX_DEPTH} levels; flatten it.", field="metadata", code="invalid"
+        )
+    if isinstance(value, str):
+        yield value
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            yield str(key)
+            yield from _metadata_strings(item, depth + 1)
+    elif isinstance(value, list | tuple):
+        for item in value:
+            yield from _metadata_strings(item, depth + 1)
+
+
+def trajectory_metadata_check(metadata) -> dict:
+    """A trajectory's metadata if the database can store it: a JSON object, not too deep or large, clean text.
+
+    Raises:
+        ClipwiseError: (field metadata) not an object, nested too deep, too large, or holding a NUL
+            character or a lone surrogate (PostgreSQL's jsonb stores neither).
+    """
+    if metadata is None:
+        return {}
+    if not isinstance(metadata, dict):
+        raise ClipwiseError("metadata must be a JSON object.", field="metadata", code="invalid")
+    for text in _metadata_strings(metadata, 1):
+        if "\x00" in text:
+            raise ClipwiseError(
+                "metadata holds a NUL character (\\u0000); remove it.", field="metadata", code="invalid"
+            )
+        try:
+            text.encode("utf-8")
+        except UnicodeEncodeError:
+            raise ClipwiseError(
+                "metadata holds a lone surrogate (an unpaired \\ud800-\\udfff escape); send valid Unicode text.",
+                field="metadata",
+                code="invalid",
+            ) from None
+    try:
+        size = len(json.dumps(metadata, ensure_ascii=False).encode("utf-8"))
+    except (TypeError, ValueError) as exc:
+        raise ClipwiseError(f"metadata is not JSON ({exc}).", field="metadata", code="invalid") from exc
+    if size > METADATA_MAX_BYTES:
+        raise ClipwiseError(
+            f"metadata is {size} bytes as JSON; the limit is {METADATA_MAX_BYTES}.", field="metadata", code="invalid"
+        )
+    return metadata
+
+
+def trajectory_training_step_check(training_step: int | None) -> int | None:
+    """A training step the database can store (0 .. 2^63 - 1), or None.
+
+    Raises:
+        ClipwiseError: (field training_step) not a whole number or outside that range.
+    """
+    if training_step is None:
+        return None
+    if isinstance(training_step, bool) or not isinstance(training_step, int):
+        raise ClipwiseError("training_step must be a whole number.", field="training_step", code="invalid")
+    if not 0 <= training_step <= TRAINING_STEP_MAX:
+        raise ClipwiseError(
+            f"training_step must be between 0 and {TRAINING_STEP_MAX} (2^63 - 1).",
+            field="training_step",
+            code="invalid",
+        )
+    return training_step
+
 
 def _store(
     *,
@@ -33,6 +111,8 @@ def _store(
     user=None,
 ) -> Trajectory:
     """Save the file and the rows in one step; on any failure neither is left behind."""
+    metadata = trajectory_metadata_check(metadata)
+    training_step = trajectory_training_step_check(training_step)
     sha = hashlib.sha256(payload).hexdigest()
     if Trajectory.objects.filter(project=project, sha256=sha).exists():
         raise ClipwiseError(

@@ -9,9 +9,16 @@ from rest_framework.response import Response
 from annotation.access.drf import MlWrite
 from annotation.api.base import READ_ERRORS, MlApi, _project
 from annotation.api.ml.projects import ClipCountsSerializer
+from annotation.core.errors import ClipwiseError
 from annotation.core.http import error_responses
 from annotation.media.selectors import clip_counts, trajectory_render_status
-from annotation.media.trajectories import trajectory_create_from_upload
+from annotation.media.trajectories import (
+    METADATA_MAX_BYTES,
+    METADATA_MAX_DEPTH,
+    TRAINING_STEP_MAX,
+    trajectory_create_from_upload,
+    trajectory_metadata_check,
+)
 from annotation.models import Trajectory
 
 
@@ -53,6 +60,18 @@ def _trajectory_data(trajectory: Trajectory) -> dict:
     }
 
 
+class MetadataField(serializers.JSONField):
+    """The metadata form field: a JSON object sent as a string; nesting too deep for the parser is a 400."""
+
+    def to_internal_value(self, data):
+        try:
+            return super().to_internal_value(data)
+        except RecursionError:
+            raise serializers.ValidationError(
+                f"nests deeper than {METADATA_MAX_DEPTH} levels; flatten it.", code="invalid"
+            ) from None
+
+
 class TrajectoryUploadApi(MlApi):
     """Upload a trajectory .npz from an RL run (PM or ML engineer; write scope); it is cut and rendered."""
 
@@ -65,13 +84,21 @@ class TrajectoryUploadApi(MlApi):
         )
         source = serializers.ChoiceField(choices=Trajectory.Source.choices, default=Trajectory.Source.POLICY)
         policy_name = serializers.CharField(max_length=200, required=False, default="", allow_blank=True)
-        training_step = serializers.IntegerField(required=False, allow_null=True, min_value=0)
-        metadata = serializers.JSONField(required=False, binary=True, help_text="A JSON object, sent as a string.")
+        training_step = serializers.IntegerField(
+            required=False, allow_null=True, min_value=0, max_value=TRAINING_STEP_MAX
+        )
+        metadata = MetadataField(
+            required=False,
+            binary=True,
+            help_text=f"A JSON object, sent as a string: at most {METADATA_MAX_DEPTH} levels deep and "
+            f"{METADATA_MAX_BYTES // 1024} KiB, no NUL characters or lone surrogates.",
+        )
 
         def validate_metadata(self, value):
-            if not isinstance(value, dict):
-                raise serializers.ValidationError("must be a JSON object")
-            return value
+            try:
+                return trajectory_metadata_check(value)
+            except ClipwiseError as exc:
+                raise serializers.ValidationError(exc.message.removeprefix("metadata "), code=exc.code) from None
 
     @extend_schema(
         request={"multipart/form-data": InputSerializer},
