@@ -1,12 +1,16 @@
-"""Django admin for annotation: projects, trajectories (with .npz upload), segments and clips."""
+"""Django admin for annotation: projects, trajectories (with .npz upload), segments and clips; users."""
 
 from django import forms
 from django.contrib import admin, messages
+from django.contrib.auth.admin import UserAdmin
+from django.contrib.auth.forms import AdminUserCreationForm, UserChangeForm
+from django.contrib.auth.models import User
 from django.db.models import Count, Q
 from django.utils.html import format_html
 
 from annotation.access.memberships import membership_set_status
 from annotation.access.tokens import token_create, token_revoke
+from annotation.access.usernames import username_normalize
 from annotation.core.errors import ClipwiseError
 from annotation.core.jobs import enqueue_now
 from annotation.media.trajectories import trajectory_create_from_upload
@@ -403,3 +407,39 @@ class DatasetExportAdmin(admin.ModelAdmin):
 
     def has_change_permission(self, request, obj=None):
         return False
+
+
+# --- Users: only superusers reach these pages (no role holds an auth permission: access.roles) ---
+
+
+def _clean_username(form) -> str:
+    try:
+        return username_normalize(form.cleaned_data.get("username", ""))
+    except ClipwiseError as exc:
+        raise forms.ValidationError(exc.message, code=exc.code) from exc
+
+
+class ClipwiseUserCreationForm(AdminUserCreationForm):
+    """The admin's new-user form with the sign-up's username rule (access.usernames)."""
+
+    def clean_username(self):
+        self.cleaned_data["username"] = _clean_username(self)
+        return super().clean_username()
+
+
+class ClipwiseUserChangeForm(UserChangeForm):
+    """The admin's user form with the sign-up's username rule (access.usernames)."""
+
+    def clean_username(self):
+        return _clean_username(self)
+
+
+admin.site.unregister(User)
+
+
+@admin.register(User)
+class ClipwiseUserAdmin(UserAdmin):
+    """Django's user admin, with usernames checked as at sign-up."""
+
+    form = ClipwiseUserChangeForm
+    add_form = ClipwiseUserCreationForm

@@ -12,6 +12,7 @@ from django.db.models import F
 from django.utils import timezone
 
 from annotation.access.roles import ANNOTATOR
+from annotation.access.usernames import username_normalize
 from annotation.core.errors import ClipwiseError
 from annotation.models import Invitation, Membership, Project
 
@@ -52,15 +53,20 @@ def invitation_get_usable(*, token: str) -> Invitation:
 
 
 def annotator_sign_up(*, token: str, username: str, password: str, email: str = ""):
-    """Create an annotator account through an invitation and admit them to its project."""
+    """Create an annotator account through an invitation and admit them to its project.
+
+    The username is normalised and checked by username_normalize; the password by Django's
+    validators (12 characters at least, not common, not all digits, not like the username).
+    """
     User = get_user_model()
-    username = username.strip()
-    if not username:
-        raise ClipwiseError("Choose a username.", field="username")
+    username = username_normalize(username)
     if User.objects.filter(username__iexact=username).exists():
         raise ClipwiseError(f"The username {username!r} is taken; choose another.", field="username", code="taken")
+    if "\x00" in email or len(email) > 254:
+        raise ClipwiseError("Enter a valid email address, or leave it empty.", field="email", code="invalid")
     try:
-        validate_password(password)
+        # The user's own name and email count: a password like theirs is refused (UserAttributeSimilarity).
+        validate_password(password, user=User(username=username, email=email))
     except ValidationError as exc:
         raise ClipwiseError(" ".join(exc.messages), field="password", code="weak_password") from exc
     with transaction.atomic():

@@ -1,6 +1,7 @@
 """Settings shared by every environment, safe on their own: every value from the environment, no demo defaults."""
 
 import os
+from datetime import timedelta
 from pathlib import Path
 
 import dj_database_url
@@ -58,6 +59,7 @@ INSTALLED_APPS = [
     "django.contrib.sessions",
     "django.contrib.messages",
     "django.contrib.staticfiles",
+    "axes",
     "rest_framework",
     "drf_spectacular",
     "drf_spectacular_sidecar",
@@ -76,6 +78,9 @@ MIDDLEWARE = [
     "django.contrib.auth.middleware.AuthenticationMiddleware",
     "django.contrib.messages.middleware.MessageMiddleware",
     "django.middleware.clickjacking.XFrameOptionsMiddleware",
+    "csp.middleware.CSPMiddleware",
+    # Last, as django-axes asks: turns a locked-out sign-in into annotation.access.auth_backends.lockout_response.
+    "axes.middleware.AxesMiddleware",
 ]
 
 ROOT_URLCONF = "config.urls"
@@ -113,8 +118,10 @@ if DATABASES["default"]["ENGINE"].endswith("postgresql"):
 DEFAULT_AUTO_FIELD = "django.db.models.BigAutoField"
 
 AUTH_PASSWORD_VALIDATORS = [
-    {"NAME": "django.contrib.auth.password_validation.MinimumLengthValidator", "OPTIONS": {"min_length": 8}},
+    {"NAME": "django.contrib.auth.password_validation.UserAttributeSimilarityValidator"},
+    {"NAME": "django.contrib.auth.password_validation.MinimumLengthValidator", "OPTIONS": {"min_length": 12}},
     {"NAME": "django.contrib.auth.password_validation.CommonPasswordValidator"},
+    {"NAME": "django.contrib.auth.password_validation.NumericPasswordValidator"},
 ]
 
 LANGUAGE_CODE = "en-us"
@@ -132,8 +139,25 @@ STORAGES = {
     "staticfiles": {"BACKEND": "django.contrib.staticfiles.storage.StaticFilesStorage"},
 }
 
-#: ModelBackend with the user row cached between requests (annotation.access.auth_backends).
-AUTHENTICATION_BACKENDS = ["annotation.access.auth_backends.CachedModelBackend"]
+#: django-axes first (it refuses a locked-out sign-in), then ModelBackend with the user row cached
+#: between requests (annotation.access.auth_backends).
+AUTHENTICATION_BACKENDS = [
+    "axes.backends.AxesStandaloneBackend",
+    "annotation.access.auth_backends.CachedModelBackend",
+]
+# --- Login throttling (django-axes) ------------------------------------------------
+#: 10 failed sign-ins of one username from one address lock that pair out for 15 minutes;
+#: a failure during the lockout starts the 15 minutes again, a success clears the count.
+#: Attempts are kept in PostgreSQL (the database handler), so throttling needs no Redis.
+AXES_FAILURE_LIMIT = env_int("AXES_FAILURE_LIMIT", 10)
+AXES_COOLOFF_TIME = timedelta(minutes=env_int("AXES_COOLOFF_MINUTES", 15))
+AXES_LOCKOUT_PARAMETERS = [["username", "ip_address"]]
+AXES_RESET_ON_SUCCESS = True
+AXES_LOCKOUT_CALLABLE = "annotation.access.auth_backends.lockout_response"
+AXES_CLIENT_IP_CALLABLE = "annotation.access.auth_backends.client_ip"
+AXES_HANDLER = "axes.handlers.database.AxesDatabaseHandler"
+#: Only the last X-Forwarded-For hop (our nginx's) names the client; on in production.
+CLIPWISE_BEHIND_PROXY = env_bool("CLIPWISE_BEHIND_PROXY", False)
 LOGIN_URL = "login"
 LOGIN_REDIRECT_URL = "home"
 LOGOUT_REDIRECT_URL = "login"

@@ -49,3 +49,5 @@ STORAGES = {
     "staticfiles": {"BACKEND": "whitenoise.storage.CompressedManifestStaticFilesStorage"},
 }
 CLIPWISE_SERVE_MEDIA = env_bool("CLIPWISE_SERVE_MEDIA", False)
+#: gunicorn sits behind nginx: login throttling reads the client from nginx's X-Forwarded-For hop.
+CLIPWISE_BEHIND_PROXY = env_bool("CLIPWISE_BEHIND_PROXY", True)

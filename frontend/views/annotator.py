@@ -44,7 +44,7 @@ def join(request, token: str):
             except ClipwiseError as exc:
                 errors[exc.field or "form"] = exc.message
             else:
-                login(request, user)
+                login(request, user, backend="annotation.access.auth_backends.CachedModelBackend")
                 messages.success(request, f"Welcome to {invitation.project.name}! Start with the qualification test.")
                 return redirect("work", pk=invitation.project.pk)
     return render(request, "frontend/join.html", {"invitation": invitation, "errors": errors, "values": values})
