@@ -1,12 +1,22 @@
 """REST API v1: annotation work, qualification, the ML engineers' endpoints, and the OpenAPI schema and docs."""
 
+from csp.decorators import csp_update
 from django.urls import path
-from drf_spectacular.views import SpectacularAPIView, SpectacularRedocView, SpectacularSwaggerView
+from drf_spectacular.views import SpectacularAPIView, SpectacularRedocView, SpectacularSwaggerSplitView
 
 from annotation.api.annotator import JudgementSubmitApi, LeaseReleaseApi, PairNextApi
 from annotation.api.ml import datasets, labels, projects, segments, trajectories
 from qualification.apis import ItemAnswerApi
 from reward_models import apis as run_apis
+
+#: Swagger UI and Redoc write <style> elements and Redoc starts a worker from a blob: the one
+#: loosening of the site's CSP (config.settings.base), on these two pages only; scripts stay 'self'
+#: (Swagger's init script is a file: SpectacularSwaggerSplitView).
+_DOCS_CSP = csp_update({"style-src": ["'unsafe-inline'"], "worker-src": ["blob:"], "img-src": ["data:"]})
+#: Redoc's sidebar shows Redocly's logo from their CDN: an image, allowed on the Redoc page only.
+_REDOC_CSP = csp_update(
+    {"style-src": ["'unsafe-inline'"], "worker-src": ["blob:"], "img-src": ["data:", "https://cdn.redoc.ly"]}
+)
 
 urlpatterns = [
     path("projects/<int:project_id>/next-pair", PairNextApi.as_view(), name="api-pair-next"),
@@ -14,8 +24,12 @@ urlpatterns = [
     path("leases/release", LeaseReleaseApi.as_view(), name="api-lease-release"),
     path("qualification/items/<uuid:token>/answer", ItemAnswerApi.as_view(), name="api-qualification-answer"),
     path("schema", SpectacularAPIView.as_view(), name="api-schema"),
-    path("docs", SpectacularSwaggerView.as_view(url_name="api-schema"), name="api-docs"),
-    path("redoc", SpectacularRedocView.as_view(url_name="api-schema"), name="api-redoc"),
+    path("docs", _DOCS_CSP(SpectacularSwaggerSplitView.as_view(url_name="api-schema")), name="api-docs"),
+    path(
+        "redoc",
+        _REDOC_CSP(SpectacularRedocView.as_view(url_name="api-schema", template_name="api_docs/redoc.html")),
+        name="api-redoc",
+    ),
 ]
 
 # ML engineers and project managers (token or session): see annotation/api/ml/ and docs/API.md.

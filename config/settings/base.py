@@ -5,6 +5,7 @@ from datetime import timedelta
 from pathlib import Path
 
 import dj_database_url
+from csp.constants import NONE, SELF, UNSAFE_INLINE
 from django.core.exceptions import ImproperlyConfigured
 
 BASE_DIR = Path(__file__).resolve().parent.parent.parent
@@ -60,6 +61,7 @@ INSTALLED_APPS = [
     "django.contrib.messages",
     "django.contrib.staticfiles",
     "axes",
+    "csp",
     "rest_framework",
     "drf_spectacular",
     "drf_spectacular_sidecar",
@@ -254,6 +256,29 @@ LOGGING = {
 CLIPWISE_SERVE_MEDIA = env_bool("CLIPWISE_SERVE_MEDIA", False)
 
 # --- Security headers (safe everywhere; HTTPS-only settings are in production.py) -------
+#: Content-Security-Policy (django-csp) on every page, the admin's included: scripts, styles,
+#: media and connections from this site only; no inline script, no plugin, no framing.
+#: style-src-attr allows style="" attributes (progress bars' widths; they cannot run code), not
+#: <style> elements. The API docs pages add 'unsafe-inline' styles for Swagger UI and Redoc
+#: (config.api_urls). CSP_REPORT_ONLY=1 sends it as Content-Security-Policy-Report-Only.
+CONTENT_SECURITY_POLICY = {
+    "DIRECTIVES": {
+        "default-src": [SELF],
+        "script-src": [SELF],
+        "style-src": [SELF],
+        "style-src-attr": [UNSAFE_INLINE],
+        "img-src": [SELF, "data:"],
+        "media-src": [SELF],
+        "font-src": [SELF],
+        "connect-src": [SELF],
+        "object-src": [NONE],
+        "base-uri": [SELF],
+        "form-action": [SELF],
+        "frame-ancestors": [NONE],
+    }
+}
+if env_bool("CSP_REPORT_ONLY", False):
+    CONTENT_SECURITY_POLICY_REPORT_ONLY, CONTENT_SECURITY_POLICY = CONTENT_SECURITY_POLICY, None
 X_FRAME_OPTIONS = "DENY"
 SECURE_CONTENT_TYPE_NOSNIFF = True
 SECURE_REFERRER_POLICY = os.environ.get("SECURE_REFERRER_POLICY", "same-origin")
