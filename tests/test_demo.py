@@ -71,3 +71,58 @@ def test_demo_builds_renders_and_serves_on_embedded_defaults(tmp_path):
     finally:
         server.terminate()
         server.wait(timeout=10)
+
+
+def test_the_demo_database_takes_several_annotators_labeling_at_once(tmp_path):
+    env = {**_demo_env(tmp_path), "PYTHONPATH": str(ROOT)}
+    script = ROOT / "tests" / "demo_helpers" / "sqlite_labeling_load.py"
+    run = subprocess.run(
+        [sys.executable, str(script), "6", "8"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
+    result = json.loads(run.stdout.strip().splitlines()[-1])
+    assert result["journal_mode"] == "wal"
+    assert result["errors"] == [], result["errors"][:5]
+    assert result["votes"] == 6 * 8
+
+
+def test_sigterm_stops_the_demo_and_its_worker_together(tmp_path):
+    env = _demo_env(tmp_path)
+    demo = subprocess.Popen(
+        [sys.executable, "manage.py", "demo", "--no-build", "--port", "8797", "--concurrency", "1"],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    worker_group = None
+    try:
+        for line in demo.stdout:
+            if line.startswith("Worker started (process group "):
+                worker_group = int(line.split("group ")[1].rstrip(").\n"))
+            if "Press Ctrl-C to stop" in line:
+                break
+        assert worker_group, "the demo did not say it started its worker"
+        for _ in range(100):
+            try:
+                urllib.request.urlopen("http://127.0.0.1:8797/accounts/login/", timeout=2)
+                break
+            except OSError:
+                time.sleep(0.3)
+        os.killpg(worker_group, 0)  # the worker runs
+        demo.send_signal(15)
+        demo.wait(timeout=60)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(worker_group, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail(f"the worker's process group {worker_group} outlived the demo")
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+        if worker_group:
+            try:
+                os.killpg(worker_group, 9)
+            except ProcessLookupError:
+                pass

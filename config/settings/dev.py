@@ -20,9 +20,26 @@ ALLOWED_HOSTS = env_list("ALLOWED_HOSTS", ["127.0.0.1", "localhost"])
 CLIPWISE_SERVE_MEDIA = env_bool("CLIPWISE_SERVE_MEDIA", True)
 
 if DATABASES["default"]["ENGINE"].endswith("sqlite3"):
-    # The demo runs a worker beside the web process: wait for locks instead of failing.
-    DATABASES["default"].setdefault("OPTIONS", {})["timeout"] = 30
+    # The demo runs a worker and the synthetic annotators beside the web process's threads:
+    # - WAL (set on each new connection, below): readers never wait for the writer, nor it for them;
+    # - transactions start IMMEDIATE: a transaction takes the write lock when it begins, so two
+    #   never both read and then fail to upgrade ("database is locked" without waiting);
+    # - a 30 s busy timeout: a writer waits (SQLite retries) for the one before it instead of failing.
+    DATABASES["default"].setdefault("OPTIONS", {}).update(timeout=30, transaction_mode="IMMEDIATE")
     DATABASES["default"]["CONN_MAX_AGE"] = 0
+
+    from django.db.backends.signals import connection_created
+
+    def _sqlite_pragmas(sender, connection, **kwargs) -> None:
+        """WAL, a busy timeout and NORMAL sync (safe under WAL) on every new SQLite connection."""
+        if connection.vendor != "sqlite":
+            return
+        with connection.cursor() as cursor:
+            cursor.execute("PRAGMA journal_mode=WAL")
+            cursor.execute("PRAGMA busy_timeout=30000")
+            cursor.execute("PRAGMA synchronous=NORMAL")
+
+    connection_created.connect(_sqlite_pragmas, dispatch_uid="clipwise-sqlite-wal")
 
 if CELERY_BROKER_URL.startswith("filesystem"):
     _broker_dir = VAR_DIR / "broker"

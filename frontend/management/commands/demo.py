@@ -32,26 +32,38 @@ class Command(BaseCommand):
         parser.add_argument("--port", type=int, default=int(os.environ.get("DEMO_PORT", "8000")))
         parser.add_argument("--no-serve", action="store_true", help="set up and render, then exit")
         parser.add_argument("--concurrency", type=int, default=2, help="render worker processes")
+        parser.add_argument(
+            "--no-build",
+            action="store_true",
+            help="build and render nothing: start the worker and serve what var/ holds",
+        )
 
     def handle(self, *args, **opts):
+        # SIGTERM (a process manager, `timeout`) ends the demo as Ctrl-C does: through the
+        # finally below, which stops the worker, so no worker is left running orphaned.
+        signal.signal(signal.SIGTERM, _exit_on_signal)
         call_command("migrate", interactive=False, verbosity=0)
         self.stdout.write("Database migrated.")
-        project = demo_project_build(log=self.stdout.write)
+        project = None if opts["no_build"] else demo_project_build(log=self.stdout.write)
         username, password = self._pm_login()
         worker = self._start_worker(opts["concurrency"])
         try:
-            self._requeue_unfinished(project)
-            self._wait_for_clips(project, worker)
-            invite = demo_work_build(project=project, log=self.stdout.write)
+            invite = None
+            if project is not None:
+                self._requeue_unfinished(project)
+                self._wait_for_clips(project, worker)
+                invite = demo_work_build(project=project, log=self.stdout.write)
             if opts["no_serve"]:
                 return
             url = f"http://{opts['addr']}:{opts['port']}/"
             self.stdout.write(self.style.SUCCESS("\nClipwise demo is ready."))
             self.stdout.write(f"  Site:      {url}")
-            self.stdout.write(f"  Project:   {url}projects/{project.pk}/")
+            if project is not None:
+                self.stdout.write(f"  Project:   {url}projects/{project.pk}/")
             self.stdout.write(f"  Admin:     {url}admin/")
             self.stdout.write(f"  PM login:  {username} / {password}")
-            self.stdout.write(f"  Annotators sign up at {url}join/{invite}/ (then take the 20-item test and label)")
+            if invite:
+                self.stdout.write(f"  Annotators sign up at {url}join/{invite}/ (then take the 20-item test and label)")
             self.stdout.write("Press Ctrl-C to stop.\n")
             call_command("runserver", f"{opts['addr']}:{opts['port']}", use_reloader=False, use_threading=True)
         finally:
@@ -81,19 +93,29 @@ class Command(BaseCommand):
         env = {**os.environ, "DJANGO_SETTINGS_MODULE": os.environ.get("DJANGO_SETTINGS_MODULE", "config.settings.dev")}
         env.setdefault("MUJOCO_GL", "egl")
         log = open(log_path, "ab")  # noqa: SIM115 (kept open for the worker's lifetime)
-        return subprocess.Popen(
+        worker = subprocess.Popen(
             [sys.executable, "-m", "celery", "-A", "config", "worker", "-Q", "default,render,train",
              "-c", str(concurrency), "--loglevel", "INFO", "-n", "demo@%h"],
             stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
         )  # fmt: skip
+        self.stdout.write(f"Worker started (process group {worker.pid}).")
+        self.stdout.flush()
+        return worker
 
     def _stop_worker(self, worker: subprocess.Popen) -> None:
+        """Stop the worker and its pool: a warm shutdown, then SIGKILL for whatever of its group is left."""
+        self.stdout.write("Stopping the worker.")
         if worker.poll() is None:
             worker.terminate()  # warm shutdown: the worker stops its own pool
             try:
                 worker.wait(timeout=20)
             except subprocess.TimeoutExpired:
-                os.killpg(worker.pid, signal.SIGKILL)
+                pass
+        try:
+            os.killpg(worker.pid, signal.SIGKILL)  # pool children that outlived their parent
+        except ProcessLookupError:
+            pass
+        worker.wait()
 
     def _requeue_unfinished(self, project: Project) -> None:
         """Queue every clip that is not ready: the render task skips what is already done."""
@@ -129,6 +151,11 @@ class Command(BaseCommand):
             time.sleep(1.0)
         if failed:
             self.stdout.write(self.style.WARNING(f"{failed} clips failed; their errors are in the admin (Clips)."))
+
+
+def _exit_on_signal(signum, frame) -> None:
+    """Leave the command as Ctrl-C does, so its finally stops the worker."""
+    raise SystemExit(128 + signum)
 
 
 __all__ = ["Command", "DEMO_PROJECT_NAME"]
