@@ -1,5 +1,6 @@
 """`make demo`'s main job on embedded defaults: SQLite, the file-system broker, a real worker."""
 
+import contextlib
 import json
 import os
 import sqlite3
@@ -122,7 +123,5 @@ def test_sigterm_stops_the_demo_and_its_worker_together(tmp_path):
         if demo.poll() is None:
             demo.kill()
         if worker_group:
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.killpg(worker_group, 9)
-            except ProcessLookupError:
-                pass

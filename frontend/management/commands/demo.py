@@ -1,5 +1,6 @@
 """Build the demo project, render its clips with a real Celery worker, and serve the site."""
 
+import contextlib
 import json
 import os
 import secrets
@@ -107,10 +108,8 @@ class Command(BaseCommand):
         self.stdout.write("Stopping the worker.")
         if worker.poll() is None:
             worker.terminate()  # warm shutdown: the worker stops its own pool
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 worker.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                pass
         try:
             os.killpg(worker.pid, signal.SIGKILL)  # pool children that outlived their parent
         except ProcessLookupError:
