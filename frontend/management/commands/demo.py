@@ -110,10 +110,8 @@ class Command(BaseCommand):
             worker.terminate()  # warm shutdown: the worker stops its own pool
             with contextlib.suppress(subprocess.TimeoutExpired):
                 worker.wait(timeout=20)
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(worker.pid, signal.SIGKILL)  # pool children that outlived their parent
-        except ProcessLookupError:
-            pass
         worker.wait()
 
     def _requeue_unfinished(self, project: Project) -> None:
