@@ -4,7 +4,7 @@ from celery import shared_task
 from django.conf import settings
 
 from annotation.core.errors import ClipwiseError
-from annotation.datasets.exports import export_build
+from annotation.datasets.exports import export_build, exports_republish_due
 from annotation.labeling import judging, leasing
 from annotation.media import clips, trajectories
 from annotation.models import Project, Trajectory
@@ -13,6 +13,7 @@ from config.celery import (
     TASK_CLIP_RENDER,
     TASK_DATASET_EXPORT_BUILD,
     TASK_LEASES_EXPIRE,
+    TASK_OUTBOX_SWEEP,
     TASK_PROJECT_QUALITY_REFRESH,
     TASK_TRAJECTORY_ROLLOUT,
 )
@@ -82,3 +83,9 @@ def project_quality_refresh(project_id: int) -> int:
     if project is None:
         return 0
     return quality_snapshot_refresh(project=project).judgement_count
+
+
+@shared_task(name=TASK_OUTBOX_SWEEP, acks_late=True, soft_time_limit=60, time_limit=90)
+def outbox_sweep() -> int:
+    """Beat: publish again the renders and export builds whose message was lost or whose worker died."""
+    return clips.clips_republish_due() + exports_republish_due()

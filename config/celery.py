@@ -31,6 +31,8 @@ TASK_RUN_TRAIN = "reward_models.tasks.run_train"
 TASK_SYNTHETIC_LABEL = "reward_models.tasks.synthetic_label"
 TASK_PROJECT_RESCORE = "reward_models.tasks.project_rescore"
 TASK_RETRAIN_CHECK = "reward_models.tasks.retrain_check"
+TASK_OUTBOX_SWEEP = "annotation.tasks.outbox_sweep"
+TASK_RUNS_OUTBOX_SWEEP = "reward_models.tasks.runs_outbox_sweep"
 
 app = Celery("clipwise")
 app.config_from_object("django.conf:settings", namespace="CELERY")
@@ -40,10 +42,17 @@ app.conf.task_routes = {
     TASK_CLIP_RENDER: {"queue": QUEUE_RENDER},
     TASK_SYNTHETIC_LABEL: {"queue": QUEUE_DEFAULT},
     TASK_RETRAIN_CHECK: {"queue": QUEUE_DEFAULT},
+    TASK_RUNS_OUTBOX_SWEEP: {"queue": QUEUE_DEFAULT},  # not behind a long training run
     "reward_models.tasks.*": {"queue": QUEUE_TRAIN},
 }
 app.autodiscover_tasks()
+#: The outbox sweeps: publish again the work whose message was lost (broker down at publish time)
+#: and take over the claims whose worker died (docs/OPERATIONS.md). Read from the settings when
+#: beat starts (CLIPWISE_OUTBOX_SWEEP_S).
+_SWEEP_S = float(os.environ.get("CLIPWISE_OUTBOX_SWEEP_S", "60"))
 app.conf.beat_schedule = {
+    "outbox-sweep": {"task": TASK_OUTBOX_SWEEP, "schedule": _SWEEP_S},
+    "runs-outbox-sweep": {"task": TASK_RUNS_OUTBOX_SWEEP, "schedule": _SWEEP_S},
     "leases-expire": {"task": TASK_LEASES_EXPIRE, "schedule": 60.0},
     "honeypot-answers-backfill": {"task": TASK_HONEYPOT_ANSWERS_BACKFILL, "schedule": 60.0},
     "retrain-check": {"task": TASK_RETRAIN_CHECK, "schedule": 300.0},

@@ -82,6 +82,9 @@ class RewardModelRun(models.Model):
     )
     created_at = models.DateTimeField(auto_now_add=True)
     started_at = models.DateTimeField(null=True, blank=True)
+    heartbeat_at = models.DateTimeField(
+        null=True, blank=True, help_text="The training worker's last sign of life; an old one is taken over."
+    )
     finished_at = models.DateTimeField(null=True, blank=True)
 
     class Meta:

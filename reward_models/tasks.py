@@ -6,9 +6,15 @@ from celery import shared_task
 
 from annotation.core.errors import ClipwiseError
 from annotation.models import Project
-from config.celery import TASK_PROJECT_RESCORE, TASK_RETRAIN_CHECK, TASK_RUN_TRAIN, TASK_SYNTHETIC_LABEL
+from config.celery import (
+    TASK_PROJECT_RESCORE,
+    TASK_RETRAIN_CHECK,
+    TASK_RUN_TRAIN,
+    TASK_RUNS_OUTBOX_SWEEP,
+    TASK_SYNTHETIC_LABEL,
+)
 from reward_models.models import RewardModelRun, SyntheticAnnotator
-from reward_models.services import active, execute, retrain, synthetic
+from reward_models.services import active, execute, retrain, runs, synthetic
 
 logger = logging.getLogger(__name__)
 
@@ -46,3 +52,9 @@ def project_rescore(run_id: int) -> int:
 def retrain_check() -> int:
     """Beat: start a run for every project with retrain_every new preferences since its last run."""
     return retrain.retrain_due_projects()
+
+
+@shared_task(name=TASK_RUNS_OUTBOX_SWEEP, acks_late=True, soft_time_limit=60, time_limit=90)
+def runs_outbox_sweep() -> int:
+    """Beat (default queue): publish again the runs whose message was lost or whose worker died."""
+    return runs.runs_republish_due()

@@ -4,6 +4,7 @@ from django.conf import settings
 from drf_spectacular.extensions import OpenApiAuthenticationExtension
 from rest_framework import authentication, exceptions, permissions, throttling
 
+from annotation.access.fail_open import FailOpenCache
 from annotation.access.roles import ML_ENGINEER, PROJECT_MANAGER, user_has_role
 from annotation.access.tokens import token_authenticate
 from annotation.models import ApiToken
@@ -92,9 +93,14 @@ class MlWrite(_MlApiPermission):
 
 
 class TokenRateThrottle(throttling.SimpleRateThrottle):
-    """Requests per token (per user for session callers), rate from settings.CLIPWISE_API_TOKEN_RATE."""
+    """Requests per token (per user for session callers), rate from settings.CLIPWISE_API_TOKEN_RATE.
+
+    The counts live in the cache (Redis), which fails open: while it cannot be reached, requests are
+    not throttled (one log line per outage window) rather than refused.
+    """
 
     scope = "ml_api"
+    cache = FailOpenCache("default", what="API requests (not throttled meanwhile)")
 
     def get_rate(self) -> str:
         return settings.CLIPWISE_API_TOKEN_RATE

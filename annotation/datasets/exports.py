@@ -9,6 +9,7 @@ from collections.abc import Callable
 from datetime import datetime, timedelta
 from typing import BinaryIO
 
+from django.conf import settings
 from django.core.files import File
 from django.core.files.storage import default_storage
 from django.db import transaction
@@ -16,7 +17,7 @@ from django.db.models import Q, QuerySet
 from django.utils import timezone
 
 from annotation.core.errors import ClipwiseError, Conflict
-from annotation.core.jobs import enqueue
+from annotation.core.jobs import broker_queue_length, enqueue, publish
 from annotation.datasets.filters import DatasetFilters
 from annotation.datasets.selectors import (
     annotator_anon_id,
@@ -28,11 +29,16 @@ from annotation.datasets.selectors import (
 from annotation.datasets.writer import dataset_write
 from annotation.media.arrays import segments_with_arrays
 from annotation.models import DatasetExport, Preference, Project, Segment
-from config.celery import TASK_DATASET_EXPORT_BUILD
+from config.celery import QUEUE_DEFAULT, TASK_DATASET_EXPORT_BUILD
 
 logger = logging.getLogger(__name__)
-#: A build claimed longer ago than this is taken over (its worker died): longer than the task's hard limit.
-BUILD_CLAIM_TIMEOUT = timedelta(minutes=40)
+
+
+def build_claim_expiry() -> timedelta:
+    """A build whose heartbeat is older than this is taken over (its worker died)."""
+    return timedelta(seconds=settings.CLIPWISE_EXPORT_CLAIM_EXPIRY_S)
+
+
 #: Progress is written to the database at most this often (seconds).
 PROGRESS_INTERVAL = 1.0
 
@@ -68,17 +74,17 @@ def _claim(export_id: int) -> DatasetExport | None:
         export = DatasetExport.objects.select_for_update(of=("self",)).select_related("project").get(pk=export_id)
         if export.status == DatasetExport.Status.READY:
             return None
-        if (
-            export.status == DatasetExport.Status.RUNNING
-            and export.started_at is not None
-            and timezone.now() - export.started_at < BUILD_CLAIM_TIMEOUT
-        ):
+        now = timezone.now()
+        beat = export.heartbeat_at or export.started_at
+        if export.status == DatasetExport.Status.RUNNING and beat is not None and now - beat < build_claim_expiry():
             return None
+        if export.status == DatasetExport.Status.RUNNING:
+            logger.warning("dataset export %s: the build's claim expired (worker lost); taking it over", export.pk)
         export.status = DatasetExport.Status.RUNNING
-        export.started_at = timezone.now()
+        export.started_at = export.heartbeat_at = now
         export.progress = 0.0
         export.error = ""
-        export.save(update_fields=["status", "started_at", "progress", "error"])
+        export.save(update_fields=["status", "started_at", "heartbeat_at", "progress", "error"])
         return export
 
 
@@ -93,12 +99,16 @@ def export_build(*, export_id: int, chunk_size: int = 2000) -> str:
         status = DatasetExport.objects.filter(pk=export_id).values_list("status", flat=True).first()
         return "already_ready" if status == DatasetExport.Status.READY else "in_progress"
     last_write = [0.0]
+    claimed_at = export.started_at
 
     def progress(fraction: float) -> None:
+        """Write the progress and the heartbeat (at most every PROGRESS_INTERVAL s), while the claim is ours."""
         now = time.monotonic()
         if now - last_write[0] >= PROGRESS_INTERVAL:
             last_write[0] = now
-            DatasetExport.objects.filter(pk=export_id).update(progress=min(max(fraction, 0.0), 0.99))
+            DatasetExport.objects.filter(pk=export_id, started_at=claimed_at).update(
+                progress=min(max(fraction, 0.0), 0.99), heartbeat_at=timezone.now()
+            )
 
     name = None
     try:
@@ -143,6 +153,34 @@ def export_build(*, export_id: int, chunk_size: int = 2000) -> str:
         locked.save()
     logger.info("built dataset export %s (%s preferences, %s bytes)", export_id, counts["preferences"], size)
     return "built"
+
+
+def exports_republish_due() -> int:
+    """Outbox sweep of exports: publish again the builds whose message was lost; returns how many.
+
+    A build whose heartbeat is older than its expiry (its worker died) goes back to pending and is
+    published at once; exports pending longer than CLIPWISE_OUTBOX_REPUBLISH_AFTER_S while the
+    default queue is empty are published again (the broker was down when they were created).
+    """
+    now = timezone.now()
+    expired = Q(status=DatasetExport.Status.RUNNING, heartbeat_at__lt=now - build_claim_expiry())
+    stale = list(DatasetExport.objects.filter(expired).values_list("pk", flat=True)[: settings.CLIPWISE_OUTBOX_BATCH])
+    if stale:
+        DatasetExport.objects.filter(expired, pk__in=stale).update(status=DatasetExport.Status.PENDING)
+        logger.warning("export builds' claims expired (worker lost), published again: exports %s", stale)
+    due = stale
+    if broker_queue_length(QUEUE_DEFAULT) == 0:
+        after = now - timedelta(seconds=settings.CLIPWISE_OUTBOX_REPUBLISH_AFTER_S)
+        waiting = DatasetExport.objects.filter(status=DatasetExport.Status.PENDING, created_at__lt=after).filter(
+            Q(heartbeat_at__isnull=True) | Q(heartbeat_at__lt=after)
+        )
+        due = stale + list(
+            waiting.exclude(pk__in=stale).order_by("pk").values_list("pk", flat=True)[: settings.CLIPWISE_OUTBOX_BATCH]
+        )
+    sent = sum(publish(TASK_DATASET_EXPORT_BUILD, pk) for pk in due)
+    if due:
+        logger.info("outbox sweep: published %s of %s waiting export builds", sent, len(due))
+    return sent
 
 
 def _filters_from_json(data: dict) -> dict:

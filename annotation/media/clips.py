@@ -8,20 +8,25 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from django.conf import settings
 from django.core.files import File
 from django.core.files.storage import default_storage
 from django.db import transaction
 from django.utils import timezone
 
+from annotation.core.jobs import broker_queue_length, publish
 from annotation.media.arrays import segment_window, trajectory_arrays_load
 from annotation.models import Clip, Project
 from annotation.rendering.renderer import RenderConfig, get_renderer
 from annotation.sim.envs import env_spec
+from config.celery import QUEUE_RENDER, TASK_CLIP_RENDER
 
 logger = logging.getLogger(__name__)
 
-#: A clip claimed longer ago than this is taken over: its worker died mid-render.
-RENDER_CLAIM_TIMEOUT = timedelta(minutes=5)
+
+def render_claim_expiry() -> timedelta:
+    """A render claim whose heartbeat is older than this is taken over: its worker died mid-render."""
+    return timedelta(seconds=settings.CLIPWISE_RENDER_CLAIM_EXPIRY_S)
 
 
 class RenderOutcome:
@@ -65,19 +70,35 @@ def _trajectory_arrays(name: str, created: float):
 
 
 def _claim(clip_id: int) -> Clip | None:
-    """Mark the clip as rendering unless it is done or another worker holds a fresh claim."""
+    """Mark the clip as rendering unless it is done or another worker's claim still beats."""
     with transaction.atomic():
         clip = (
             Clip.objects.select_for_update(of=("self",)).select_related("segment__trajectory__project").get(pk=clip_id)
         )
         if clip.status == Clip.Status.READY:
             return None
-        if clip.status == Clip.Status.RENDERING and timezone.now() - clip.updated_at < RENDER_CLAIM_TIMEOUT:
+        now = timezone.now()
+        if (
+            clip.status == Clip.Status.RENDERING
+            and now - (clip.heartbeat_at or clip.updated_at) < render_claim_expiry()
+        ):
             return None
+        if clip.status == Clip.Status.RENDERING:
+            logger.warning(
+                "clip %s: the claim of attempt %s expired (worker lost); taking it over", clip.pk, clip.attempts
+            )
         clip.status = Clip.Status.RENDERING
         clip.attempts += 1
-        clip.save(update_fields=["status", "attempts", "updated_at"])
+        clip.claimed_at = clip.heartbeat_at = now
+        clip.save(update_fields=["status", "attempts", "claimed_at", "heartbeat_at", "updated_at"])
         return clip
+
+
+def _heartbeat(clip: Clip) -> None:
+    """Tell other workers this render is alive (while the claim is still this worker's)."""
+    Clip.objects.filter(pk=clip.pk, status=Clip.Status.RENDERING, claimed_at=clip.claimed_at).update(
+        heartbeat_at=timezone.now()
+    )
 
 
 def clip_render(*, clip_id: int) -> str:
@@ -103,6 +124,7 @@ def clip_render(*, clip_id: int) -> str:
         )
         config = render_config_for(project)
         renderer = get_renderer(project.environment, config, xml_path=mjcf_path_for(project))
+        _heartbeat(clip)  # the renderer may have taken a while to create (EGL, model compile)
         with tempfile.TemporaryDirectory(prefix="clipwise-render-") as tmp:
             result = renderer.render_segment(
                 window.qpos, window.qvel, src_dt=env_spec(project.environment).dt, out_dir=Path(tmp)
@@ -116,6 +138,39 @@ def clip_render(*, clip_id: int) -> str:
         raise
     logger.info("rendered clip %s in %.2fs", clip.pk, time.perf_counter() - started)
     return RenderOutcome.RENDERED
+
+
+def clips_republish_due() -> int:
+    """Outbox sweep of renders: publish again the clips whose message was lost; returns how many.
+
+    Two kinds: a claim whose heartbeat is older than its expiry (its worker died; the clip goes
+    back to pending, and is published at once), and clips pending longer than
+    CLIPWISE_OUTBOX_REPUBLISH_AFTER_S while the render queue is empty (the broker was down when
+    they were published). A duplicate message is harmless: the claim renders a clip once.
+    """
+    now = timezone.now()
+    stale = list(
+        Clip.objects.filter(status=Clip.Status.RENDERING, heartbeat_at__lt=now - render_claim_expiry()).values_list(
+            "pk", flat=True
+        )[: settings.CLIPWISE_OUTBOX_BATCH]
+    )
+    if stale:
+        # Back to pending, so the next sweeps see it as waiting (and a cancelled claim is visible).
+        Clip.objects.filter(
+            pk__in=stale, status=Clip.Status.RENDERING, heartbeat_at__lt=now - render_claim_expiry()
+        ).update(status=Clip.Status.PENDING, updated_at=now)
+        logger.warning("render claims expired (worker lost), published again: clips %s", stale)
+    due = stale
+    if broker_queue_length(QUEUE_RENDER) == 0:
+        waiting = Clip.objects.filter(
+            status=Clip.Status.PENDING,
+            updated_at__lt=now - timedelta(seconds=settings.CLIPWISE_OUTBOX_REPUBLISH_AFTER_S),
+        ).exclude(pk__in=stale)
+        due = stale + list(waiting.order_by("pk").values_list("pk", flat=True)[: settings.CLIPWISE_OUTBOX_BATCH])
+    sent = sum(publish(TASK_CLIP_RENDER, pk) for pk in due)
+    if due:
+        logger.info("outbox sweep: published %s of %s waiting renders", sent, len(due))
+    return sent
 
 
 def _store_media(clip: Clip, result) -> None:

@@ -101,6 +101,10 @@ class Clip(models.Model):
     render_seconds = models.FloatField(null=True, blank=True)
     attempts = models.PositiveSmallIntegerField(default=0)
     error = models.TextField(blank=True)
+    claimed_at = models.DateTimeField(null=True, blank=True, help_text="When a worker last claimed the render.")
+    heartbeat_at = models.DateTimeField(
+        null=True, blank=True, help_text="The rendering worker's last sign of life; an old one is taken over."
+    )
     updated_at = models.DateTimeField(auto_now=True)
 
     class Meta:

@@ -144,8 +144,12 @@ CELERY_BROKER_URL = env_required(
     "it must point at Redis, for example redis://:PASSWORD@127.0.0.1:6379/0 "
     "(the demo's settings, DJANGO_SETTINGS_MODULE=config.settings.dev, default to a file-system broker under var/).",
 )
-# Longer than the longest task (training's hard limit), so a late ack is safe.
-CELERY_BROKER_TRANSPORT_OPTIONS = {"visibility_timeout": 4 * 3600}
+# Redis redelivers a message not acked within the visibility timeout. Tasks ack late, so the
+# timeout must be longer than the longest task (training's hard limit, 2 h 2 min) and than any
+# countdown (at most 60 s): a shorter one would hand a live task's message to a second worker.
+# Recovery from a killed worker does not wait for it: a claim whose heartbeat is older than its
+# expiry (below) is taken over by the outbox sweep within minutes. Hence 2.5 h, not more.
+CELERY_BROKER_TRANSPORT_OPTIONS = {"visibility_timeout": int(2.5 * 3600)}
 CELERY_TASK_IGNORE_RESULT = True
 #: Results are off by default (progress lives in the database); the tests read some back.
 CELERY_RESULT_BACKEND = os.environ.get("CELERY_RESULT_BACKEND") or None
@@ -168,17 +172,18 @@ if CLIPWISE_CACHE_URL:
             "BACKEND": "django.core.cache.backends.redis.RedisCache",
             "LOCATION": CLIPWISE_CACHE_URL,
             "KEY_PREFIX": os.environ.get("CLIPWISE_CACHE_PREFIX", "clipwise"),
+            # A Redis that is down or unreachable must cost a request little: callers fail open
+            # (annotation.access.fail_open), after at most this wait.
+            "OPTIONS": {"socket_connect_timeout": 0.5, "socket_timeout": 0.5},
         }
     }
 else:
     CACHES = {"default": {"BACKEND": "django.core.cache.backends.locmem.LocMemCache", "LOCATION": "clipwise"}}
 
-#: Sessions are read on every request: where there is Redis, from process memory for up to
-#: 3 s (annotation.access.session_store), then from Redis, falling back to the database, where they
-#: are also written; from the database in the demo.
-SESSION_ENGINE = os.environ.get(
-    "SESSION_ENGINE", "annotation.access.session_store" if CLIPWISE_CACHE_URL else "django.contrib.sessions.backends.db"
-)
+#: Sessions are read on every request: from process memory for up to 3 s
+#: (annotation.access.session_store), then from the database, where they are written. Not from
+#: Redis: signed-in pages must keep working while Redis is down (see the module's docstring).
+SESSION_ENGINE = os.environ.get("SESSION_ENGINE", "annotation.access.session_store")
 
 # --- REST framework ---------------------------------------------------------------
 REST_FRAMEWORK = {
@@ -217,6 +222,25 @@ CLIPWISE_UPLOAD_MAX_BYTES = env_int("CLIPWISE_UPLOAD_MAX_BYTES", 50 * 1024 * 102
 CLIPWISE_UPLOAD_MAX_STEPS = env_int("CLIPWISE_UPLOAD_MAX_STEPS", 100000)
 #: How often a failed render is retried before the clip stays failed.
 CLIPWISE_RENDER_MAX_ATTEMPTS = env_int("CLIPWISE_RENDER_MAX_ATTEMPTS", 3)
+
+# --- Claims and the outbox sweep (docs/OPERATIONS.md, "What each fault does and how it heals") ---
+#: A worker claims a clip, an export or a run and refreshes its heartbeat_at while it works; a
+#: claim whose heartbeat is older than its expiry belongs to a dead worker and is taken over.
+#: Render: longer than the render task's hard limit (180 s), after which no render is alive.
+CLIPWISE_RENDER_CLAIM_EXPIRY_S = env_int("CLIPWISE_RENDER_CLAIM_EXPIRY_S", 240)
+#: Export: the build beats at least every CLIPWISE_HEARTBEAT_S while it writes rows.
+CLIPWISE_EXPORT_CLAIM_EXPIRY_S = env_int("CLIPWISE_EXPORT_CLAIM_EXPIRY_S", 300)
+#: Run: training beats between steps and every CLIPWISE_HEARTBEAT_S within an epoch.
+CLIPWISE_RUN_CLAIM_EXPIRY_S = env_int("CLIPWISE_RUN_CLAIM_EXPIRY_S", 600)
+#: How often a worker writes its heartbeat at most (seconds).
+CLIPWISE_HEARTBEAT_S = env_int("CLIPWISE_HEARTBEAT_S", 30)
+#: A row waiting (clip pending, export pending, run queued) longer than this, whose queue in the
+#: broker is empty, lost its message: the sweep publishes it again.
+CLIPWISE_OUTBOX_REPUBLISH_AFTER_S = env_int("CLIPWISE_OUTBOX_REPUBLISH_AFTER_S", 60)
+#: How often beat runs the sweeps: the environment variable CLIPWISE_OUTBOX_SWEEP_S (60 s), read by
+#: config/celery.py where the schedule is.
+#: Most rows of one kind a sweep publishes at once.
+CLIPWISE_OUTBOX_BATCH = env_int("CLIPWISE_OUTBOX_BATCH", 500)
 
 LOGGING = {
     "version": 1,

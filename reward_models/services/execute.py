@@ -11,9 +11,11 @@ import logging
 import os
 import time
 from dataclasses import dataclass
+from datetime import timedelta
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from django.conf import settings
 from django.db import transaction
 from django.utils import timezone
 
@@ -37,30 +39,54 @@ logger = logging.getLogger(__name__)
 Status = RewardModelRun.Status
 
 
+class ClaimLost(Exception):
+    """Another worker took this run over (this one's heartbeat had expired): stop without writing."""
+
+
+def run_claim_expiry() -> timedelta:
+    """A running run whose heartbeat is older than this has lost its worker and is taken over."""
+    return timedelta(seconds=settings.CLIPWISE_RUN_CLAIM_EXPIRY_S)
+
+
+def run_worker_lost(run: RewardModelRun) -> bool:
+    """Whether a running run's heartbeat is older than its expiry (its worker died)."""
+    beat = run.heartbeat_at or run.started_at
+    return run.status == Status.RUNNING and (beat is None or timezone.now() - beat >= run_claim_expiry())
+
+
 def run_execute(*, run_id: int) -> str:
-    """Train, evaluate and export one run; idempotent (a finished run is left as it is)."""
+    """Train, evaluate and export one run; idempotent (a finished run, or one whose worker lives, is left alone)."""
     run = _claim(run_id)
     if run is None:
         return RewardModelRun.objects.filter(pk=run_id).values_list("status", flat=True).first() or "missing"
+    progress = _RunProgress(run.pk, claimed_at=run.started_at)
     try:
-        return _execute(run)
+        return _execute(run, progress)
+    except ClaimLost:
+        logger.warning("run %s was taken over by another worker; this one stops", run.pk)
+        return "taken_over"
     except Exception as exc:
         logger.exception("run %s failed", run.pk)
-        return _RunProgress(run.pk).finish(Status.FAILED, error=f"{type(exc).__name__}: {exc}"[:4000])
+        try:
+            return progress.finish(Status.FAILED, error=f"{type(exc).__name__}: {exc}"[:4000])
+        except ClaimLost:
+            return "taken_over"
 
 
-def _execute(run: RewardModelRun) -> str:
+def _execute(run: RewardModelRun, progress: _RunProgress) -> str:
     """The steps after the claim, top to bottom; returns the run's final status."""
     import torch  # torch: lazy so the web never loads it
 
     torch.set_num_threads(int(os.environ.get("CLIPWISE_TRAIN_THREADS", os.cpu_count() or 1)))
     prepared = _build_data(run)
-    progress = _RunProgress(run.pk)
+    progress.beat()
     config, result = _train(run, prepared, progress)
     if result.stopped_reason == "cancelled":
         return progress.finish(Status.CANCELLED)
+    progress.beat()
     metrics = _evaluate(result, config, prepared.data)
     normalization, traces = _normalize_and_trace(result, prepared)
+    progress.beat()
     fields = _write_bundle(
         run, prepared=prepared, config=config, result=result, metrics=metrics, normalization=normalization,
         history=progress.history,
@@ -71,16 +97,34 @@ def _execute(run: RewardModelRun) -> str:
 
 
 class _RunProgress:
-    """The one writer of a running run's row: its per-epoch history, the cancel check, and how it ended."""
+    """The one writer of a running run's row: its per-epoch history, heartbeat, the cancel check, how it ended.
 
-    def __init__(self, run_id: int) -> None:
+    Every write is conditional on the claim (the run is running and started at this worker's claim
+    time): a worker whose claim expired and was taken over finds no row to write and stops.
+    """
+
+    def __init__(self, run_id: int, *, claimed_at: Any) -> None:
         self.run_id = run_id
+        self.claimed_at = claimed_at
         self.history: list[dict[str, Any]] = []
         self._last_check = 0.0
+        self._last_beat = time.monotonic()
 
     def write(self, **fields: Any) -> None:
-        """Update the run's row (no lock: the claim made this worker its only writer)."""
-        RewardModelRun.objects.filter(pk=self.run_id).update(**fields)
+        """Update the run's row, with the heartbeat (no lock: the claim made this worker its only writer).
+
+        Raises:
+            ClaimLost: another worker took the run over.
+        """
+        fields.setdefault("heartbeat_at", timezone.now())
+        self._last_beat = time.monotonic()
+        mine = RewardModelRun.objects.filter(pk=self.run_id, status=Status.RUNNING, started_at=self.claimed_at)
+        if not mine.update(**fields):
+            raise ClaimLost(self.run_id)
+
+    def beat(self) -> None:
+        """Refresh the heartbeat (between steps, and within an epoch every CLIPWISE_HEARTBEAT_S)."""
+        self.write()
 
     def on_epoch(self, epoch: int, metrics: dict[str, Any]) -> None:
         """Record one epoch's metrics; run.epoch counts the selection pass (the refit's are in the history)."""
@@ -91,6 +135,8 @@ class _RunProgress:
     def should_stop(self) -> bool:
         """Whether someone asked to cancel the run (the database is asked at most once a second)."""
         now = time.monotonic()
+        if now - self._last_beat >= settings.CLIPWISE_HEARTBEAT_S:
+            self.beat()
         if now - self._last_check < 1.0:
             return False
         self._last_check = now
@@ -106,7 +152,11 @@ class _RunProgress:
 
 
 def _claim(run_id: int) -> RewardModelRun | None:
-    """Mark a queued run as running; None if it is cancelled or finished (a redelivered task)."""
+    """Mark a queued run as running; None if it is finished or its worker still beats (a duplicate message).
+
+    A running run whose heartbeat expired lost its worker: it is taken over and starts over (or, if
+    someone asked to cancel it, is cancelled).
+    """
     with transaction.atomic():
         run = (
             RewardModelRun.objects.select_for_update(of=("self",))
@@ -115,13 +165,20 @@ def _claim(run_id: int) -> RewardModelRun | None:
         )
         if run.finished:
             return None
+        if run.status == Status.RUNNING and not run_worker_lost(run):
+            return None
+        now = timezone.now()
+        if run.cancel_requested:
+            run.status, run.finished_at = Status.CANCELLED, now
+            run.save(update_fields=["status", "finished_at"])
+            return None
         if run.status == Status.RUNNING:
-            logger.warning("run %s was running when its task came again (worker lost?): starting it over", run.pk)
+            logger.warning("run %s: its worker stopped beating (lost): taking it over and starting it over", run.pk)
         run.status = Status.RUNNING
-        run.started_at = timezone.now()
+        run.started_at = run.heartbeat_at = now
         run.epoch = 0
         run.history = []
-        run.save(update_fields=["status", "started_at", "epoch", "history"])
+        run.save(update_fields=["status", "started_at", "heartbeat_at", "epoch", "history"])
         return run
 
 

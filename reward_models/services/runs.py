@@ -3,19 +3,26 @@
 The run itself executes in a train-queue worker (reward_models.services.execute.run_execute).
 """
 
+import logging
+from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
+from django.conf import settings
 from django.db import IntegrityError, transaction
+from django.db.models import Q
 from django.utils import timezone
 
 from annotation.core.errors import ClipwiseError, Conflict
-from annotation.core.jobs import enqueue
+from annotation.core.jobs import broker_queue_length, enqueue, publish
 from annotation.datasets.filters import AGREEMENT_LEVELS, VOTER_KINDS
 from annotation.models import Clip, Project
-from config.celery import TASK_RUN_TRAIN
+from config.celery import QUEUE_TRAIN, TASK_RUN_TRAIN
 from reward_models.models import RewardModelRun
 from reward_models.selectors import training_preferences
+from reward_models.services.execute import run_claim_expiry, run_worker_lost
+
+logger = logging.getLogger(__name__)
 
 #: Fewest usable preferences a run accepts (20% of them are held out).
 MIN_PREFERENCES = 10
@@ -176,16 +183,62 @@ def usable_preference_count(
 
 
 def run_cancel(*, run: RewardModelRun) -> RewardModelRun:
-    """Cancel a run: a queued one at once, a running one at the end of its current epoch."""
+    """Cancel a run: a queued one, or a running one whose worker died, at once; a live one at its next step.
+
+    Raises:
+        Conflict: the run has finished (succeeded, failed or cancelled) already.
+    """
     with transaction.atomic():
         run = RewardModelRun.objects.select_for_update().get(pk=run.pk)
-        if run.status == RewardModelRun.Status.QUEUED:
+        if run.status == RewardModelRun.Status.QUEUED or run_worker_lost(run):
             run.status = RewardModelRun.Status.CANCELLED
+            run.cancel_requested = True
             run.finished_at = timezone.now()
-            run.save(update_fields=["status", "finished_at"])
+            run.save(update_fields=["status", "cancel_requested", "finished_at"])
         elif run.status == RewardModelRun.Status.RUNNING:
             run.cancel_requested = True
             run.save(update_fields=["cancel_requested"])
         else:
             raise Conflict(f"Run {run.pk} has {run.status} already; there is nothing to cancel.", code="run_finished")
     return run
+
+
+def runs_republish_due() -> int:
+    """Outbox sweep of runs: publish again the runs whose message was lost; returns how many.
+
+    A running run whose heartbeat is older than CLIPWISE_RUN_CLAIM_EXPIRY_S lost its worker: it goes
+    back to queued (cancelled, if a cancel was asked for) and is published at once. A run queued
+    longer than CLIPWISE_OUTBOX_REPUBLISH_AFTER_S while the train queue is empty is published again
+    (the broker was down when it was started). The claim takes a run once, so a duplicate is harmless.
+    """
+    now = timezone.now()
+    Status = RewardModelRun.Status
+    expired = now - run_claim_expiry()
+    lost = RewardModelRun.objects.filter(
+        Q(heartbeat_at__lt=expired) | Q(heartbeat_at__isnull=True, started_at__lt=expired), status=Status.RUNNING
+    )
+    stale = []
+    for run_id in lost.values_list("pk", flat=True)[: settings.CLIPWISE_OUTBOX_BATCH]:
+        with transaction.atomic():
+            run = RewardModelRun.objects.select_for_update().filter(pk=run_id).first()
+            if run is None or not run_worker_lost(run):
+                continue
+            if run.cancel_requested:
+                run.status, run.finished_at = Status.CANCELLED, now
+                run.save(update_fields=["status", "finished_at"])
+                logger.warning("run %s lost its worker after a cancel was asked: cancelled", run.pk)
+                continue
+            run.status = Status.QUEUED
+            run.save(update_fields=["status"])
+            stale.append(run.pk)
+    if stale:
+        logger.warning("runs lost their worker (no heartbeat), published again: runs %s", stale)
+    due = stale
+    if broker_queue_length(QUEUE_TRAIN) == 0:
+        after = now - timedelta(seconds=settings.CLIPWISE_OUTBOX_REPUBLISH_AFTER_S)
+        waiting = RewardModelRun.objects.filter(status=Status.QUEUED, created_at__lt=after).exclude(pk__in=stale)
+        due = stale + list(waiting.order_by("pk").values_list("pk", flat=True)[: settings.CLIPWISE_OUTBOX_BATCH])
+    sent = sum(publish(TASK_RUN_TRAIN, pk) for pk in due)
+    if due:
+        logger.info("outbox sweep: published %s of %s waiting runs", sent, len(due))
+    return sent

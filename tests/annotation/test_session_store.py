@@ -3,7 +3,6 @@
 import pytest
 from django.conf import settings
 from django.contrib.sessions.models import Session
-from django.core.cache import cache
 from django.test import Client
 
 from annotation.access import session_store
@@ -28,7 +27,7 @@ def signed_in():
     return project, client
 
 
-def test_the_engine_is_the_default_where_there_is_redis():
+def test_the_engine_is_the_default():
     assert settings.SESSION_ENGINE == "annotation.access.session_store"
 
 
@@ -50,8 +49,7 @@ def test_a_session_deleted_by_another_process_is_trusted_for_at_most_the_cache_w
     key = client.cookies[settings.SESSION_COOKIE_NAME].value
     url = f"/api/v1/projects/{project.pk}/next-pair"
     assert client.post(url).status_code == 200
-    # Another web process signs the session out: Redis and the database forget it, this process does not know.
-    cache.delete(session_store.SessionStore(key).cache_key)
+    # Another web process signs the session out: the database forgets it, this process does not know.
     Session.objects.filter(session_key=key).delete()
     assert client.post(url).status_code == 204  # still signed in here (no more work for her, though)
     later = cache_module.time.monotonic() + session_store.SESSION_CACHE_SECONDS + 0.1
