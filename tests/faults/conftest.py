@@ -67,11 +67,13 @@ def _point_app_at(url: str) -> None:
     """Make this process's Celery app publish to url (drops its pooled connections)."""
     from config.celery import app
 
+    os.environ["CELERY_BROKER_URL"] = url  # Celery reads the variable before its settings
     app.conf.broker_url = url
     if app._pool is not None:
         app._pool.force_close_all()
     app._pool = None
-    app.__dict__["amqp"]._producer_pool = None
+    if "amqp" in app.__dict__:  # created on first publish
+        app.__dict__["amqp"]._producer_pool = None
 
 
 @pytest.fixture(scope="module")

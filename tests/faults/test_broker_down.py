@@ -33,9 +33,9 @@ def test_with_the_broker_down_work_is_accepted_and_done_once_it_is_back(own_redi
     trajectories = [trajectory_rollout(project=project, policy=p, steps=150, seed=s) for p in ("random", "gait")
                     for s in range(2)]  # fmt: skip
     mark_clips_ready(trajectories)
-    make_oracle_preferences(project, 60)
     segments = list(trajectories[0].segments.order_by("start"))
-    pair_create(project=project, segment_a=segments[0], segment_b=segments[1])
+    pair_create(project=project, segment_a=segments[0], segment_b=segments[1])  # open, for the annotator
+    make_oracle_preferences(project, 60)
     annotator = make_user("ana", role=ANNOTATOR)
     make_qualified(annotator, project)
     labeler = Client()

@@ -45,11 +45,11 @@ def _training_project():
 def test_a_run_whose_worker_was_killed_mid_training_is_finished_by_the_next_worker(workers):
     project = _training_project()
     first = workers.start()
-    run = run_start(project=project, ensemble_size=1, hyperparameters={"max_epochs": 150, "patience": 150})
+    run = run_start(project=project, ensemble_size=1, hyperparameters={"max_epochs": 40, "patience": 40})
     wait_until(lambda: RewardModelRun.objects.get(pk=run.pk).epoch >= 2, timeout=60, what="two epochs")
     workers.kill(first)
     run.refresh_from_db()
-    assert run.status == RewardModelRun.Status.RUNNING and run.epoch < 150
+    assert run.status == RewardModelRun.Status.RUNNING and run.epoch < 40
     killed_claim = run.started_at
     workers.start()
     wait_until(
