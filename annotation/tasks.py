@@ -5,7 +5,7 @@ from django.conf import settings
 
 from annotation.core.errors import ClipwiseError
 from annotation.core.jobs import enqueue_now
-from annotation.datasets.exports import export_build
+from annotation.datasets.exports import export_build, exports_republish_due
 from annotation.labeling import judging, leasing
 from annotation.media import clips, trajectories
 from annotation.models import Project, Trajectory
@@ -14,6 +14,7 @@ from config.celery import (
     TASK_CLIP_RENDER,
     TASK_DATASET_EXPORT_BUILD,
     TASK_LEASES_EXPIRE,
+    TASK_OUTBOX_SWEEP,
     TASK_PROJECT_QUALITY_REFRESH,
     TASK_TRAJECTORY_ROLLOUT,
 )
@@ -98,3 +99,9 @@ def project_quality_refresh(project_id: int) -> int:
             enqueue_now(TASK_PROJECT_QUALITY_REFRESH, project_id, countdown=QUALITY_REFRESH_DELAY_S)
             return -1
         return quality_snapshot_refresh(project=project).judgement_count
+
+
+@shared_task(name=TASK_OUTBOX_SWEEP, acks_late=True, soft_time_limit=60, time_limit=90)
+def outbox_sweep() -> int:
+    """Beat: publish again the renders and export builds whose message was lost or whose worker died."""
+    return clips.clips_republish_due() + exports_republish_due()
