@@ -2,16 +2,30 @@
 
 from django.contrib import admin
 
-from qualification.models import GoldPair, Honeypot, HoneypotAnswer, QualificationAttempt, QualificationItem
+from qualification.models import (
+    GoldPair,
+    GoldPoolSettings,
+    Honeypot,
+    HoneypotAnswer,
+    QualificationAttempt,
+    QualificationItem,
+)
 
 
 @admin.register(GoldPair)
 class GoldPairAdmin(admin.ModelAdmin):
     """Pairs with a known answer."""
 
-    list_display = ("id", "pair", "correct", "explanation", "active", "created_at")
-    list_filter = ("pair__project", "active", "correct")
+    list_display = ("id", "pair", "use", "correct", "explanation", "active", "created_at")
+    list_filter = ("pair__project", "use", "active", "correct")
     raw_id_fields = ("pair",)
+
+
+@admin.register(GoldPoolSettings)
+class GoldPoolSettingsAdmin(admin.ModelAdmin):
+    """How many gold pairs one clip of a project may appear in."""
+
+    list_display = ("project", "gold_clip_reuse")
 
 
 class ItemInline(admin.TabularInline):

@@ -2,7 +2,7 @@
 
 How the pieces meet, with imports pointing one way (qualification -> annotation):
 
-- ``pairs_sample_with_honeypots`` picks active gold pairs (least used first) and has
+- ``pairs_sample_with_honeypots`` picks active gold pairs of the honeypot pool (least used first) and has
   annotation's ``pairs_sample`` spread them through a batch as Pair(kind=honeypot) on the gold
   pair's segments, in the same order; a Honeypot row links each to its gold pair. Annotation
   serves them exactly like other pairs.
@@ -28,8 +28,9 @@ from django.db.models import Count
 from annotation.access.memberships import membership_set_status
 from annotation.labeling.judging import pair_vote_follow_up
 from annotation.labeling.pairs import pairs_sample
-from annotation.models import Clip, Judgement, Membership, Pair, Project
+from annotation.models import Judgement, Membership, Pair, Project
 from qualification.models import GoldPair, Honeypot, HoneypotAnswer, HoneypotStanding
+from qualification.selectors import gold_pool_ready
 
 #: Honeypot accuracy is judged on an annotator's most recent answers, at most this many.
 HONEYPOT_WINDOW = 20
@@ -48,17 +49,13 @@ def pairs_sample_with_honeypots(
 ) -> list[Pair]:
     """Sample n pairs (annotation.labeling.pairs.pairs_sample) with honeypots mixed in at the project's rate.
 
-    Honeypots repeat the project's active gold pairs whose clips are ready, the least used
+    Honeypots repeat the active gold pairs of the project's honeypot pool (never the
+    qualification pool, so nobody recognises a test item) whose clips are ready, the least used
     first; with fewer gold pairs than needed, they repeat in turn.
     """
     wanted = honeypots_for_batch(project=project, n=n)
     golds = list(
-        GoldPair.objects.filter(
-            pair__project=project,
-            active=True,
-            pair__segment_a__clip__status=Clip.Status.READY,
-            pair__segment_b__clip__status=Clip.Status.READY,
-        )
+        gold_pool_ready(project=project, use=GoldPair.Use.HONEYPOT)
         .annotate(used=Count("honeypots"))
         .select_related("pair__segment_a", "pair__segment_b")
         .order_by("used", "pk")

@@ -10,19 +10,56 @@ from annotation.models import Choice, Judgement, Pair, Project
 
 
 class GoldPair(models.Model):
-    """A pair whose answer is known and obvious, with a one-line explanation shown after a test."""
+    """A pair whose answer is known and obvious, with a one-line explanation shown after a test.
+
+    Each gold pair belongs to one pool: the qualification test draws only from the qualification
+    pool, honeypots only from the honeypot pool, so an annotator who has seen the test does not
+    recognise a honeypot.
+    """
+
+    class Use(models.TextChoices):
+        QUALIFICATION = "qualification", "Qualification test"
+        HONEYPOT = "honeypot", "Honeypot during work"
 
     pair = models.OneToOneField(Pair, on_delete=models.CASCADE, related_name="gold")
     correct = models.CharField(max_length=16, choices=[c for c in Choice.choices if c[0] != Choice.CANT_TELL])
     explanation = models.CharField(max_length=300)
-    active = models.BooleanField(default=True, help_text="Used in qualification tests and as a honeypot source.")
+    use = models.CharField(
+        max_length=16,
+        choices=Use.choices,
+        default=Use.QUALIFICATION,
+        help_text="The pool it is drawn from: the qualification test or honeypots; never both.",
+    )
+    active = models.BooleanField(default=True, help_text="Drawn from its pool (test items or honeypots).")
     created_by = models.ForeignKey(
         settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+"
     )
     created_at = models.DateTimeField(auto_now_add=True)
 
+    class Meta:
+        indexes = [models.Index(fields=["use", "active"], name="goldpair_pool_idx")]
+
     def __str__(self) -> str:
-        return f"gold pair {self.pk} ({self.get_correct_display()})"
+        return f"gold pair {self.pk} ({self.get_correct_display()}, {self.use})"
+
+
+class GoldPoolSettings(models.Model):
+    """A project's rules for its gold pools (one row per project; a project without one uses the defaults)."""
+
+    project = models.OneToOneField(Project, on_delete=models.CASCADE, related_name="gold_pool_settings")
+    gold_clip_reuse = models.PositiveSmallIntegerField(
+        default=1,
+        help_text="How many gold pairs (test and honeypot pools together) one clip may appear in. 1: a clip is in "
+        "at most one gold pair, so a clip seen twice gives nothing away.",
+    )
+
+    class Meta:
+        verbose_name = "gold pool settings"
+        verbose_name_plural = "gold pool settings"
+        constraints = [models.CheckConstraint(condition=Q(gold_clip_reuse__gte=1), name="gold_clip_reuse_positive")]
+
+    def __str__(self) -> str:
+        return f"gold pool settings of {self.project}"
 
 
 class QualificationAttempt(models.Model):

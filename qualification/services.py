@@ -11,14 +11,28 @@ from django.utils import timezone
 from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
 from annotation.labeling.pairs import pair_create
 from annotation.labeling.rules import screen_to_segment
-from annotation.models import Choice, Clip, Membership, Pair, Project, Segment
-from qualification.models import GoldPair, QualificationAttempt, QualificationItem
+from annotation.models import Choice, Membership, Pair, Project, Segment
+from qualification.models import GoldPair, GoldPoolSettings, QualificationAttempt, QualificationItem
+from qualification.selectors import gold_clip_reuse_for, gold_clip_uses, gold_pool_ready
 
 
 def gold_pair_create(
-    *, project: Project, segment_a: Segment, segment_b: Segment, correct: str, explanation: str, user=None
+    *,
+    project: Project,
+    segment_a: Segment,
+    segment_b: Segment,
+    correct: str,
+    explanation: str,
+    use: str = GoldPair.Use.QUALIFICATION,
+    user=None,
 ) -> GoldPair:
-    """Mark a pair of segments as gold, with its correct answer and a one-line explanation."""
+    """Mark a pair of segments as gold in one pool (qualification or honeypot), with its answer and explanation.
+
+    A clip may be in at most the project's ``gold_clip_reuse`` gold pairs (1 by default), across
+    both pools: a clip that repeats in a test is a shortcut (the repeated one was always the loser).
+    """
+    if use not in GoldPair.Use.values:
+        raise ClipwiseError(f"use must be one of {', '.join(GoldPair.Use.values)}.", field="use")
     if correct not in (Choice.A, Choice.B, Choice.EQUAL):
         raise ClipwiseError("correct must be a, b or equal.", field="correct")
     if not explanation.strip():
@@ -28,10 +42,34 @@ def gold_pair_create(
     if segment_a.project_id != project.pk or segment_b.project_id != project.pk:
         raise ClipwiseError("Both segments must belong to the project.", field="segment_a")
     with transaction.atomic():
+        # Lock both segments (in id order) so two PMs adding gold pairs at once cannot both use a clip's last use.
+        list(Segment.objects.select_for_update(of=("self",)).filter(pk__in=[segment_a.pk, segment_b.pk]).order_by("pk"))
+        limit = gold_clip_reuse_for(project=project)
+        uses = gold_clip_uses(project=project, segment_ids=[segment_a.pk, segment_b.pk])
+        for field, segment in (("segment_a", segment_a), ("segment_b", segment_b)):
+            if uses.get(segment.pk, 0) >= limit:
+                raise ClipwiseError(
+                    f"The clip of segment {segment.pk} is already in {uses[segment.pk]} gold pair"
+                    f"{'s' if uses[segment.pk] != 1 else ''}, the project's limit (gold clip reuse {limit}). "
+                    "Pick a clip that is in no gold pair yet: a clip that repeats across test items gives the "
+                    "answer away.",
+                    code="gold_clip_used_up",
+                    field=field,
+                )
         pair = pair_create(project=project, segment_a=segment_a, segment_b=segment_b, kind=Pair.Kind.GOLD)
         return GoldPair.objects.create(
-            pair=pair, correct=correct, explanation=explanation.strip()[:300], created_by=user
+            pair=pair, correct=correct, explanation=explanation.strip()[:300], use=use, created_by=user
         )
+
+
+def gold_pool_settings_set(*, project: Project, gold_clip_reuse: int) -> GoldPoolSettings:
+    """Set how many gold pairs one clip may appear in (the project's gold pool settings)."""
+    if not isinstance(gold_clip_reuse, int) or isinstance(gold_clip_reuse, bool) or not 1 <= gold_clip_reuse <= 100:
+        raise ClipwiseError("gold_clip_reuse must be a whole number from 1 to 100.", field="gold_clip_reuse")
+    settings_row, _ = GoldPoolSettings.objects.update_or_create(
+        project=project, defaults={"gold_clip_reuse": gold_clip_reuse}
+    )
+    return settings_row
 
 
 @dataclass(frozen=True)
@@ -91,18 +129,11 @@ def attempt_start(*, annotator, project: Project, rng: np.random.Generator | Non
     if status.state == "cooldown":
         minutes = max(1, round((status.retry_at - timezone.now()).total_seconds() / 60))
         raise Conflict(f"You can retry the test in about {minutes} minutes.", code="cooldown")
-    gold = list(
-        GoldPair.objects.filter(
-            pair__project=project,
-            active=True,
-            pair__segment_a__clip__status=Clip.Status.READY,
-            pair__segment_b__clip__status=Clip.Status.READY,
-        ).values_list("pk", flat=True)
-    )
+    gold = list(gold_pool_ready(project=project, use=GoldPair.Use.QUALIFICATION).values_list("pk", flat=True))
     size = project.qualification_size
     if len(gold) < size:
         raise ClipwiseError(
-            f"This project has {len(gold)} gold pairs with rendered clips; the test needs {size}. "
+            f"This project has {len(gold)} qualification gold pairs with rendered clips; the test needs {size}. "
             "Your project manager must add more before anyone can qualify.",
             code="not_enough_gold",
         )

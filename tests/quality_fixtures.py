@@ -131,7 +131,7 @@ def build_quality_project(
         gold.append(
             gold_pair_create(
                 project=project, segment_a=segments[2 * i], segment_b=segments[2 * i + 1], correct="a" if i % 2 else "b",
-                explanation="The obvious one.",
+                explanation="The obvious one.", use="honeypot",
             )
         )  # fmt: skip
     pairs_sample_with_honeypots(project=project, n=n_pairs, rng=rng)

@@ -40,7 +40,12 @@ def gold_project():
     segs = make_ready_segments(project, 20)
     gold = [
         gold_pair_create(
-            project=project, segment_a=segs[2 * i], segment_b=segs[2 * i + 1], correct="ab"[i % 2], explanation="clear"
+            project=project,
+            segment_a=segs[2 * i],
+            segment_b=segs[2 * i + 1],
+            correct="ab"[i % 2],
+            explanation="clear",
+            use="honeypot",
         )
         for i in range(4)
     ]

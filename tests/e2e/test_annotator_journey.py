@@ -12,7 +12,7 @@ from annotation.labeling.pairs import pairs_sample
 from annotation.media.trajectories import trajectory_rollout
 from annotation.models import Assignment, Clip, Judgement, Pair, Segment, Trajectory
 from qualification.models import QualificationAttempt, QualificationItem
-from qualification.services import gold_pair_create
+from qualification.services import gold_pair_create, gold_pool_settings_set
 
 from factories import make_project, wait_until
 
@@ -79,6 +79,7 @@ def _build_project():
     gait = list(segments.filter(trajectory__source=Trajectory.Source.SCRIPTED))
     rand = list(segments.filter(trajectory__source=Trajectory.Source.RANDOM))
     combos = list(itertools.product(gait, rand))  # 16 combinations, each in either order: up to 32 gold pairs
+    gold_pool_settings_set(project=project, gold_clip_reuse=10)  # 8 clips in 20 gold pairs: a browser test, not a pool
     for k in range(20):
         g, r = combos[k % len(combos)]
         gait_first = (k < len(combos)) == (k % 2 == 0)

@@ -22,15 +22,10 @@ pytestmark = pytest.mark.django_db
 @pytest.fixture
 def project():
     project = make_project(qualification_size=20, qualification_cooldown_minutes=30, qualification_max_attempts=2)
-    segs = make_ready_segments(project, 12)
-    n = 0
-    for i in range(12):
-        for j in range(i + 1, 12):
-            if n == 24:
-                break
-            gold_pair_create(project=project, segment_a=segs[i], segment_b=segs[j], correct="a" if n % 3 else "equal",
-                             explanation=f"Explanation {n}")  # fmt: skip
-            n += 1
+    segs = make_ready_segments(project, 48)
+    for n in range(24):  # every clip in one gold pair only
+        gold_pair_create(project=project, segment_a=segs[2 * n], segment_b=segs[2 * n + 1],
+                         correct="a" if n % 3 else "equal", explanation=f"Explanation {n}")  # fmt: skip
     return project
 
 
@@ -99,7 +94,7 @@ def test_resuming_returns_the_open_attempt_and_answers_lock_after_submit(project
 
 def test_too_few_gold_pairs_says_what_the_pm_must_do(annotator, project):
     GoldPair.objects.filter(pk__in=list(GoldPair.objects.values_list("pk", flat=True)[:10])).update(active=False)
-    with pytest.raises(ClipwiseError, match="has 14 gold pairs .* needs 20"):
+    with pytest.raises(ClipwiseError, match="has 14 qualification gold pairs .* needs 20"):
         attempt_start(annotator=annotator, project=project)
 
 
