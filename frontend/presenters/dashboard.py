@@ -11,7 +11,7 @@ from annotation.quality.figures import parse_time, project_progress
 from annotation.quality.flags import FLAG_AGREEMENT, annotator_flags, flagged_counts
 from annotation.quality.snapshot import quality_snapshot_for_page
 from frontend import charts
-from qualification.selectors import honeypot_accuracy_by_annotator, qualification_figures
+from qualification.selectors import gold_pool_health, honeypot_accuracy_by_annotator, qualification_figures
 
 
 def _admin(name: str, **query) -> str:
@@ -52,6 +52,7 @@ def dashboard_context(*, project: Project) -> dict:
         "alpha_low_rows": [r for r in rows if any(f.code in ("alpha", "agreement") for f in r["flags"])][:5],
         "qual": qual,
         "qual_pass_rate": _share(qual["passed"], qual["submitted"]),
+        "gold_pools": gold_pools_panel(project=project),
         "cost": {
             "spent": price * progress["votes"],
             "outstanding": price * progress["outstanding"],
@@ -81,6 +82,19 @@ def dashboard_context(*, project: Project) -> dict:
             "reward_models": reverse("project-runs", args=[project.pk]),
         },
     }
+
+
+def gold_pools_panel(*, project: Project) -> list[dict]:
+    """The pool health check, one row per gold pool (qualification test, honeypots), with its admin link."""
+    return [
+        {
+            "health": health,
+            "link": _admin(
+                "qualification_goldpair_changelist", pair__project__id__exact=project.pk, use__exact=health.use
+            ),
+        }
+        for health in gold_pool_health(project=project)
+    ]
 
 
 def annotator_rows(*, project: Project, data: dict, honeypots: dict, flagged: dict) -> list[dict]:
