@@ -81,8 +81,8 @@ CUE_WARN_ACCURACY = 0.65
 CUE_MIN_PAIRS = 10
 #: A bot following one cue may pass at most this often (over all allowed attempts) before the pool is flagged.
 CUE_WARN_PASS_CHANCE = 0.01
-#: Honeypot pairs wanted so that an annotator's last 20 honeypots (the pause window) can all differ.
-HONEYPOT_POOL_TARGET = 20
+#: Honeypot pairs wanted, at least: an annotator's first two checks (2 x honeypot_min_count answers) can all differ.
+HONEYPOT_POOL_MIN = 10
 
 _motion_cache = TtlCache(ttl=3600, size=20_000)
 
@@ -162,7 +162,7 @@ class PoolHealth:
     size: int
     """Active gold pairs with both clips rendered."""
     needed: int
-    """Pairs the pool should hold: test size x allowed attempts (qualification) or HONEYPOT_POOL_TARGET (honeypots)."""
+    """Pairs the pool should hold: test size x allowed attempts (qualification), or twice honeypot_min_count (at least 10)."""
     max_clip_reuse: int
     """Most gold pairs (both pools) any clip of this pool is in."""
     reused_clips: int
@@ -218,7 +218,7 @@ def gold_pool_health(*, project: Project) -> tuple[PoolHealth, ...]:
                 project.qualification_max_attempts,
             )
         else:
-            needed, attempts = HONEYPOT_POOL_TARGET, 1
+            needed, attempts = max(HONEYPOT_POOL_MIN, 2 * project.honeypot_min_count), 1
         clips = {s for g in golds for s in (g.pair.segment_a_id, g.pair.segment_b_id)}
         max_reuse = max((uses.get(s, 0) for s in clips), default=0)
         reused = sum(uses.get(s, 0) > 1 for s in clips)

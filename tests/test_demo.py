@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from frontend.demo import DEMO_ROLLOUTS
+
 ROOT = Path(__file__).resolve().parent.parent
 
 pytestmark = pytest.mark.slow
@@ -37,7 +39,14 @@ def test_demo_builds_renders_and_serves_on_embedded_defaults(tmp_path):
     db = sqlite3.connect(tmp_path / "clipwise.sqlite3")
     ready = db.execute("SELECT count(*) FROM annotation_clip WHERE status = 'ready'").fetchone()[0]
     assert ready >= 40
-    assert db.execute("SELECT count(*) FROM qualification_goldpair").fetchone()[0] >= 20
+    pools = dict(db.execute("SELECT use, count(*) FROM qualification_goldpair GROUP BY use").fetchall())
+    assert pools["qualification"] >= 40 and pools["honeypot"] >= 10
+    clip_uses = db.execute(
+        "SELECT max(n) FROM (SELECT s, count(*) AS n FROM (SELECT p.segment_a_id AS s FROM annotation_pair p "
+        "JOIN qualification_goldpair g ON g.pair_id = p.id UNION ALL SELECT p.segment_b_id FROM annotation_pair p "
+        "JOIN qualification_goldpair g ON g.pair_id = p.id) GROUP BY s)"
+    ).fetchone()[0]
+    assert clip_uses == 1  # every gold clip in one gold pair only
     assert (
         db.execute("SELECT count(*) FROM annotation_pair WHERE kind IN ('production', 'overlap')").fetchone()[0] >= 100
     )
@@ -49,7 +58,7 @@ def test_demo_builds_renders_and_serves_on_embedded_defaults(tmp_path):
     again = _demo(env, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "Reusing project" in again.stdout and "rolled out" not in again.stdout
-    assert db.execute("SELECT count(*) FROM annotation_trajectory").fetchone()[0] == 6
+    assert db.execute("SELECT count(*) FROM annotation_trajectory").fetchone()[0] == len(DEMO_ROLLOUTS)
 
     # The dev server serves the login page and the clip with byte ranges (browsers seek and loop).
     server = subprocess.Popen(

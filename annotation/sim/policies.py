@@ -218,6 +218,30 @@ class GaitPolicy(_NoisyPolicy):
         return -_REACHER_KP * jac.T @ obs[8:10] - _REACHER_KD * obs[6:8]
 
 
+#: Gaits that run backwards, fast: as much motion as the forward gait and a return far below zero. Hard
+#: negatives for gold pairs (more motion, longer travel and a larger file than a slow forward run, and worse).
+#: HalfCheetah: a cross-entropy search (12 rounds of 40, two 200-step rollouts each) minimising forward
+#: travel with the torso pitch kept under 1.2 rad; it runs backwards at about 2.3 m/s after about 1 s.
+BACKWARD_GAITS: dict[str, GaitParams] = {
+    "HalfCheetah-v5": GaitParams(
+        freq_hz=2.772,
+        amplitude=(0.593, 0.558, 0.746, 1.0, 0.710, 0.447),
+        phase=(0.787, 0.623, -3.444, -0.940, 1.790, 2.218),
+        bias=(-0.076, 0.030, 0.055, 0.127, -0.533, 0.160),
+    ),
+}
+
+
+class BackwardGaitPolicy(GaitPolicy):
+    """Scripted gait that runs backwards fast (BACKWARD_GAITS): lots of motion, a low return."""
+
+    def __init__(self, spec: EnvSpec | str, *, noise_std: float = 0.0) -> None:
+        env_id = _as_spec(spec).env_id
+        if env_id not in BACKWARD_GAITS:
+            raise ValueError(f"no backward gait for {env_id}")
+        super().__init__(spec, noise_std=noise_std, params=BACKWARD_GAITS[env_id])
+
+
 class TorchScriptPolicy(_NoisyPolicy):
     """A TorchScript module loaded from a local file: float32 observation in, action out.
 

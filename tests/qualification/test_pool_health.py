@@ -61,7 +61,7 @@ def test_a_pool_with_reused_losers_and_telling_cues_is_flagged():
     assert "A clip is in 8 gold pairs" not in text  # within this project's limit of 10 ...
     assert "3 clips are in more than one gold pair" in text  # ... but still reported
     assert '"larger file" picks the right side in 24 of 24 pairs (100%)' in text
-    assert honeypot_pool.size == 0 and "0 pairs; 20 are needed" in honeypot_pool.warnings[0]
+    assert honeypot_pool.size == 0 and "0 pairs; 10 are needed" in honeypot_pool.warnings[0]
 
 
 def test_a_pool_of_distinct_clips_whose_cues_point_both_ways_is_healthy():
