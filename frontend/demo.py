@@ -130,7 +130,7 @@ def _demo_segments_by_kind(project: Project) -> dict[str, list[Segment]]:
             kinds["flail"].append(seg)
         elif name == "gait" and r > 40:
             kinds["fast"].append(seg)
-        elif name == "slow gait" and 3 < r < 15:
+        elif name == "slow gait" and 0 < r < 15:
             kinds["slow"].append(seg)
         elif name == "backwards gait" and r < -40:
             kinds["backwards"].append(seg)

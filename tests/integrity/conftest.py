@@ -1,8 +1,9 @@
 """The integrity suite's site: the demo's gold pools rendered small, served by a live server over real HTTP.
 
-Built once per module (rendering 124 clips takes a while even at 64 px), so the tests here do not use
-pytest-django's per-test database fixtures: they read the database through ``django_db_blocker`` and
-the module's teardown empties it, as a transactional test would.
+Built once per module (rendering 124 clips takes a while even at 64 px) and committed, so the live
+server's thread sees it; the module's teardown empties the database, as a transactional test would.
+The tests themselves run inside pytest-django's usual per-test transaction (``django_db``): whatever
+they write there the server cannot see, so the annotator accounts are made up front, committed.
 """
 
 from dataclasses import dataclass
@@ -21,6 +22,18 @@ class Site:
 
     url: str
     project: Project
+    accounts: list[tuple[str, str]]
+    """(username, password) of annotators admitted to the project, not qualified; each test takes fresh ones."""
+
+
+#: Annotator accounts made for the module: 7 bots x 10, the result-page bot's 20, the honest one, spares.
+ACCOUNTS = 100
+
+
+def _annotator(project: Project, username: str) -> tuple[str, str]:
+    user = make_user(username, role=ANNOTATOR)
+    Membership.objects.create(project=project, user=user)
+    return username, "test-pass-123"
 
 
 @pytest.fixture(scope="module")
@@ -44,38 +57,28 @@ def demo_site(django_db_setup, django_db_blocker, celery_worker):
             what="the demo's clips rendered",
         )
         demo_work_build(project=project, log=print)
+        accounts = [_annotator(project, f"bot-{k}") for k in range(ACCOUNTS)]
         server = LiveServer("localhost:0")
         server._live_server_modified_settings.enable()
         try:
-            yield Site(url=server.url, project=project)
+            yield Site(url=server.url, project=project, accounts=accounts)
         finally:
             server._live_server_modified_settings.disable()
             server.stop()
             call_command("flush", interactive=False, verbosity=0)
 
 
-@pytest.fixture(scope="module")
-def db_open(django_db_blocker):
-    """Database access for the module's tests (the data is the module's, not a test's)."""
-    with django_db_blocker.unblock():
-        yield
-
-
 class Accounts:
-    """Fresh annotator accounts admitted to the demo project."""
+    """Hands out the module's fresh annotator accounts, one per bot account."""
 
-    def __init__(self, project: Project) -> None:
-        self.project = project
-        self.n = 0
+    def __init__(self, site: Site) -> None:
+        self._left = list(site.accounts)
 
-    def make(self, prefix: str) -> tuple[str, str]:
-        self.n += 1
-        username = f"{prefix}-{self.n}"
-        user = make_user(username, role=ANNOTATOR)
-        Membership.objects.create(project=self.project, user=user)
-        return username, "test-pass-123"
+    def make(self, prefix: str = "") -> tuple[str, str]:
+        assert self._left, f"raise ACCOUNTS in {__name__}"
+        return self._left.pop(0)
 
 
 @pytest.fixture(scope="module")
-def accounts(demo_site, db_open):
-    return Accounts(demo_site.project)
+def accounts(demo_site):
+    return Accounts(demo_site)

@@ -24,7 +24,7 @@ from qualification.selectors import gold_pool_health, gold_pool_ready, pass_chan
 
 from .flow import AnnotatorClient, Item
 
-pytestmark = [pytest.mark.slow, pytest.mark.worker]
+pytestmark = [pytest.mark.slow, pytest.mark.worker, pytest.mark.django_db]
 
 TRIES = 20
 
@@ -241,7 +241,7 @@ def test_an_honest_bot_that_watches_and_answers_by_true_return_passes(demo_site,
     assert result.passed and result.right == result.total
 
 
-def test_the_demo_pools_pass_their_own_health_check(demo_site, db_open):
+def test_the_demo_pools_pass_their_own_health_check(demo_site):
     project = demo_site.project
     for health in gold_pool_health(project=project):
         print(f"\n{health.label}: {health.size} pairs (needed {health.needed}), most uses of a clip "
