@@ -11,6 +11,7 @@ urlpatterns = [
     path("projects/<int:pk>/progress.json", home.project_progress, name="project-progress"),
     path("projects/<int:pk>/work/", annotator.work, name="work"),
     path("projects/<int:pk>/label/", annotator.label, name="label"),
+    path("projects/<int:pk>/label/progress.json", annotator.label_progress_json, name="label-progress"),
     path("projects/<int:pk>/qualification/", annotator.qualification_start, name="qualification-start"),
     path(
         "projects/<int:pk>/qualification/<int:attempt_id>/",

@@ -3,16 +3,17 @@
 from django.contrib import messages
 from django.contrib.auth import login
 from django.contrib.auth.decorators import login_required
-from django.http import Http404
+from django.http import Http404, JsonResponse
 from django.shortcuts import get_object_or_404, redirect, render
 from django.urls import reverse
 from django.views.decorators.http import require_POST
 
 from annotation.access.invitations import annotator_sign_up, invitation_get_usable
 from annotation.core.errors import ClipwiseError
-from annotation.models import Project
+from annotation.models import Membership, Project
 from frontend.markdown import render_instructions
 from frontend.permissions import membership_or_404
+from frontend.presenters.label import label_progress, project_criterion
 from frontend.presenters.qualification import (
     answer_url_template,
     qualification_items,
@@ -72,12 +73,19 @@ def work(request, pk: int):
 def label(request, pk: int):
     """The comparison page. Whether the annotator may work is checked by the API on every request."""
     project = get_object_or_404(Project, pk=pk)
+    removed = Membership.objects.filter(project=project, user=request.user, status=Membership.Status.REMOVED).first()
+    if removed is not None:
+        # Say what happened and what to do, rather than a bare "not found".
+        return render(request, "frontend/label_removed.html", {"project": project, "membership": removed}, status=403)
     membership_or_404(user=request.user, project=project)
     return render(
         request,
         "frontend/label.html",
         {
             "project": project,
+            "criterion": project_criterion(project),
+            "progress": label_progress(annotator=request.user, project=project),
+            "progress_url": reverse("label-progress", args=[project.pk]),
             "instructions_html": render_instructions(project.instructions),
             "next_url": reverse("api-pair-next", args=[project.pk]),
             "submit_url": reverse("api-judgement-submit"),
@@ -86,6 +94,14 @@ def label(request, pk: int):
             "qualification_url": reverse("qualification-start", args=[project.pk]),
         },
     )
+
+
+@login_required
+def label_progress_json(request, pk: int):
+    """The label page's counts, polled while it waits for work: answered today and pairs still open to this annotator."""
+    project = get_object_or_404(Project, pk=pk)
+    membership_or_404(user=request.user, project=project)
+    return JsonResponse(label_progress(annotator=request.user, project=project))
 
 
 @login_required

@@ -1,13 +1,17 @@
 // The comparison page: lease a pair, play it in lockstep, take the answer from a key or a button,
 // send it in the background (retried with the same client id) and show the next pair at once:
 // one lease ahead is always fetched and its clips preloaded while the current pair is on screen.
-import { csrfToken, postJsonWithRetry, uuid4 } from "./http.js";
+import { csrfToken, poll, postJsonWithRetry, uuid4 } from "./http.js";
 import { PairPlayer, bindPairKeys, instructionsToggle, preloadPair, toast } from "./pair_player.js";
 
 /** Retry delays (ms) for an answer that did not reach the server. */
 const RETRY_MS = [500, 1000, 2000, 4000, 8000, 10000, 10000, 15000, 15000, 30000];
 /** A prefetched lease with less than this left is dropped and leased again. */
 const LEASE_MARGIN_MS = 15_000;
+/** While "All caught up" is on screen, the server is asked this often whether work has arrived. */
+const EMPTY_POLL_MS = 5000;
+/** The counts are fetched again from the server after this many answers (they are counted locally between). */
+const PROGRESS_EVERY = 5;
 
 /** What to tell an annotator who is refused work, by the server's code. */
 const REFUSALS = {
@@ -58,6 +62,9 @@ class LabelPage {
     this.notice = root.querySelector("[data-notice]");
     this.status = root.querySelector("[data-stage-status]");
     this.counter = root.querySelector("[data-answer-count]");
+    this.openCounter = root.querySelector("[data-open-count]");
+    this.progressUrl = root.querySelector("[data-progress]")?.dataset.progressUrl;
+    this.stopPolling = null;
     this.toasts = root.querySelector("[data-toasts]");
     this.dialog = root.querySelector("[data-instructions]");
     this.answerButtons = [...root.querySelectorAll("[data-answer]")];
@@ -65,7 +72,10 @@ class LabelPage {
     this.current = null; // the lease on screen
     this.next = null; // Promise of the one lease ahead
     this.held = new Set(); // tokens of leases not answered yet: given back when the page goes away
-    this.count = 0;
+    // Answered today, from the server: a reload shows the same number.
+    this.count = Number.parseInt(this.counter?.textContent || "0", 10) || 0;
+    this.open = Number.parseInt(this.openCounter?.textContent || "0", 10) || 0;
+    this.answeredHere = 0;
     this.sending = 0;
     this.state = null;
     this.bind();
@@ -102,6 +112,25 @@ class LabelPage {
     const answering = state === "ready";
     for (const b of this.answerButtons) b.disabled = !answering;
     if (this.status) this.status.textContent = message;
+  }
+
+  /** Show the server's counts (answered today, pairs still open to this annotator). */
+  showProgress({ answered_today, open }) {
+    if (Number.isFinite(answered_today)) this.count = Math.max(answered_today, this.count);
+    if (Number.isFinite(open)) this.open = open;
+    this.counter.textContent = String(this.count);
+    if (this.openCounter) this.openCounter.textContent = String(this.open);
+  }
+
+  /** Ask the server for the counts again (best effort). */
+  async refreshProgress() {
+    if (!this.progressUrl) return;
+    try {
+      const res = await fetch(this.progressUrl, { headers: { Accept: "application/json" } });
+      if (res.ok) this.showProgress(await res.json());
+    } catch {
+      // keep the local counts
+    }
   }
 
   async start() {
@@ -189,9 +218,14 @@ class LabelPage {
     const body = { assignment: this.current.assignment, choice, client_id: uuid4(), decision_ms };
     this.held.delete(body.assignment);
     this.count += 1;
+    this.open = Math.max(0, this.open - 1);
+    this.answeredHere += 1;
     this.counter.textContent = String(this.count);
+    if (this.openCounter) this.openCounter.textContent = String(this.open);
     this.setState("submitting", "Loading the next pair…");
-    this.send(body);
+    this.send(body).then(() => {
+      if (this.answeredHere % PROGRESS_EVERY === 0) this.refreshProgress();
+    });
     this.advance();
   }
 
@@ -248,6 +282,30 @@ class LabelPage {
     }
   }
 
+  /** While nothing is waiting, poll the counts; when pairs are open to this annotator again, go on by itself. */
+  waitForWork() {
+    if (!this.progressUrl || this.stopPolling) return;
+    this.stopPolling = poll(this.progressUrl, {
+      intervalMs: EMPTY_POLL_MS,
+      onData: (data) => this.showProgress(data),
+      until: (data) => data.open > 0,
+    });
+    // poll stops itself once work is open; then lease it.
+    const check = setInterval(() => {
+      if (this.state !== "empty") {
+        clearInterval(check);
+        return;
+      }
+      if (this.open > 0) {
+        clearInterval(check);
+        this.stopPolling?.();
+        this.stopPolling = null;
+        this.notice.hidden = true;
+        this.start();
+      }
+    }, 500);
+  }
+
   showNotice(outcome) {
     const n = this.notice;
     n.replaceChildren();
@@ -267,10 +325,16 @@ class LabelPage {
     if (outcome.kind === "empty") {
       this.setState("empty");
       p.className = "notice-empty";
-      p.textContent = "All caught up — no pairs are waiting. Check back later.";
-      n.append(p, actions);
+      p.textContent = "All caught up — no pairs are waiting for you right now.";
+      const waiting = document.createElement("p");
+      waiting.className = "muted notice-poll";
+      waiting.dataset.polling = "";
+      waiting.textContent = "This page checks for new pairs by itself and goes on as soon as there are some: you can leave it open.";
+      n.append(p, waiting, actions);
       n.hidden = false;
       link(this.urls.home, "Back to the project page", true).focus();
+      this.refreshProgress();
+      this.waitForWork();
       return;
     } else if (outcome.kind === "refused") {
       this.setState("error");
