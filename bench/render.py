@@ -1,6 +1,9 @@
 """Clip rendering throughput on one core: 60-frame 256x256 HalfCheetah clips, render + encode vs raw render.
 
-Usage: MUJOCO_GL=egl python bench/render.py [--clips 20] [--slow-clips 3] [--cpu N]
+Usage: MUJOCO_GL=egl python bench/render.py [--clips 20] [--slow-clips 3] [--cpu N] [--sizes 256,384]
+
+With --sizes, only the default look is timed, once per square clip size (a project's
+render_width x render_height), to weigh sharper clips against render time.
 
 Pins itself to one CPU, never imports torch, and prints, per configuration:
   * clips/s for the whole render_segment call (set states, render, H.264 encode,
@@ -106,6 +109,7 @@ def main() -> None:
     parser.add_argument("--clips", type=int, default=20, help="clips per workload at the default config")
     parser.add_argument("--slow-clips", type=int, default=3, help="clips per workload at shadowsize 4096")
     parser.add_argument("--cpu", type=int, default=None, help="CPU to pin to (default: the first allowed)")
+    parser.add_argument("--sizes", default="", help="comma-separated square clip sizes to compare, e.g. 256,384")
     args = parser.parse_args()
 
     cpu = args.cpu if args.cpu is not None else min(os.sched_getaffinity(0))
@@ -122,6 +126,12 @@ def main() -> None:
         f"{'config':<34} {'workload':<13} {'clips':>5} {'clips/s':>8} {'per CPU-s':>9} {'render ms':>9} {'encode ms':>9} {'kB/clip':>7}"
     )
 
+    if args.sizes:
+        for size in (int(x) for x in args.sizes.split(",")):
+            config = RenderConfig(width=size, height=size)
+            bench_config(f"default look at {size}x{size}", config, traj.qpos, traj.qvel, args.clips)
+        print(f"\ntorch imported: {'torch' in sys.modules}; load average at the end {os.getloadavg()[0]:.2f}")
+        return
     default = RenderConfig()
     bench_config("default (shadow 1024, 0 samples)", default, traj.qpos, traj.qvel, args.clips)
     bench_config("shadowsize 4096", RenderConfig(shadowsize=4096), traj.qpos, traj.qvel, args.slow_clips)

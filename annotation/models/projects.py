@@ -48,8 +48,12 @@ class Project(models.Model):
     )
     segment_seconds = models.FloatField(default=1.5, help_text="Length of a segment in simulated seconds.")
     fps = models.PositiveSmallIntegerField(default=30, help_text="Frames per second of rendered clips.")
-    render_width = models.PositiveSmallIntegerField(default=256)
-    render_height = models.PositiveSmallIntegerField(default=256)
+    render_width = models.PositiveSmallIntegerField(
+        default=384,
+        help_text="Width in pixels of rendered clips. The label page shows each clip about 420 pixels wide on a "
+        "1366x768 screen (up to 620 on larger ones); 384 looks sharp there (bench/RESULTS.md#render_size).",
+    )
+    render_height = models.PositiveSmallIntegerField(default=384, help_text="Height in pixels of rendered clips.")
     votes_per_pair = models.PositiveSmallIntegerField(default=3)
     max_votes_per_pair = models.PositiveSmallIntegerField(
         default=5, help_text="Votes a split pair may collect before it is closed without a majority."
@@ -75,6 +79,9 @@ class Project(models.Model):
     lease_minutes = models.PositiveSmallIntegerField(default=5)
     alpha_target = models.FloatField(default=0.7)
     price_per_comparison = models.DecimalField(max_digits=8, decimal_places=4, default=0)
+    currency = models.CharField(
+        max_length=3, default="USD", help_text="ISO 4217 code of the price per comparison, e.g. USD, EUR."
+    )
     aggregation_method = models.CharField(
         max_length=16,
         choices=AggregationMethod.choices,

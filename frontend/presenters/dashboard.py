@@ -6,12 +6,16 @@ from urllib.parse import urlencode
 from django.urls import reverse
 
 from annotation.media.selectors import clip_counts
-from annotation.models import AggregationMethod, Membership, Pair, Project
+from annotation.models import AggregationMethod, Judgement, Membership, Pair, Project
 from annotation.quality.figures import parse_time, project_progress
 from annotation.quality.flags import FLAG_AGREEMENT, annotator_flags, flagged_counts
 from annotation.quality.snapshot import quality_snapshot_for_page
 from frontend import charts
+from qualification.models import QualificationAttempt
 from qualification.selectors import honeypot_accuracy_by_annotator, qualification_figures
+
+#: Below this share of labels wrong, Dawid-Skene's estimate beside a low alpha is called optimistic.
+DS_OPTIMISTIC = 0.02
 
 
 def _admin(name: str, **query) -> str:
@@ -36,6 +40,9 @@ def dashboard_context(*, project: Project) -> dict:
     price = project.price_per_comparison
     rows = annotator_rows(project=project, data=data, honeypots=honeypots, flagged=flagged)
     below = alpha["value"] is not None and alpha["value"] < project.alpha_target
+    # People are paid; synthetic annotators (scripted teachers) are not.
+    work = Judgement.objects.filter(pair__project=project, pair__kind__in=list(progress["kinds"]))
+    human_votes = work.filter(annotator__synthetic__isnull=True).count()
     return {
         "project": project,
         "snapshot": snapshot,
@@ -53,10 +60,15 @@ def dashboard_context(*, project: Project) -> dict:
         "qual": qual,
         "qual_pass_rate": _share(qual["passed"], qual["submitted"]),
         "cost": {
-            "spent": price * progress["votes"],
+            "human_votes": human_votes,
+            "synthetic_votes": progress["votes"] - human_votes,
+            "spent": price * human_votes,
             "outstanding": price * progress["outstanding"],
-            "total": price * (progress["votes"] + progress["outstanding"]),
+            "total": price * (human_votes + progress["outstanding"]),
+            # C1 may add Project.currency too: read it whether or not this branch's field is there.
+            "currency": getattr(project, "currency", "") or "USD",
         },
+        "quality": quality_account(project=project, alpha=alpha, methods=data["methods"]),
         "price_set": price > Decimal(0),
         "methods": data["methods"],
         "method_choices": AggregationMethod.choices,
@@ -83,12 +95,55 @@ def dashboard_context(*, project: Project) -> dict:
     }
 
 
+def quality_account(*, project: Project, alpha: dict, methods: dict) -> dict:
+    """One verdict on label quality from alpha and Dawid-Skene together, so the page never shows two that disagree.
+
+    Alpha measures whether annotators agree with one another on the overlap set; Dawid-Skene
+    estimates how often the combined label of a pair is wrong. They answer different questions:
+    several noisy votes can still give a reliable majority, and Dawid-Skene's estimate is
+    optimistic when annotators share a bias or when few pairs have several answers.
+    """
+    error = (methods or {}).get("label_error") or {}
+    ds = error.get("error") if error.get("suggested_noise") is not None else None
+    value = alpha["value"]
+    if value is None:
+        state = "unknown"
+    elif value >= project.alpha_target:
+        state = "ok"
+    elif ds is not None and ds < DS_OPTIMISTIC:
+        state = "disagree_ds_optimistic"  # low alpha beside "almost no labels wrong": trust alpha, say why
+    else:
+        state = "below"
+    return {
+        "state": state,
+        "ds_error": ds,
+        "ds_pairs": error.get("pairs"),
+        "suggested_noise": error.get("suggested_noise"),
+    }
+
+
+def _standing(m: Membership, attempts: dict[int, tuple[int, bool]]) -> tuple[str, str]:
+    """What a member's badge says (code, label): a member who has not passed the test is not "Active"."""
+    if m.status != Membership.Status.ACTIVE or m.qualified_at is not None:
+        return m.status, m.get_status_display()
+    submitted, _ = attempts.get(m.user_id, (0, False))
+    if submitted:
+        return "failed_test", "Failed the test"
+    return "not_tested", "Not qualified yet"
+
+
 def annotator_rows(*, project: Project, data: dict, honeypots: dict, flagged: dict) -> list[dict]:
     """One row per member: figures, shares, flags and admin links; flagged and active members first."""
     figures_of = data["annotators"]
     project_alpha = data["alpha"]["value"]
     rows = []
     members = Membership.objects.filter(project=project).select_related("user", "user__synthetic")
+    attempts: dict[int, tuple[int, bool]] = {}
+    for user_id, passed in QualificationAttempt.objects.filter(project=project, submitted_at__isnull=False).values_list(
+        "annotator_id", "passed"
+    ):
+        n, any_passed = attempts.get(user_id, (0, False))
+        attempts[user_id] = (n + 1, any_passed or bool(passed))
     for m in members.order_by("user__username"):
         f = figures_of.get(str(m.user_id), {})
         n = f.get("judgements", 0)
@@ -98,9 +153,13 @@ def annotator_rows(*, project: Project, data: dict, honeypots: dict, flagged: di
             figures=f, project_alpha=project_alpha, honeypot_answered=hp_n, honeypot_correct=hp_right,
             project=project, flagged=flagged.get(m.user_id, 0),
         )  # fmt: skip
+        standing, standing_label = _standing(m, attempts)
         rows.append(
             {
                 "membership": m,
+                "standing": standing,
+                "standing_label": standing_label,
+                "attempts_used": attempts.get(m.user_id, (0, False))[0],
                 "user_id": m.user_id,
                 "username": m.user.username,
                 "synthetic": getattr(m.user, "synthetic", None),  # a reward_models.SyntheticAnnotator, or None

@@ -14,7 +14,7 @@ from reward_models.models import RewardModelRun, SyntheticAnnotator
 from reward_models.selectors import project_in_random_phase
 from reward_models.services.bundles import bundle_archive
 from reward_models.services.runs import MIN_PREFERENCES, usable_preference_count
-from reward_models.services.synthetic import TEACHER_PARAMS
+from reward_models.services.synthetic import TEACHER_PARAMS, synthetic_last_task
 
 #: How many of a project's runs its page lists (newest first).
 RUNS_LISTED = 50
@@ -88,7 +88,14 @@ def project_synthetic(*, project: Project) -> list[SyntheticAnnotator]:
     users = Membership.objects.filter(project=project).values("user_id")
     rows = list(SyntheticAnnotator.objects.filter(user_id__in=users).select_related("user").order_by("pk"))
     for s in rows:
-        s.percent = 100 if not s.labels_requested else round(100 * min(1.0, s.labels_given / s.labels_requested))
+        last = None if s.busy else synthetic_last_task(s)
+        # A task that stopped early says why, and its bar shows how far that task got (not a full bar).
+        s.error = last[2] if last and last[2] else ""
+        s.retry_n = last[1] - last[0] if s.error and last[1] > last[0] else 0
+        if s.error:
+            s.percent = round(100 * last[0] / last[1]) if last[1] else 0
+        else:
+            s.percent = 0 if not s.labels_requested else round(100 * min(1.0, s.labels_given / s.labels_requested))
     return rows
 
 
@@ -140,7 +147,7 @@ def runs_status(*, project: Project) -> dict:
         )  # fmt: skip
     synthetic = [
         {"id": s.pk, "labels_given": s.labels_given, "labels_requested": s.labels_requested, "percent": s.percent,
-         "busy": s.busy, "note": s.note}
+         "busy": s.busy, "note": s.note, "error": s.error, "retry_n": s.retry_n}
         for s in project_synthetic(project=project)
     ]  # fmt: skip
     return {"runs": rows, "synthetic": synthetic}

@@ -10,6 +10,7 @@ them as synthetic.
 
 import logging
 import math
+import re
 import secrets
 import uuid
 
@@ -219,6 +220,9 @@ def synthetic_label(*, synthetic: SyntheticAnnotator, project: Project, n: int) 
     except ClipwiseError as exc:
         note = exc.message
         raise
+    except Exception as exc:  # a crash: record it where the PM looks, then let Celery log it
+        note = f"{CRASHED} {type(exc).__name__}: {exc}"[:240]
+        raise
     finally:
         SyntheticAnnotator.objects.filter(pk=synthetic.pk).update(labels_given=F("labels_given") + answered - reported)
         _finish(synthetic, answered=answered, n=n, note=note)
@@ -229,6 +233,18 @@ def synthetic_label(*, synthetic: SyntheticAnnotator, project: Project, n: int) 
 
 #: How often (in answers) a labeling task records its progress.
 PROGRESS_EVERY = 10
+
+
+#: The start of a note about a labeling task that crashed.
+CRASHED = "The labeling task crashed:"
+
+_NOTE = re.compile(r"^Gave (\d+) of (\d+) labels\.\s*(.*)$", re.S)
+
+
+def synthetic_last_task(synthetic: SyntheticAnnotator) -> tuple[int, int, str] | None:
+    """How its last labeling task ended, read back from ``note``: (answered, asked, why it stopped; "" if it did not)."""
+    m = _NOTE.match(synthetic.note or "")
+    return (int(m[1]), int(m[2]), m[3].strip()) if m else None
 
 
 def _finish(synthetic: SyntheticAnnotator, *, answered: int, n: int, note: str) -> None:

@@ -74,6 +74,7 @@ def test_dashboard_shows_the_figures_and_draws_the_charts(live_server, page):
     page.screenshot(path=str(ARTIFACTS / "dashboard_top.png"))
 
     # Pause the random annotator from the dashboard: a real POST with the page's CSRF token.
+    fay.locator("[data-actions] summary").click()  # the row's compact actions menu
     fay.locator("button[value=pause]").click()
     page.wait_for_load_state()
     assert Membership.objects.get(project=qp.project, user__username="fay").status == Membership.Status.PAUSED

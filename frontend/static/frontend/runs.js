@@ -39,6 +39,7 @@ if (root) {
       if (!row) continue;
       row.querySelector("[data-synthetic-bar]").style.width = `${s.percent}%`;
       const labels = row.querySelector("[data-synthetic-labels]");
+      if (s.error && labels.dataset.busy === "true") finishedNow = true; // reload to show the error and its Retry
       labels.textContent = `${s.labels_given} of ${s.labels_requested}${s.busy ? " · labeling…" : ""}`;
       labels.dataset.busy = String(s.busy);
       row.querySelector("[data-synthetic-note]").textContent = s.note || "—";
