@@ -357,12 +357,14 @@ def test_tokens_page_creates_shows_once_and_revokes(world):
     client = Client()
     client.force_login(ml)
     r = client.post("/account/api-tokens/", {"name": "cluster", "scopes": ["read", "write"]})
+    assert r.status_code == 302  # post/redirect/get: a reload of the page after it makes no second token
+    r = client.get(r.url)
     assert r.status_code == 200 and r["Cache-Control"] == "no-store"
     secret = r.context["secret"]
     assert secret.startswith("cw_") and secret.encode() in r.content
-    listing = client.get("/account/api-tokens/")
+    listing = client.get("/account/api-tokens/")  # the reload: the secret is gone, still one token
     assert secret.encode() not in listing.content and b"cluster" in listing.content
-    token = ApiToken.objects.get(user=ml)
+    token = ApiToken.objects.get(user=ml)  # exactly one
     assert token.scopes == ["read", "write"]
     assert client.post(f"/account/api-tokens/{token.pk}/revoke").status_code == 302
     token.refresh_from_db()
