@@ -15,7 +15,12 @@ urlpatterns = [
     path("qualification/items/<uuid:token>/answer", ItemAnswerApi.as_view(), name="api-qualification-answer"),
     path("schema", SpectacularAPIView.as_view(), name="api-schema"),
     path("docs", SpectacularSwaggerView.as_view(url_name="api-schema"), name="api-docs"),
-    path("redoc", SpectacularRedocView.as_view(url_name="api-schema"), name="api-redoc"),
+    # Redoc without the Google Fonts links of drf-spectacular's template: the docs load nothing from outside.
+    path(
+        "redoc",
+        SpectacularRedocView.as_view(url_name="api-schema", template_name="frontend/redoc.html"),
+        name="api-redoc",
+    ),
 ]
 
 # ML engineers and project managers (token or session): see annotation/api/ml/ and docs/API.md.
