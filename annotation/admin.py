@@ -94,6 +94,12 @@ class TrajectoryUploadForm(forms.ModelForm):
     """Add form: an .npz file validated by the upload service, not saved raw."""
 
     upload = forms.FileField(help_text="An .npz with qpos, qvel, actions, observations (+ rewards, successes).")
+    accept_warnings = forms.BooleanField(
+        required=False,
+        label="Accept plausibility warnings",
+        help_text="Store the trajectory even if its states look implausible (joints far outside their limits, "
+        "a body height the robot never reaches). Tick it only after checking the warnings shown.",
+    )
 
     class Meta:
         model = Trajectory
@@ -111,8 +117,11 @@ class TrajectoryUploadForm(forms.ModelForm):
                 policy_name=cleaned.get("policy_name") or "",
                 training_step=cleaned.get("training_step"),
                 user=getattr(self, "_user", None),
+                accept_warnings=bool(cleaned.get("accept_warnings")),
             )
         except ClipwiseError as exc:
+            if exc.code == "implausible_states":
+                self.add_error("accept_warnings", "Tick this box to store it anyway.")
             raise forms.ValidationError(exc.message) from exc
         return cleaned
 
@@ -136,7 +145,7 @@ class TrajectoryAdmin(admin.ModelAdmin):
 
     def get_fields(self, request, obj=None):
         if obj is None:
-            return ("project", "source", "policy_name", "training_step", "upload")
+            return ("project", "source", "policy_name", "training_step", "upload", "accept_warnings")
         return super().get_fields(request, obj)
 
     def get_readonly_fields(self, request, obj=None):
@@ -149,6 +158,8 @@ class TrajectoryAdmin(admin.ModelAdmin):
             messages.info(
                 request, f"Stored {obj.length} steps in {obj.segments.count()} segments; clips are rendering."
             )
+            for warning in getattr(obj, "warnings", []):
+                messages.warning(request, f"Accepted warning: {warning}")
 
 
 @admin.register(Segment)

@@ -1093,15 +1093,16 @@ paths:
           content:
             application/json:
               schema:
-                $ref: '#/components/schemas/Trajectory'
+                $ref: '#/components/schemas/TrajectoryUploaded'
           description: ''
         '400':
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/ApiError'
-          description: The file was refused (field names the array or 'file'), or
-            a duplicate.
+          description: 'The file was refused (field names the array or ''file''),
+            a duplicate, or its states look implausible (code implausible_states:
+            send accept_warnings=true to store it anyway).'
         '401':
           content:
             application/json:
@@ -2554,8 +2555,78 @@ components:
           nullable: true
         metadata:
           description: A JSON object, sent as a string.
+        accept_warnings:
+          type: boolean
+          default: false
+          description: Store the trajectory even if its states look implausible; without
+            it such an upload is refused with code implausible_states and the warnings
+            in detail.
       required:
       - file
+    TrajectoryUploaded:
+      type: object
+      description: The stored trajectory, with the plausibility warnings the uploader
+        accepted.
+      properties:
+        id:
+          type: integer
+        project:
+          type: integer
+        source:
+          type: string
+        length:
+          type: integer
+        sha256:
+          type: string
+        policy_name:
+          type: string
+        training_step:
+          type: integer
+          nullable: true
+        true_return:
+          type: number
+          format: double
+          nullable: true
+        segments:
+          type: array
+          items:
+            type: integer
+          description: Segment ids, in time order.
+        status:
+          allOf:
+          - $ref: '#/components/schemas/TrajectoryStatusEnum'
+          description: |-
+            rendering: clips pending; ready: all clips ready; failed: some failed.
+
+            * `rendering` - rendering
+            * `ready` - ready
+            * `failed` - failed
+        clips:
+          $ref: '#/components/schemas/ClipCounts'
+        created_at:
+          type: string
+          format: date-time
+        warnings:
+          type: array
+          items:
+            type: string
+          description: What looked implausible in the states (joints far outside their
+            limits, a body height the robot never reaches), accepted with accept_warnings;
+            empty when nothing did.
+      required:
+      - clips
+      - created_at
+      - id
+      - length
+      - policy_name
+      - project
+      - segments
+      - sha256
+      - source
+      - status
+      - training_step
+      - true_return
+      - warnings
     VotersEnum:
       enum:
       - all

@@ -16,7 +16,7 @@ from annotation.models import Project, Trajectory
 from annotation.sim.envs import env_spec
 from annotation.sim.policies import make_policy
 from annotation.sim.rollout import TrajectoryArrays, rollout, to_npz_bytes
-from annotation.sim.validation import TrajectoryInvalid, validate_npz
+from annotation.sim.validation import TrajectoryInvalid, plausibility_warnings, validate_npz
 
 logger = logging.getLogger(__name__)
 
@@ -91,11 +91,17 @@ def trajectory_create_from_upload(
     training_step: int | None = None,
     metadata: dict | None = None,
     user=None,
+    accept_warnings: bool = False,
 ) -> Trajectory:
     """Validate an uploaded .npz against the project's environment and store it.
 
+    States that look physically implausible (annotation.sim.validation.plausibility_warnings:
+    joints far outside their limits, a body height the robot never reaches) are refused unless
+    accept_warnings; the stored trajectory's ``warnings`` lists what was accepted ([] if nothing).
+
     Raises:
-        ClipwiseError: naming the field and the problem; nothing is stored.
+        ClipwiseError: naming the field and the problem; nothing is stored. Code
+            "implausible_states" for warnings that were not accepted.
     """
     if source not in Trajectory.Source.values:
         raise ClipwiseError(
@@ -117,7 +123,17 @@ def trajectory_create_from_upload(
             field="actions",
             code="too_short",
         )
-    return _store(
+    warnings = plausibility_warnings(project.environment, arrays.qpos)
+    if warnings and not accept_warnings:
+        raise ClipwiseError(
+            "The states look implausible for "
+            f"{project.environment}: {'; '.join(warnings)}. Check that qpos is in the model's units and order "
+            "(not scaled or shuffled); if the states are right, upload again and accept the warnings "
+            "(accept_warnings=true in the API, the checkbox in the admin).",
+            field="qpos",
+            code="implausible_states",
+        )
+    trajectory = _store(
         project=project,
         arrays=arrays,
         payload=payload,
@@ -127,6 +143,10 @@ def trajectory_create_from_upload(
         metadata=metadata,
         user=user,
     )
+    trajectory.warnings = warnings
+    if warnings:
+        logger.info("trajectory %s stored with accepted warnings: %s", trajectory.pk, "; ".join(warnings))
+    return trajectory
 
 
 def _read_limited(fileobj, max_bytes: int) -> bytes:

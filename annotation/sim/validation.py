@@ -1,12 +1,18 @@
-"""Strict checking of uploaded trajectory .npz files against an environment's sizes.
+"""Strict checking of uploaded trajectory .npz files against an environment's sizes, and a plausibility check.
 
 The archive is inspected member by member: names first, then every array header
 (dtype and shape, without reading data), and only then the data, so a hostile file
 cannot make the server allocate more than max_steps rows. Pickles are never loaded.
+
+plausibility_warnings then looks at the states themselves: joints far outside the
+MuJoCo model's jnt_range, or a body height no robot of that environment reaches (a
+cheetah floating above the floor), which usually means scaled or reordered qpos.
+They are warnings, not errors: the uploader may accept them.
 """
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 import os
@@ -16,7 +22,7 @@ from typing import IO
 
 import numpy as np
 
-from annotation.sim.envs import EnvSpec, env_spec
+from annotation.sim.envs import EnvSpec, env_spec, make_env
 from annotation.sim.rollout import OPTIONAL_KEYS, REQUIRED_KEYS, TrajectoryArrays
 
 ALLOWED_KEYS: tuple[str, ...] = REQUIRED_KEYS + OPTIONAL_KEYS
@@ -242,3 +248,86 @@ def _convert(key: str, value: np.ndarray) -> np.ndarray:
             assert math.isfinite(big)
             raise TrajectoryInvalid(key, f"value {big:g} at index {index} is too large for float32 (limit {limit:.3g})")
     return converted
+
+
+#: Per environment: (index in qpos of the root height, lowest, highest plausible value). The
+#: ranges are wide (real rollouts stay well inside: HalfCheetah's rootz, relative to its start,
+#: between -0.35 and 0.15 in 1000 random steps); planar Swimmer and Reacher have no height.
+BODY_HEIGHT: dict[str, tuple[int, float, float]] = {
+    "HalfCheetah-v5": (1, -0.5, 1.5),
+    "Hopper-v5": (1, -0.2, 3.0),
+    "Walker2d-v5": (1, -0.2, 3.0),
+    "Ant-v5": (2, -0.2, 3.0),
+}
+
+#: A limited joint may leave its range by this many range widths (at least JOINT_MIN_SLACK
+#: radians or metres) before it is reported: MuJoCo's limits are soft, and Ant's ankles go
+#: 0.9 widths past theirs in ordinary random rollouts.
+JOINT_SLACK = 1.5
+JOINT_MIN_SLACK = 0.3
+#: At most this many warnings are listed (the worst joints first).
+MAX_WARNINGS = 5
+
+
+@functools.cache
+def _limited_joints(env_id: str) -> tuple[tuple[str, int, float, float], ...]:
+    """(name, qpos index, low, high) of the model's limited hinge and slide joints."""
+    import mujoco  # already loaded by envs; named here for its constants
+
+    env = make_env(env_id)
+    try:
+        m = env.unwrapped.model  # type: ignore[attr-defined]
+        out = []
+        for j in range(m.njnt):
+            kinds = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+            if m.jnt_limited[j] and int(m.jnt_type[j]) in kinds:
+                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint {j}"
+                lo, hi = (float(x) for x in m.jnt_range[j])
+                out.append((name, int(m.jnt_qposadr[j]), lo, hi))
+        return tuple(out)
+    finally:
+        env.close()
+
+
+def plausibility_warnings(env_id: str, qpos: np.ndarray) -> list[str]:
+    """What looks physically wrong in a trajectory's states (qpos of shape (T, nq)), worst first; [] if nothing.
+
+    Checks every limited joint against the model's jnt_range (with slack, see JOINT_SLACK)
+    and the root height against BODY_HEIGHT.
+    """
+    qpos = np.asarray(qpos, dtype=np.float64)
+    assert qpos.ndim == 2 and qpos.shape[1] == env_spec(env_id).nq, qpos.shape
+    steps = qpos.shape[0]
+    found: list[tuple[float, str]] = []
+    if env_id in BODY_HEIGHT:
+        index, low, high = BODY_HEIGHT[env_id]
+        z = qpos[:, index]
+        bad = int(((z < low) | (z > high)).sum())
+        if bad:
+            worst = float(z[np.argmax(np.maximum(low - z, z - high))])
+            found.append(
+                (
+                    float(np.max(np.maximum(low - z, z - high))) + 1e6,  # the body height first
+                    f"qpos[:, {index}] (the root height) is outside {low:g} to {high:g} on {bad} of {steps} steps "
+                    f"(for example {worst:.3g}): the robot would float above the floor or sink through it",
+                )
+            )
+    for name, index, lo, hi in _limited_joints(env_id):
+        slack = max(JOINT_MIN_SLACK, JOINT_SLACK * (hi - lo))
+        q = qpos[:, index]
+        excess = np.maximum(lo - slack - q, q - hi - slack)
+        bad = int((excess > 0).sum())
+        if bad:
+            worst = float(q[np.argmax(excess)])
+            found.append(
+                (
+                    float(excess.max()),
+                    f"qpos[:, {index}] (joint {name!r}) is far outside its range {lo:.2f} to {hi:.2f} on {bad} of "
+                    f"{steps} steps (for example {worst:.3g})",
+                )
+            )
+    found.sort(key=lambda f: -f[0])
+    messages = [m for _, m in found[:MAX_WARNINGS]]
+    if len(found) > MAX_WARNINGS:
+        messages.append(f"and {len(found) - MAX_WARNINGS} more joints outside their ranges")
+    return messages

@@ -215,6 +215,7 @@ SPECTACULAR_SETTINGS = {
         "ScreenChoiceEnum": "annotation.labeling.rules.SCREEN_CHOICES",
         "SegmentChoiceEnum": "annotation.models.Choice",
         "AgreementEnum": "annotation.datasets.filters.AGREEMENT_LEVELS",
+        "TrajectoryStatusEnum": ["rendering", "ready", "failed"],
     },
 }
 #: Requests per API token (or per session user on ML endpoints): "<n>/<second|minute|hour|day>".

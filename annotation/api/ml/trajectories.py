@@ -53,6 +53,16 @@ def _trajectory_data(trajectory: Trajectory) -> dict:
     }
 
 
+class TrajectoryUploadedSerializer(TrajectorySerializer):
+    """The stored trajectory, with the plausibility warnings the uploader accepted."""
+
+    warnings = serializers.ListField(
+        child=serializers.CharField(),
+        help_text="What looked implausible in the states (joints far outside their limits, a body height the "
+        "robot never reaches), accepted with accept_warnings; empty when nothing did.",
+    )
+
+
 class TrajectoryUploadApi(MlApi):
     """Upload a trajectory .npz from an RL run (PM or ML engineer; write scope); it is cut and rendered."""
 
@@ -67,6 +77,11 @@ class TrajectoryUploadApi(MlApi):
         policy_name = serializers.CharField(max_length=200, required=False, default="", allow_blank=True)
         training_step = serializers.IntegerField(required=False, allow_null=True, min_value=0)
         metadata = serializers.JSONField(required=False, binary=True, help_text="A JSON object, sent as a string.")
+        accept_warnings = serializers.BooleanField(
+            default=False,
+            help_text="Store the trajectory even if its states look implausible; without it such an upload is "
+            "refused with code implausible_states and the warnings in detail.",
+        )
 
         def validate_metadata(self, value):
             if not isinstance(value, dict):
@@ -76,9 +91,15 @@ class TrajectoryUploadApi(MlApi):
     @extend_schema(
         request={"multipart/form-data": InputSerializer},
         responses={
-            201: TrajectorySerializer,
+            201: TrajectoryUploadedSerializer,
             **error_responses(
-                400, 401, 403, 404, 429, e400="The file was refused (field names the array or 'file'), or a duplicate."
+                400,
+                401,
+                403,
+                404,
+                429,
+                e400="The file was refused (field names the array or 'file'), a duplicate, or its states look "
+                "implausible (code implausible_states: send accept_warnings=true to store it anyway).",
             ),
         },
         tags=["trajectories"],
@@ -95,8 +116,10 @@ class TrajectoryUploadApi(MlApi):
             training_step=data.validated_data.get("training_step"),
             metadata=data.validated_data.get("metadata") or {},
             user=request.user,
+            accept_warnings=data.validated_data["accept_warnings"],
         )
-        return Response(TrajectorySerializer(_trajectory_data(trajectory)).data, status=status.HTTP_201_CREATED)
+        body = {**_trajectory_data(trajectory), "warnings": trajectory.warnings}
+        return Response(TrajectoryUploadedSerializer(body).data, status=status.HTTP_201_CREATED)
 
 
 class TrajectoryDetailApi(MlApi):

@@ -16,6 +16,9 @@ class Command(BaseCommand):
         parser.add_argument("--source", default=Trajectory.Source.UPLOAD, choices=Trajectory.Source.values)
         parser.add_argument("--policy-name", default="")
         parser.add_argument("--training-step", type=int, default=None)
+        parser.add_argument(
+            "--accept-warnings", action="store_true", help="store it even if its states look implausible"
+        )
 
     def handle(self, *args, **opts):
         ref = opts["project"]
@@ -34,6 +37,7 @@ class Command(BaseCommand):
                     source=opts["source"],
                     policy_name=opts["policy_name"],
                     training_step=opts["training_step"],
+                    accept_warnings=opts["accept_warnings"],
                 )
         except FileNotFoundError as exc:
             raise CommandError(f"No such file: {opts['path']}") from exc
