@@ -8,7 +8,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 # Debian packages: MuJoCo's offscreen rendering without a GPU (Mesa llvmpipe over EGL) ...
 DEB_RENDER := libegl1 libopengl0 libgl1-mesa-dri
 # ... and Chromium for the browser tests.
-DEB_TEST := chromium fonts-dejavu-core
+DEB_TEST := chromium fonts-dejavu-core npm
 PYTEST_ARGS ?=
 export MUJOCO_GL ?= egl
 
@@ -46,10 +46,11 @@ system-deps:
 	if [ -n "$$missing" ]; then echo "Installing Debian packages: $$missing"; \
 	  $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q $$missing; fi
 
-test-deps:
+test-deps:  ## Chromium and npm from Debian, then axe-core (tests/e2e/package-lock.json) for the accessibility test
 	@missing=$$(for p in $(DEB_TEST); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
 	if [ -n "$$missing" ]; then echo "Installing Debian packages: $$missing"; \
 	  $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q $$missing; fi
+	@test -f tests/e2e/node_modules/axe-core/axe.min.js || (cd tests/e2e && npm ci --no-audit --no-fund)
 
 lock:  ## Re-resolve requirements.in into requirements.lock
 	rm -rf /tmp/clipwise-lock && $(PYTHON) -m venv /tmp/clipwise-lock
