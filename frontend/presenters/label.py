@@ -44,9 +44,14 @@ def label_progress(*, annotator, project: Project) -> dict[str, int]:
     free = Slot.objects.filter(pair_id=OuterRef("pk"), filled=False).filter(
         Q(holder__isnull=True) | Q(lease_expires_at__lt=now)
     )
-    open_to_them = (
-        Pair.objects.filter(project=project, state=Pair.State.OPEN, kind__in=(Pair.Kind.PRODUCTION, Pair.Kind.OVERLAP))
-        .exclude(Exists(Assignment.objects.filter(pair_id=OuterRef("pk"), annotator=annotator)))
+    work = Pair.objects.filter(
+        project=project, state=Pair.State.OPEN, kind__in=(Pair.Kind.PRODUCTION, Pair.Kind.OVERLAP)
+    )
+    held = Assignment.objects.filter(
+        annotator=annotator, state=Assignment.State.LIVE, expires_at__gt=now, pair__in=work
+    ).count()
+    open_to_them = held + (
+        work.exclude(Exists(Assignment.objects.filter(pair_id=OuterRef("pk"), annotator=annotator)))
         .filter(
             Exists(free),
             Exists(ready.filter(segment_id=OuterRef("segment_a_id"))),
