@@ -25,7 +25,7 @@ def test_worker_renders_playable_clips_of_the_right_length(celery_worker):
     traj = trajectory_rollout(project=project, policy="gait", steps=60, seed=0)
     wait_until(lambda: _ready(project, 2), timeout=120, what="2 clips rendered")
     clip = Clip.objects.filter(segment__trajectory=traj).first()
-    assert (clip.width, clip.height, clip.fps) == (256, 256, 30)
+    assert (clip.width, clip.height, clip.fps) == (384, 384, 30)  # the project's render size (default 384)
     # 30 steps of 0.05 s = 1.5 s at 30 fps = 45 frames.
     assert clip.n_frames == 45 and clip.duration_s == pytest.approx(1.5, abs=1 / 30)
     with default_storage.open(clip.video.name, "rb") as fh:

@@ -33,6 +33,6 @@ def test_project_page_plays_a_rendered_clip(celery_worker, live_server, page):
     video.evaluate("v => { v.preload = 'auto'; v.load(); v.play(); }")
     page.wait_for_function("() => document.querySelector('video').readyState === 4", timeout=20_000)
     width = video.evaluate("v => v.videoWidth")
-    assert width == 256
+    assert width == project.render_width == 384  # rendered at the project's size (default 384)
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "project_detail.png"), full_page=True)
