@@ -13,10 +13,9 @@ from reward_models import apis as run_apis
 #: loosening of the site's CSP (config.settings.base), on these two pages only; scripts stay 'self'
 #: (Swagger's init script is a file: SpectacularSwaggerSplitView).
 _DOCS_CSP = csp_update({"style-src": ["'unsafe-inline'"], "worker-src": ["blob:"], "img-src": ["data:"]})
-#: Redoc's sidebar shows Redocly's logo from their CDN: an image, allowed on the Redoc page only.
-_REDOC_CSP = csp_update(
-    {"style-src": ["'unsafe-inline'"], "worker-src": ["blob:"], "img-src": ["data:", "https://cdn.redoc.ly"]}
-)
+#: Redoc's bundle draws Redocly's logo from their CDN with no option to turn it off:
+#: frontend/static/frontend/redoc_offline.js points that image at nothing, and the CSP keeps it so.
+_REDOC_CSP = _DOCS_CSP
 
 urlpatterns = [
     path("projects/<int:project_id>/next-pair", PairNextApi.as_view(), name="api-pair-next"),

@@ -64,8 +64,12 @@ class Project(models.Model):
     )
     segment_seconds = models.FloatField(default=1.5, help_text="Length of a segment in simulated seconds.")
     fps = models.PositiveSmallIntegerField(default=30, help_text="Frames per second of rendered clips.")
-    render_width = models.PositiveSmallIntegerField(default=256)
-    render_height = models.PositiveSmallIntegerField(default=256)
+    render_width = models.PositiveSmallIntegerField(
+        default=384,
+        help_text="Width in pixels of rendered clips. The label page shows each clip about 420 pixels wide on a "
+        "1366x768 screen (up to 620 on larger ones); 384 looks sharp there (bench/RESULTS.md#render_size).",
+    )
+    render_height = models.PositiveSmallIntegerField(default=384, help_text="Height in pixels of rendered clips.")
     votes_per_pair = models.PositiveSmallIntegerField(default=3)
     max_votes_per_pair = models.PositiveSmallIntegerField(
         default=5, help_text="Votes a split pair may collect before it is closed without a majority."

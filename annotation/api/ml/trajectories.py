@@ -72,6 +72,16 @@ class MetadataField(serializers.JSONField):
             ) from None
 
 
+class TrajectoryUploadedSerializer(TrajectorySerializer):
+    """The stored trajectory, with the plausibility warnings the uploader accepted."""
+
+    warnings = serializers.ListField(
+        child=serializers.CharField(),
+        help_text="What looked implausible in the states (joints far outside their limits, a body height the "
+        "robot never reaches), accepted with accept_warnings; empty when nothing did.",
+    )
+
+
 class TrajectoryUploadApi(MlApi):
     """Upload a trajectory .npz from an RL run (PM or ML engineer; write scope); it is cut and rendered."""
 
@@ -93,6 +103,11 @@ class TrajectoryUploadApi(MlApi):
             help_text=f"A JSON object, sent as a string: at most {METADATA_MAX_DEPTH} levels deep and "
             f"{METADATA_MAX_BYTES // 1024} KiB, no NUL characters or lone surrogates.",
         )
+        accept_warnings = serializers.BooleanField(
+            default=False,
+            help_text="Store the trajectory even if its states look implausible; without it such an upload is "
+            "refused with code implausible_states and the warnings in detail.",
+        )
 
         def validate_metadata(self, value):
             try:
@@ -103,9 +118,15 @@ class TrajectoryUploadApi(MlApi):
     @extend_schema(
         request={"multipart/form-data": InputSerializer},
         responses={
-            201: TrajectorySerializer,
+            201: TrajectoryUploadedSerializer,
             **error_responses(
-                400, 401, 403, 404, 429, e400="The file was refused (field names the array or 'file'), or a duplicate."
+                400,
+                401,
+                403,
+                404,
+                429,
+                e400="The file was refused (field names the array or 'file'), a duplicate, or its states look "
+                "implausible (code implausible_states: send accept_warnings=true to store it anyway).",
             ),
         },
         tags=["trajectories"],
@@ -122,8 +143,10 @@ class TrajectoryUploadApi(MlApi):
             training_step=data.validated_data.get("training_step"),
             metadata=data.validated_data.get("metadata") or {},
             user=request.user,
+            accept_warnings=data.validated_data["accept_warnings"],
         )
-        return Response(TrajectorySerializer(_trajectory_data(trajectory)).data, status=status.HTTP_201_CREATED)
+        body = {**_trajectory_data(trajectory), "warnings": trajectory.warnings}
+        return Response(TrajectoryUploadedSerializer(body).data, status=status.HTTP_201_CREATED)
 
 
 class TrajectoryDetailApi(MlApi):
