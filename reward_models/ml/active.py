@@ -17,6 +17,7 @@ Example::
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterable
 from typing import Literal
 
@@ -105,6 +106,21 @@ def segment_features(
         std = f.std(axis=0)
         f = (f - f.mean(axis=0)) / np.where(std > 0, std, 1.0)
     return f
+
+
+def candidate_pairs(n: int, pool: int, *, rng: np.random.Generator) -> np.ndarray:
+    """(N, 2) candidate pairs of indices into n segments, never a segment against itself.
+
+    Every pair (random A/B sides) when there are at most ``pool`` of them, else ``pool`` pairs
+    drawn uniformly (those of a segment with itself dropped, so a few fewer).
+    """
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    if n * (n - 1) // 2 <= pool:  # small: every pair is a candidate
+        cand = np.array(list(itertools.combinations(range(n), 2)), dtype=np.int64)
+        return np.where(rng.random((len(cand), 1)) < 0.5, cand, cand[:, ::-1])
+    cand = rng.integers(0, n, size=(pool, 2))
+    return cand[cand[:, 0] != cand[:, 1]].astype(np.int64)
 
 
 def select_queries(

@@ -2,8 +2,11 @@
 
 Random pairs first (until the project has random_phase_pairs preferences), then pairs the
 ensemble disagrees on most (variance of P(A > B) across members), with near-duplicates kept
-out. Unvoted open production pairs are re-scored too, so what annotators see next follows
-the newest model. Open honeypot and overlap pairs are spread through the new order at the
+out. Candidates are drawn among the project's newest segments (``NEWEST_SEGMENTS``: highest
+``Trajectory.training_step`` first, then the latest uploads), so in a closed loop the queries
+follow the policy as it changes. Unvoted open production pairs on those segments are re-scored
+too, and those on older segments drop behind them (priority 0, with the random pairs), so what
+annotators see next follows the newest model and the newest policy. Open honeypot and overlap pairs are spread through the new order at the
 project's honeypot rate and overlap fraction, so quality control keeps running while
 actively selected pairs are served.
 
@@ -13,20 +16,20 @@ which imports the services, never loads torch.
 
 from __future__ import annotations
 
-import itertools
 import logging
 from collections import Counter
 from typing import TYPE_CHECKING
 
 import numpy as np
 from django.db import transaction
+from django.db.models import F
 from django.utils import timezone
 
 from annotation.labeling.pairs import pair_create
 from annotation.media.clips import clip_frames
-from annotation.models import Clip, Pair, Project
+from annotation.models import Clip, Pair, Project, Segment
 from reward_models.models import RewardModelRun
-from reward_models.selectors import project_in_random_phase, project_segments, segment_arrays
+from reward_models.selectors import project_in_random_phase, segment_arrays
 from reward_models.services.bundles import bundle_dir
 
 if TYPE_CHECKING:
@@ -46,13 +49,34 @@ ACTIVE_PRIORITY_BASE = 1.0
 #: Distance in standardized segment features (mean and std over time of every observation and
 #: action dimension) under which two segments, or two candidate pairs, count as near-duplicates.
 MIN_PAIR_DISTANCE = 0.5
+#: Segments the candidate pool is drawn from: the project's newest ones (highest training step,
+#: then latest upload). 200 segments of 30 steps are the last 6,000 environment steps, about six
+#: HalfCheetah episodes: enough pairs for a pool of 2000 (19,900), close enough to the policy now.
+NEWEST_SEGMENTS = 200
 
 
-def project_rescore(*, run: RewardModelRun, pool: int = POOL_SIZE, batch: int = BATCH_SIZE, seed: int = 0) -> int:
+def newest_segments(*, project: Project, limit: int = NEWEST_SEGMENTS) -> list[Segment]:
+    """The project's newest ready segments, up to limit: highest training step first, then the latest upload.
+
+    Trajectories without a training step (rollouts, uploads outside a training loop) count as
+    older than any with one, and among themselves the latest upload is the newest.
+    """
+    qs = (
+        Segment.objects.filter(project=project, clip__status=Clip.Status.READY)
+        .select_related("trajectory")
+        .order_by(F("trajectory__training_step").desc(nulls_last=True), "-trajectory_id", "start")
+    )
+    return list(qs[:limit])
+
+
+def project_rescore(
+    *, run: RewardModelRun, pool: int = POOL_SIZE, batch: int = BATCH_SIZE, newest: int = NEWEST_SEGMENTS, seed: int = 0
+) -> int:
     """Score a candidate pool with the run's ensemble and queue the top pairs; returns how many were queued.
 
     State models score the segments' observations and actions; vision models (ResNet-18,
     frozen or fine-tuned) score the frames of the segments' rendered clips, one clip at a time.
+    Candidates are pairs among the ``newest`` newest segments (``newest_segments``).
     Does nothing for projects in their random phase, for runs that are not the project's
     newest finished run and for single-model runs (no disagreement to rank by). Idempotent:
     a run re-scores the project once (``rescored_at``), in one transaction with the pairs it
@@ -70,25 +94,26 @@ def project_rescore(*, run: RewardModelRun, pool: int = POOL_SIZE, batch: int = 
         locked = RewardModelRun.objects.select_for_update().get(pk=run.pk)
         if locked.rescored_at is not None:
             return 0
-        newest = (
+        newest_run = (
             RewardModelRun.objects.filter(project=project, status=RewardModelRun.Status.SUCCEEDED)
             .order_by("-finished_at", "-pk")
             .values_list("pk", flat=True)
             .first()
         )
-        if newest != run.pk:
-            logger.info("run %s is not the newest model of %s (run %s is): not re-scoring", run.pk, project, newest)
+        if newest_run != run.pk:
+            logger.info("run %s is not the newest model of %s (run %s is): not re-scoring", run.pk, project, newest_run)
             return 0
-        made = _rescore(run=locked, project=project, pool=pool, batch=batch, seed=seed)
+        made = _rescore(run=locked, project=project, pool=pool, batch=batch, newest=newest, seed=seed)
         locked.rescored_at = timezone.now()
         locked.save(update_fields=["rescored_at"])
     return made
 
 
-def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, seed: int) -> int:
+def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, newest: int, seed: int) -> int:
     import torch  # torch: lazy so the web never loads it
 
     from reward_models.ml.active import (  # torch: lazy, as above
+        candidate_pairs,
         disagreement_from_probs,
         member_preference_probs,
         segment_features,
@@ -96,7 +121,7 @@ def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, se
     )
     from reward_models.ml.bundle import load_bundle  # torch: lazy, as above
 
-    segments = list(project_segments(project=project, ready_only=True))
+    segments = newest_segments(project=project, limit=newest)
     if segments:  # candidates must stack: keep the project's usual segment length
         usual = Counter(s.length for s in segments).most_common(1)[0][0]
         segments = [s for s in segments if s.length == usual]
@@ -119,14 +144,7 @@ def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, se
         for a, b in Pair.objects.filter(project=project).values_list("segment_a_id", "segment_b_id")
         if a in index and b in index
     }
-    rng = np.random.default_rng([seed, run.pk])
-    n = len(ids)
-    if n * (n - 1) // 2 <= pool:  # a small project: every pair is a candidate
-        cand = np.array(list(itertools.combinations(range(n), 2)), dtype=np.int64)
-        cand = np.where(rng.random((len(cand), 1)) < 0.5, cand, cand[:, ::-1])  # random A/B sides
-    else:
-        cand = rng.integers(0, n, size=(pool, 2))
-        cand = cand[cand[:, 0] != cand[:, 1]]
+    cand = candidate_pairs(len(ids), pool, rng=np.random.default_rng([seed, run.pk]))
     scores = disagreement(cand)
     # Two clips closer than MIN_PAIR_DISTANCE show the same thing (their comparison says nothing),
     # and two candidates that close to each other would ask the same question twice.
@@ -141,6 +159,9 @@ def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, se
         )
     )
     known = [(pk, index[a], index[b]) for pk, a, b in open_pairs if a in index and b in index]
+    # Queued for an older policy: behind the new queries, with the random pairs.
+    stale = [pk for pk, a, b in open_pairs if (a not in index or b not in index)]
+    demoted = Pair.objects.filter(pk__in=stale, votes=0, priority__gt=0).update(priority=0.0)
     rescored: dict[int, float] = {}
     if known:
         known_scores = disagreement(np.array([[a, b] for _, a, b in known]))
@@ -166,8 +187,9 @@ def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, se
         order.append(priority(float(scores[i])))
     spread = _spread_quality_pairs(project=project, priorities=order)
     logger.info(
-        "run %s re-scored %s open pairs, queued %s new ones and spread %s quality-control pairs through them for %s",
-        run.pk, len(rescored), len(chosen), spread, project,
+        "run %s re-scored %s open pairs (%s on older segments put back), queued %s new ones and spread %s "
+        "quality-control pairs through them for %s",
+        run.pk, len(rescored), demoted, len(chosen), spread, project,
     )  # fmt: skip
     return len(chosen)
 

@@ -30,14 +30,14 @@ pytestmark = pytest.mark.django_db
 OBS, ACT = 17, 6  # HalfCheetah
 
 
-def _segments(project, values: dict[str, tuple[float, ...]]):
+def _segments(project, values: dict[str, tuple[float, ...]], *, training_step: int | None = None, seed: int = 0):
     """One uploaded trajectory whose i-th segment has constant observation dims 0..k set to values[name]."""
     length = segment_steps(project)
     n = len(values)
     obs = np.zeros((n * length, OBS), np.float32)
     for i, v in enumerate(values.values()):
         obs[i * length : (i + 1) * length, : len(v)] = v
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     arrays = {
         "qpos": rng.normal(scale=0.1, size=(n * length, 9)),
         "qvel": rng.normal(scale=0.1, size=(n * length, 9)),
@@ -45,7 +45,7 @@ def _segments(project, values: dict[str, tuple[float, ...]]):
         "actions": np.zeros((n * length, ACT), np.float32),
         "rewards": obs[:, 1].copy(),  # true reward: dimension 1
     }
-    traj = trajectory_create_from_upload(project=project, fileobj=npz_bytes(**arrays))
+    traj = trajectory_create_from_upload(project=project, fileobj=npz_bytes(**arrays), training_step=training_step)
     mark_clips_ready([traj])
     segs = list(traj.segments.order_by("start"))
     return dict(zip(values, segs, strict=True))
@@ -168,6 +168,28 @@ def test_new_random_pairs_stay_behind_active_ones_and_quality_pairs_are_spread_t
         served.append(lease.pair_id)
     assert len(served) == 8 and served[-1] == later.pk  # random pairs come after every active pair
     assert 1 <= served.index(honeypot.pk) <= 5 and 1 <= served.index(overlap.pk) <= 5
+
+
+def test_queries_are_drawn_among_the_newest_rollouts_and_older_queued_ones_drop_behind_them(active_project):
+    project, old = active_project  # one upload without a training step: the oldest
+    early = _segments(project, {f"e{i}": (0.5 + 0.1 * i, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0) for i in range(4)},
+                      training_step=1000, seed=1)  # fmt: skip
+    late = _segments(project, {f"l{i}": (-0.5 - 0.2 * i, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0) for i in range(4)},
+                     training_step=2000, seed=2)  # fmt: skip
+    queued_before = pair_create(project=project, segment_a=old["zero"], segment_b=old["left"], priority=1.7)
+    run = _disagreeing_run(project)
+    before = set(Pair.objects.filter(project=project).values_list("pk", flat=True))
+    assert project_rescore(run=_fresh(run), newest=6) > 0
+    new = Pair.objects.filter(project=project).exclude(pk__in=before)
+    newest = {s.pk for s in late.values()} | {early["e0"].pk, early["e1"].pk}  # step 2000 first, then step 1000
+    assert new.exists()
+    assert all(p.segment_a_id in newest and p.segment_b_id in newest for p in new)
+    queued_before.refresh_from_db()
+    assert queued_before.priority == 0.0  # asked for an older policy: behind every new query
+    ada = make_user("ada")
+    make_qualified(ada, project)
+    first = pair_next_for(annotator=ada, project=project)
+    assert first.pair_id in set(new.values_list("pk", flat=True))
 
 
 def test_nothing_is_reordered_in_the_random_phase_or_for_random_projects(active_project):

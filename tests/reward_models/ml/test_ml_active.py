@@ -71,3 +71,13 @@ def test_segment_features_are_standardized_mean_and_std() -> None:
     assert f.shape == (30, 10)
     np.testing.assert_allclose(f.mean(axis=0), 0, atol=1e-9)
     np.testing.assert_allclose(f.std(axis=0), 1, atol=1e-9)
+
+
+def test_candidate_pairs_are_every_pair_when_few_and_a_pool_of_distinct_segments_when_many():
+    from reward_models.ml.active import candidate_pairs
+
+    few = candidate_pairs(5, 100, rng=np.random.default_rng(0))
+    assert sorted(tuple(sorted(p)) for p in few.tolist()) == [(a, b) for a in range(5) for b in range(a + 1, 5)]
+    many = candidate_pairs(200, 500, rng=np.random.default_rng(0))
+    assert 450 < len(many) <= 500 and (many[:, 0] != many[:, 1]).all() and many.max() < 200
+    assert candidate_pairs(1, 10, rng=np.random.default_rng(0)).shape == (0, 2)
