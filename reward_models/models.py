@@ -4,7 +4,7 @@ from django.conf import settings
 from django.db import models
 from django.db.models import Q
 
-from annotation.models import Project
+from annotation.models import Project, Trajectory
 
 
 class RewardModelRun(models.Model):
@@ -140,3 +140,22 @@ class SyntheticAnnotator(models.Model):
     def busy(self) -> bool:
         """Whether labels it was asked for are still to come."""
         return self.labels_given < self.labels_requested
+
+
+class RolloutScore(models.Model):
+    """A run's learned return of one uploaded rollout (a trajectory with a training step): the Loop page's curve."""
+
+    run = models.ForeignKey(RewardModelRun, on_delete=models.CASCADE, related_name="rollout_scores")
+    trajectory = models.ForeignKey(Trajectory, on_delete=models.CASCADE, related_name="rollout_scores")
+    learned_return = models.FloatField(
+        help_text="Sum over the rollout's steps of the ensemble-mean reward, normalized as the bundle does."
+    )
+    steps = models.PositiveIntegerField(help_text="Steps scored (the trajectory's length).")
+    created_at = models.DateTimeField(auto_now_add=True)
+
+    class Meta:
+        ordering = ["run_id", "trajectory_id"]
+        constraints = [models.UniqueConstraint(fields=["trajectory", "run"], name="rollout_score_once_per_run")]
+
+    def __str__(self) -> str:
+        return f"run {self.run_id} on trajectory {self.trajectory_id}: {self.learned_return:.3g}"

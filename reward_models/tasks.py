@@ -8,7 +8,7 @@ from annotation.core.errors import ClipwiseError
 from annotation.models import Project
 from config.celery import TASK_PROJECT_RESCORE, TASK_RETRAIN_CHECK, TASK_RUN_TRAIN, TASK_SYNTHETIC_LABEL
 from reward_models.models import RewardModelRun, SyntheticAnnotator
-from reward_models.services import active, execute, retrain, synthetic
+from reward_models.services import active, execute, retrain, rollout_scores, synthetic
 
 logger = logging.getLogger(__name__)
 
@@ -38,8 +38,15 @@ def synthetic_label(synthetic_id: int, project_id: int, n: int) -> int:
 
 @shared_task(name=TASK_PROJECT_RESCORE, acks_late=True, reject_on_worker_lost=True, soft_time_limit=900, time_limit=960)
 def project_rescore(run_id: int) -> int:
-    """Re-score the run's project with its ensemble (active selection); a run re-scores once."""
-    return active.project_rescore(run=RewardModelRun.objects.select_related("project").get(pk=run_id))
+    """Re-score the run's project with its ensemble (active selection, once per run), then score its rollouts.
+
+    Returns the pairs queued. Scoring the uploaded rollouts (their learned return, for the Loop
+    page) does only what is missing, so a redelivered message is harmless.
+    """
+    run = RewardModelRun.objects.select_related("project").get(pk=run_id)
+    queued = active.project_rescore(run=run)
+    rollout_scores.rollouts_score(run=run)
+    return queued
 
 
 @shared_task(name=TASK_RETRAIN_CHECK, acks_late=True, soft_time_limit=120, time_limit=180)
