@@ -54,6 +54,14 @@ ml_role_required = _gate(
 )
 
 
+#: Project managers (staff included) and ML engineers: the Loop page, where the ML engineer's agent shows.
+pm_or_ml_required = _gate(
+    lambda user: user_is_pm(user) or user_may_use_ml_api(user),
+    message="Only project managers and ML engineers can open this page.",
+    next_step="If you train agents on this project, ask an administrator to give you the “ML engineer” role.",
+)
+
+
 def membership_or_404(*, user, project: Project) -> Membership:
     """The user's membership of the project, unless there is none or it was removed (then 404)."""
     membership = Membership.objects.filter(project=project, user=user).exclude(status=Membership.Status.REMOVED).first()

@@ -2,7 +2,7 @@
 
 from django.urls import path
 
-from frontend.views import annotator, dashboard, home, runs, tokens
+from frontend.views import annotator, dashboard, home, loop, runs, tokens
 
 urlpatterns = [
     path("", home.home, name="home"),
@@ -42,6 +42,7 @@ urlpatterns = [
     path("projects/<int:pk>/runs/", runs.project_runs, name="project-runs"),
     path("projects/<int:pk>/runs/status.json", runs.project_runs_status, name="project-runs-status"),
     path("projects/<int:pk>/runs/synthetic", runs.project_synthetic_start, name="project-synthetic-start"),
+    path("projects/<int:pk>/loop/", loop.project_loop, name="project-loop"),
     path("runs/<int:pk>/", runs.run_detail, name="run-detail"),
     path("runs/<int:pk>/cancel", runs.run_cancel_view, name="run-cancel"),
     path("runs/<int:pk>/bundle.zip", runs.run_bundle, name="run-bundle"),

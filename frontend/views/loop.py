@@ -1,0 +1,20 @@
+"""The Loop page: how a policy trained on the project's reward is doing, for project managers and ML engineers.
+
+Data from ``frontend.presenters.loop``; charts are server-side SVG, no script.
+"""
+
+from django.http import HttpRequest, HttpResponse
+from django.shortcuts import get_object_or_404, render
+from django.views.decorators.http import require_GET
+
+from annotation.models import Project
+from frontend.permissions import pm_or_ml_required
+from frontend.presenters.loop import loop_context
+
+
+@require_GET
+@pm_or_ml_required
+def project_loop(request: HttpRequest, pk: int) -> HttpResponse:
+    """Labels over time, reward-model versions, true and learned returns of the uploaded rollouts, newest clips."""
+    project = get_object_or_404(Project, pk=pk)
+    return render(request, "frontend/loop.html", loop_context(project=project))
