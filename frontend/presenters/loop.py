@@ -84,7 +84,9 @@ def exploit_warning(
     for name, signal, fixed_range in (("true return", true, None), ("success rate", success, 1.0)):
         if not signal:
             continue
-        both = [(s, lv, sv) for s, lv, sv in zip(steps, learned, signal, strict=False) if lv is not None and sv is not None]
+        both = [
+            (s, lv, sv) for s, lv, sv in zip(steps, learned, signal, strict=False) if lv is not None and sv is not None
+        ]
         if len(both) < EXPLOIT_MIN_POINTS:
             continue
         all_learned = [lv for _, lv, _ in both]
@@ -110,12 +112,13 @@ def _labels_over_time(project: Project) -> dict[str, Any]:
     n = len(times)
     picks = sorted({round(i * (n - 1) / max(1, LABEL_POINTS - 1)) for i in range(min(n, LABEL_POINTS))})
     values = [float(i + 1) for i in picks]
-    top = charts.nice_step(values[-1], count=4) * 4 if values[-1] > 0 else 1.0
+    step = charts.nice_step(values[-1], count=4)
+    top = step * -(-values[-1] // step)
     chart = charts.line_chart(
         series=[charts.Series("labels", values, points=True,
                               titles=[f"{i + 1} labels by {times[i]:%Y-%m-%d %H:%M:%S}" for i in picks])],
         x_labels=[f"{times[i]:%H:%M}" for i in picks], label="Labels over time", y_min=0.0, y_max=top,
-        y_step=top / 4, y_format="{:.0f}", x_title="time (UTC)",
+        y_step=step, y_format="{:.0f}", x_title="time (UTC)",
     )  # fmt: skip
     return {"count": n, "chart": chart, "first": times[0], "last": times[-1]}
 
@@ -184,7 +187,9 @@ def _rollouts(project: Project) -> dict[str, Any]:
     if not trajectories:
         return {"count": 0}
     scored_run = (
-        RewardModelRun.objects.filter(project=project, status=RewardModelRun.Status.SUCCEEDED, rollout_scores__isnull=False)
+        RewardModelRun.objects.filter(
+            project=project, status=RewardModelRun.Status.SUCCEEDED, rollout_scores__isnull=False
+        )
         .order_by("-finished_at", "-pk")
         .first()
     )
