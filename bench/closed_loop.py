@@ -1,0 +1,379 @@
+"""Closed loop through the real service: does a policy learn the task from Clipwise's reward? (issue 17)
+
+    nice -n 15 env MUJOCO_GL=egl DATABASE_URL=postgres://... CELERY_BROKER_URL=redis://... \\
+        .venv/bin/python bench/closed_loop.py --env HalfCheetah-v5 --steps 20000 --seeds 0 --arms true,online
+
+Arms (same SB3 PPO and hyperparameters everywhere, rl-zoo's HalfCheetah-v5 settings scaled to
+the step budget; ``PPO_KWARGS``):
+
+- ``true``: PPO on the environment's reward (no service).
+- ``online``: PPO on the learned reward; the oracle teacher answers ``--labels`` queries through the
+  judgement path, spread over training (the label budget follows the steps), among the newest
+  segments (active selection), retraining every ``--retrain-every`` new labels.
+- ``mistake``: the same with the mistake teacher (10% flipped).
+- ``offline``: all ``--labels`` labels on the first policy's rollouts, one run, then PPO on it.
+
+The service (examples/closed_loop.Service: runserver, a Celery worker on every queue with
+rendering on; PostgreSQL and Redis from DATABASE_URL / CELERY_BROKER_URL) cuts and renders every
+upload. The agent side uses only clipwise_client: ``ClipwiseUploadCallback`` uploads every
+``--upload-every`` steps and ``BundleFollowerCallback`` swaps in the newest usable bundle
+(normalized as the bundle does, as the paper normalizes). The learned reward's arm never sees
+the true reward; its true return is read from ``info["true_reward"]``.
+
+Prints and writes under bench/out/closed_loop-<time>/: true-return curves against steps
+(curves.csv, curves.png when matplotlib is installed, else curves.svg from frontend.charts), the
+final true return of each arm as a ratio to the true-reward arm, labels used, reward-model
+accuracy on on-policy segments over time (runs.csv), wall time and the CPU split (rendering from
+the clips' render seconds, reward training from the runs' durations, RL from PPO's own time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib.util
+import json
+import os
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+#: rl-zoo (hyperparams/ppo.yml, HalfCheetah-v4/v5): normalize, n_envs 1, policy kwargs; batch and
+#: n_steps as there. The same for every arm.
+PPO_KWARGS = dict(
+    n_steps=512, batch_size=64, gamma=0.98, learning_rate=2.0633e-05, ent_coef=0.000401762, clip_range=0.1,
+    n_epochs=20, gae_lambda=0.92, max_grad_norm=0.8, vf_coef=0.58096,
+)  # fmt: skip
+POLICY_KWARGS = dict(log_std_init=-2, ortho_init=False, net_arch=dict(pi=[256, 256], vf=[256, 256]))
+TEACHERS = {"online": ("oracle", {}), "mistake": ("mistake", {"eps": 0.1}), "offline": ("oracle", {})}
+
+
+def _service_class():
+    spec = importlib.util.spec_from_file_location("closed_loop_example", ROOT / "examples" / "closed_loop.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.Service, module._ZeroReward
+
+
+class TrueReturns:
+    """Records each finished episode's true return against the step it finished at (an SB3 callback's helper)."""
+
+    def __init__(self, n_envs: int) -> None:
+        self.running = np.zeros(n_envs)
+        self.points: list[tuple[int, float]] = []
+
+    def step(self, step: int, infos, rewards, dones) -> None:
+        true = np.array([info.get("true_reward", r) for info, r in zip(infos, rewards, strict=True)], dtype=float)
+        self.running += true
+        for i in np.flatnonzero(dones):
+            self.points.append((step, float(self.running[i])))
+            self.running[i] = 0.0
+
+
+def _callback(recorder: TrueReturns):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Record(BaseCallback):
+        def _on_step(self) -> bool:
+            recorder.step(self.num_timesteps, self.locals["infos"], self.locals["rewards"], self.locals["dones"])
+            return True
+
+    return _Record()
+
+
+def _make_venv(env_id: str, seed: int, episode_steps: int):
+    import gymnasium
+    from stable_baselines3.common.env_util import make_vec_env
+
+    return make_vec_env(lambda: gymnasium.make(env_id, max_episode_steps=episode_steps), n_envs=1, seed=seed)
+
+
+def _ppo(venv, seed: int):
+    from stable_baselines3 import PPO
+
+    return PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, policy_kwargs=POLICY_KWARGS, **PPO_KWARGS)
+
+
+def arm_true(args, seed: int) -> dict:
+    """PPO on the environment's own reward."""
+    venv = _make_venv(args.env, seed, args.episode_steps)
+    recorder = TrueReturns(1)
+    t0 = time.monotonic()
+    _ppo(venv, seed).learn(args.steps, callback=_callback(recorder))
+    return {"curve": recorder.points, "labels": 0, "rl_s": time.monotonic() - t0, "runs": []}
+
+
+class Teacher(threading.Thread):
+    """The PM's and the annotators' side, in this process: pairs to ask, synthetic answers, retraining.
+
+    Online: keeps the labels given at ``labels * steps_done / steps`` (the policy's progress read
+    from the agent), sampling random pairs while the project is in its random phase and answering
+    the actively selected ones after each run; starts a run every ``retrain_every`` new labels.
+    Offline: labels everything once the first uploads are rendered, trains once, stops.
+    """
+
+    def __init__(self, service, project_id: int, synthetic, *, args, offline: bool, progress) -> None:
+        super().__init__(daemon=True)
+        self.service, self.project_id, self.synthetic = service, project_id, synthetic
+        self.args, self.offline, self.progress = args, offline, progress
+        self.stop = threading.Event()
+        self.labels = 0
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as exc:  # reported by the arm
+            self.error = exc
+
+    def _loop(self) -> None:
+        from django.db import close_old_connections
+
+        from annotation.labeling.pairs import pairs_sample
+        from annotation.models import Clip, Pair, Preference, Project
+        from reward_models.models import RewardModelRun
+        from reward_models.services.runs import run_start
+        from reward_models.services.synthetic import synthetic_label
+
+        rng = np.random.default_rng(0)
+        last_run_at = 0
+        while not self.stop.is_set():
+            close_old_connections()
+            project = Project.objects.get(pk=self.project_id)
+            ready = Clip.objects.filter(segment__project=project, status=Clip.Status.READY).count()
+            if self.offline and self.labels >= self.args.labels:
+                return
+            target = (
+                self.args.labels
+                if self.offline
+                else int(self.args.labels * min(1.0, self.progress() / self.args.steps))
+            )
+            if self.offline and ready < 20:
+                target = 0
+            want = target - self.labels
+            if want > 0 and ready >= 2:
+                open_pairs = Pair.objects.filter(project=project, state=Pair.State.OPEN, kind="production").count()
+                if open_pairs < want:
+                    pairs_sample(project=project, n=want - open_pairs, rng=rng)
+                self.labels += synthetic_label(synthetic=self.synthetic, project=project, n=want)
+            prefs = Preference.objects.filter(pair__project=project).count()
+            busy = RewardModelRun.objects.filter(project=project, status__in=RewardModelRun.ACTIVE_STATUSES).exists()
+            due = prefs - last_run_at >= (self.args.labels if self.offline else self.args.retrain_every)
+            if prefs >= 20 and due and not busy:
+                run_start(
+                    project=project, ensemble_size=3, hyperparameters={"max_epochs": 60, "patience": 10, "seed": 0}
+                )
+                last_run_at = prefs
+            time.sleep(2.0)
+
+
+def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
+    """PPO on the learned reward, the service labelling and retraining as it goes."""
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from annotation.models import Project
+    from clipwise_client import Client
+    from clipwise_client.follow import BundleFollower
+    from clipwise_client.sb3 import BundleFollowerCallback, ClipwiseUploadCallback, LearnedRewardVecEnv
+    from reward_models.models import RewardModelRun
+
+    teacher, params = TEACHERS[arm]
+    project_id, token, synthetic = service.setup(args.env, 1, teacher, params)
+    Project.objects.filter(pk=project_id).update(
+        votes_per_pair=1, max_votes_per_pair=1, honeypot_rate=0.0, overlap_fraction=0.0,
+        selection_strategy="active", random_phase_pairs=min(50, args.labels // 4),
+    )  # fmt: skip
+    client = Client(service.url, token)
+    venv = LearnedRewardVecEnv(_make_venv(args.env, seed, args.episode_steps), zero_reward())
+    model = _ppo(venv, seed)
+    recorder = TrueReturns(1)
+    follower = BundleFollower(client, project_id, Path(args.out) / f"bundles-{arm}-{seed}", every_s=5.0)
+    callbacks = CallbackList([
+        _callback(recorder),
+        ClipwiseUploadCallback(client, project_id, upload_every=args.upload_every, policy_name=f"ppo-{arm}-{seed}"),
+        BundleFollowerCallback(follower, venv, check_every=1000),
+    ])  # fmt: skip
+    teacher_thread = Teacher(
+        service, project_id, synthetic[0], args=args, offline=arm == "offline", progress=lambda: model.num_timesteps
+    )
+    teacher_thread.start()
+    t0 = time.monotonic()
+    try:
+        if arm == "offline":  # the first policy's rollouts, all labels on them, one run, then learn
+            model.learn(args.upload_every, callback=callbacks)
+            deadline = time.monotonic() + 1800
+            while time.monotonic() < deadline and not follower.update(venv, force=True):
+                if teacher_thread.error:
+                    raise teacher_thread.error
+                time.sleep(5)
+            model.learn(args.steps - args.upload_every, callback=callbacks, reset_num_timesteps=False)
+        else:
+            model.learn(args.steps, callback=callbacks)
+    finally:
+        teacher_thread.stop.set()
+        teacher_thread.join(timeout=60)
+    rl_s = time.monotonic() - t0
+    runs = [
+        {"run": r.pk, "labels": r.n_preferences, "accuracy": r.metrics.get("eval/accuracy"),
+         "seconds": (r.finished_at - r.started_at).total_seconds() if r.started_at and r.finished_at else 0.0,
+         "on_policy_accuracy": _on_policy_accuracy(r)}
+        for r in RewardModelRun.objects.filter(project_id=project_id, status="succeeded").order_by("pk")
+    ]  # fmt: skip
+    return {"curve": recorder.points, "labels": teacher_thread.labels, "rl_s": rl_s, "runs": runs,
+            "project": project_id}  # fmt: skip
+
+
+def _on_policy_accuracy(run, n_pairs: int = 300) -> float | None:
+    """The run's accuracy (true-return order) on random pairs of the segments uploaded after it finished."""
+    from annotation.models import Segment
+    from reward_models.ml.bundle import load_bundle
+    from reward_models.selectors import segment_arrays
+    from reward_models.services.bundles import bundle_dir
+
+    segments = list(
+        Segment.objects.filter(project_id=run.project_id, trajectory__created_at__gte=run.finished_at,
+                               true_return__isnull=False).select_related("trajectory")[:400]
+    )  # fmt: skip
+    if len(segments) < 10:
+        return None
+    arrays = segment_arrays(segments=segments)
+    bundle = load_bundle(bundle_dir(run))
+    pred = np.array([bundle.reward(arrays[s.pk].observations, arrays[s.pk].actions).sum() for s in segments])
+    true = np.array([s.true_return for s in segments])
+    rng = np.random.default_rng(0)
+    a, b = rng.integers(0, len(segments), n_pairs), rng.integers(0, len(segments), n_pairs)
+    keep = true[a] != true[b]
+    return float(np.mean(np.sign(pred[a] - pred[b])[keep] == np.sign(true[a] - true[b])[keep]))
+
+
+def _final(curve: list[tuple[int, float]], steps: int) -> float | None:
+    """Mean true return of the episodes that finished in the last 10% of the steps."""
+    tail = [r for s, r in curve if s >= 0.9 * steps] or [r for _, r in curve[-3:]]
+    return float(np.mean(tail)) if tail else None
+
+
+def _binned(curve: list[tuple[int, float]], steps: int, bins: int = 10) -> list[float | None]:
+    edges = np.linspace(0, steps, bins + 1)
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        vals = [r for s, r in curve if lo < s <= hi]
+        out.append(float(np.mean(vals)) if vals else None)
+    return out
+
+
+def _plot(out: Path, results: dict, steps: int) -> str:
+    xs = np.linspace(0, steps, 11)[1:]
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        os.environ.setdefault("DJANGO_SETTINGS_MODULE", "config.settings.dev")
+        from frontend import charts
+
+        palette = [charts.INK, charts.ACCENT, charts.OK, charts.WARN, charts.ERR]
+        series = [charts.Series(name, _binned(r["curve"], steps), color=palette[i % 5], points=True)
+                  for i, (name, r) in enumerate(results.items())]  # fmt: skip
+        known = [v for s in series for v in s.values if v is not None] or [0.0, 1.0]
+        lo, hi = min(known), max(known) + 1e-6
+        svg = charts.line_chart(series=series, x_labels=[f"{int(x):,}" for x in xs], label="True return",
+                                y_min=lo, y_max=hi, y_step=(hi - lo) / 5, y_format="{:.0f}", x_title="steps")  # fmt: skip
+        (out / "curves.svg").write_text(str(svg))
+        return "curves.svg"
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, r in results.items():
+        ys = _binned(r["curve"], steps)
+        ax.plot([x for x, y in zip(xs, ys, strict=True) if y is not None], [y for y in ys if y is not None],
+                marker="o", label=name)  # fmt: skip
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("true return per episode")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "curves.png", dpi=120)
+    return "curves.png"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default="HalfCheetah-v5")
+    parser.add_argument("--steps", type=int, default=500_000)
+    parser.add_argument("--seeds", default="0,1,2")
+    parser.add_argument("--arms", default="true,online,mistake,offline")
+    parser.add_argument("--labels", type=int, default=700)
+    parser.add_argument("--retrain-every", type=int, default=100)
+    parser.add_argument("--upload-every", type=int, default=5000)
+    parser.add_argument("--episode-steps", type=int, default=1000)
+    parser.add_argument("--out", default=str(ROOT / "bench" / "out" / f"closed_loop-{int(time.time())}"))
+    args = parser.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    arms = [a.strip() for a in args.arms.split(",") if a.strip()]
+    seeds = [int(s) for s in args.seeds.split(",")]
+    wall0 = time.monotonic()
+    service = zero = None
+    if any(a != "true" for a in arms):
+        service_cls, zero = _service_class()
+        service = service_cls(Path(tempfile.mkdtemp(prefix="clipwise-bench-loop-")))
+    results: dict[str, dict] = {}
+    try:
+        for arm in arms:
+            for seed in seeds:
+                t0 = time.monotonic()
+                r = arm_true(args, seed) if arm == "true" else arm_clipwise(args, seed, arm, service, zero)
+                r["wall_s"] = time.monotonic() - t0
+                results[f"{arm}/seed{seed}"] = r
+                print(f"{arm} seed {seed}: final true return {_final(r['curve'], args.steps)}, "
+                      f"labels {r['labels']}, {r['wall_s']:.0f} s", flush=True)  # fmt: skip
+        render_s = 0.0
+        if service is not None:
+            from annotation.models import Clip
+
+            render_s = sum(c or 0.0 for c in Clip.objects.values_list("render_seconds", flat=True))
+    finally:
+        if service is not None:
+            service.stop()
+    wall = time.monotonic() - wall0
+    finals = {name: _final(r["curve"], args.steps) for name, r in results.items()}
+    true_mean = np.mean([v for k, v in finals.items() if k.startswith("true/") and v is not None] or [np.nan])
+    with open(out / "curves.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["arm", "step", "true_return"])
+        for name, r in results.items():
+            w.writerows([name, s, f"{v:.2f}"] for s, v in r["curve"])
+    with open(out / "runs.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["arm", "run", "labels", "held_out_accuracy", "on_policy_accuracy", "train_seconds"])
+        for name, r in results.items():
+            for x in r["runs"]:
+                w.writerow([name, x["run"], x["labels"], x["accuracy"], x["on_policy_accuracy"], f"{x['seconds']:.1f}"])
+    picture = _plot(out, results, args.steps)
+    train_s = sum(x["seconds"] for r in results.values() for x in r["runs"])
+    rl_s = sum(r["rl_s"] for r in results.values())
+    print(f"\n{args.env}, {args.steps:,} steps, seeds {seeds}; curves: {out / picture}")
+    print(f"{'arm':18s} {'final true return':>18s} {'ratio to true':>14s} {'labels':>7s} {'runs':>5s} "
+          f"{'on-policy acc (last)':>21s} {'wall s':>7s} {'RL steps/s':>10s}")  # fmt: skip
+    for name, r in results.items():
+        f = finals[name]
+        ratio = f / true_mean if f is not None and np.isfinite(true_mean) and true_mean != 0 else None
+        acc = next((x["on_policy_accuracy"] for x in reversed(r["runs"]) if x["on_policy_accuracy"] is not None), None)
+        print(f"{name:18s} {f if f is not None else float('nan'):18.1f} "
+              f"{ratio if ratio is not None else float('nan'):14.2f} {r['labels']:7d} {len(r['runs']):5d} "
+              f"{acc if acc is not None else float('nan'):21.3f} {r['wall_s']:7.0f} {args.steps / r['rl_s']:10.0f}")  # fmt: skip
+    print(f"\nwall {wall:.0f} s; CPU split: rendering {render_s:.0f} s (clips' render seconds), reward training "
+          f"{train_s:.0f} s (runs' durations), RL {rl_s:.0f} s (PPO learn, waits on the service included)")  # fmt: skip
+    (out / "summary.json").write_text(json.dumps({
+        "args": vars(args), "finals": finals, "wall_s": wall, "render_s": render_s, "train_s": train_s, "rl_s": rl_s,
+        "labels": {k: r["labels"] for k, r in results.items()},
+    }, indent=2))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
