@@ -56,6 +56,18 @@ class ProjectAdmin(admin.ModelAdmin):
             },
         ),
         (
+            "Integrity: leases, watching, speed",
+            {
+                "fields": (
+                    "max_live_leases",
+                    "require_watching",
+                    "min_decision_ms",
+                    "too_fast_window",
+                    "too_fast_share",
+                )
+            },
+        ),
+        (
             "Selection, leases, agreement, cost",
             {
                 "fields": (

@@ -17,6 +17,11 @@ on tables that are not empty to begin with. BENCH_CONN_MAX_AGE=600 shows the sta
     .venv/bin/python bench/annotate_load.py [--seconds 15] [--levels 1,5,20,50] [--workers 3]
         [--worker-class sync|gthread --threads N] [--session-engine ENGINE] [--keep-db]
 
+The simulated annotators answer the moment a pair is leased, so the bench project does not
+require watching and has the speed check off (require_watching=False, too_fast_window=0): it
+measures the server's cost per cycle, not a person's pace. Each annotator holds one lease at a
+time, under the default lease cap of 2.
+
 It creates (and at the end drops) the database clipwise_bench on 127.0.0.1:5432.
 Only 127.0.0.1 is contacted. Results: bench/RESULTS.md, section "annotate_load".
 """
@@ -70,7 +75,10 @@ def setup_database(n_pairs: int, n_users: int) -> tuple[int, list[tuple[str, str
 
     from annotation.models import Clip, Membership, Pair, Project, Segment, Slot, Trajectory
 
-    project = Project.objects.create(name="Load test", environment="HalfCheetah-v5")
+    # Answers come at once: no watching rule and no speed check (see the module docstring).
+    project = Project.objects.create(
+        name="Load test", environment="HalfCheetah-v5", require_watching=False, too_fast_window=0
+    )
     traj = Trajectory.objects.create(
         project=project, source="upload", data="bench/none.npz", sha256="0" * 64, length=30 * 200, obs_dim=17, act_dim=6
     )

@@ -13,9 +13,19 @@ from annotation.sim.envs import env_spec
 
 
 def make_project(**overrides) -> Project:
-    """A HalfCheetah project with a unique name; any field can be overridden."""
+    """A HalfCheetah project with a unique name; any field can be overridden.
+
+    Its annotators may answer at once: the watching rule and the speed check are off
+    (require_watching=False, too_fast_window=0) unless a test asks for them, because most tests
+    lease and answer in the same breath. Their own tests turn them on.
+    """
     make_project.counter += 1
-    fields = {"name": f"Test project {make_project.counter}", "environment": "HalfCheetah-v5"}
+    fields = {
+        "name": f"Test project {make_project.counter}",
+        "environment": "HalfCheetah-v5",
+        "require_watching": False,
+        "too_fast_window": 0,
+    }
     fields.update(overrides)
     return Project.objects.create(**fields)
 

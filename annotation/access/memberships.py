@@ -28,15 +28,25 @@ def membership_check(*, annotator, project: Project) -> Membership:
     if membership.status == Membership.Status.REMOVED:
         raise NotAllowed(f"You were removed from project {project.name!r}.", code="removed")
     if membership.status == Membership.Status.PAUSED:
-        reason = f" Reason: {membership.status_reason}." if membership.status_reason else ""
-        raise NotAllowed(
-            f"Your work on {project.name!r} is paused.{reason} Your project manager can lift the pause.", code="paused"
-        )
+        raise NotAllowed(paused_message(project), code="paused")
     if membership.qualified_at is None:
         raise NotAllowed(
             f"Pass the qualification test of {project.name!r} before labeling production pairs.", code="not_qualified"
         )
     return membership
+
+
+def paused_message(project: Project) -> str:
+    """What a paused annotator is told: paused for review and what happens next, never the reason.
+
+    The reason (honeypot score, speed figures, the PM's note) is for the PM: it stays in
+    Membership.status_reason, which the dashboard and the admin show. Telling the annotator
+    their score would tell a cheat how close they came.
+    """
+    return (
+        f"Your work on {project.name!r} is paused for review. Your project manager will look at it; "
+        "you will be able to continue if the pause is lifted."
+    )
 
 
 def membership_admit(*, project: Project, user) -> Membership:

@@ -5,6 +5,9 @@ from django.contrib.auth.models import Group, Permission
 ANNOTATOR = "annotator"
 PROJECT_MANAGER = "project manager"
 ML_ENGINEER = "ML engineer"
+#: Scripted annotators (reward_models.services.synthetic): exempt from the watching and speed rules,
+#: which check human attention, not a script's.
+SYNTHETIC_ANNOTATOR = "synthetic annotator"
 
 #: Apps whose every model a project manager may manage in the admin.
 PM_APPS = ("annotation", "qualification", "reward_models")
@@ -40,3 +43,8 @@ def user_has_role(user, role: str) -> bool:
     if role == PROJECT_MANAGER and user.is_superuser:
         return True
     return user.groups.filter(name=role).exists()
+
+
+def user_is_synthetic(user_id: int) -> bool:
+    """Whether the account is a synthetic (scripted) annotator."""
+    return Group.objects.filter(name=SYNTHETIC_ANNOTATOR, user__id=user_id).exists()

@@ -28,12 +28,14 @@ def vote_limit(pair: Pair) -> int:
 
 
 def pair_aggregate(*, pair: Pair) -> Preference | None:
-    """Aggregate a pair that has its votes; call with the pair row locked.
+    """Aggregate a pair that has its votes; call with the pair row locked. Gold pairs are left as they are.
 
     A tie at the top (1-1-1) asks for one more vote, up to the project's limit, instead
     of picking one. A can't-tell majority marks the pair incomparable: kept, never
     used for training (mu empty).
     """
+    if pair.kind == Pair.Kind.GOLD:
+        return None  # a gold pair is never voted on here; its row (votes, slots, state) is the PM's
     if pair.kind == Pair.Kind.HONEYPOT:
         pair.state, pair.completed_at = Pair.State.COMPLETE, timezone.now()
         Pair.objects.filter(pk=pair.pk).update(state=pair.state, completed_at=pair.completed_at)

@@ -9,16 +9,25 @@ import uuid
 from dataclasses import dataclass
 
 from django.db import IntegrityError, connection, transaction
-from django.db.models import F
+from django.db.models import F, Max
 from django.utils import timezone
 
 from annotation.access.memberships import membership_check
+from annotation.access.roles import user_is_synthetic
 from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
 from annotation.core.signals import honeypot_judged
 from annotation.labeling.aggregation import pair_aggregate, pair_aggregated_send
-from annotation.labeling.rules import SCREEN_CHOICES, SERVED_KINDS, parse_uuid, screen_to_segment
+from annotation.labeling.rules import (
+    SCREEN_CHOICES,
+    SERVED_KINDS,
+    answer_too_fast,
+    parse_uuid,
+    screen_to_segment,
+    watching_check,
+)
+from annotation.labeling.speed import annotator_speed_check
 from annotation.labeling.sql import AGGREGATE_SQL, SUBMIT_SQL
-from annotation.models import Assignment, Judgement, Pair, Slot
+from annotation.models import Assignment, Clip, Judgement, Pair, Project, Slot
 
 
 @dataclass(frozen=True)
@@ -52,7 +61,9 @@ def _submit_fast(
         return None  # a replay or a second answer: the slow path says which
     if row is None:
         return None
-    judgement_id, pair_id, votes, required, kind, project_id, state = row
+    judgement_id, pair_id, votes, required, kind, project_id, state, too_fast = row
+    if too_fast:
+        annotator_speed_check(annotator_id=annotator.pk, project=Project.objects.get(pk=project_id))
     if state == Pair.State.COMPLETE or (kind != Pair.Kind.HONEYPOT and votes >= required and _aggregate_fast(pair_id)):
         pair_aggregated_send(project_id=project_id)
     elif kind == Pair.Kind.HONEYPOT or votes >= required:
@@ -83,6 +94,8 @@ def pair_vote_follow_up(*, pair_id: int, judgement_id: int | None = None) -> Non
             with connection.cursor() as cur:
                 cur.execute("SET LOCAL synchronous_commit = off")
         pair = Pair.objects.select_for_update(of=("self",)).select_related("project").get(pk=pair_id)
+        if pair.kind not in SERVED_KINDS:
+            return  # gold pairs are the PM's qualification items: never scored, aggregated or resized here
         if pair.kind == Pair.Kind.HONEYPOT and judgement_id is not None:
             judgement = Judgement.objects.only("annotator_id").get(pk=judgement_id)
             _honeypot_judged(
@@ -98,10 +111,13 @@ def pair_vote_follow_up(*, pair_id: int, judgement_id: int | None = None) -> Non
 def pairs_follow_up_due() -> int:
     """Aggregate open pairs that have all their votes (a vote's follow-up died with its process); returns how many.
 
+    Only served pairs: a gold pair has no votes and needs none (0 of 0), and its row is the PM's.
     Honeypot scores left undone the same way are backfilled by qualification.honeypots.
     """
     due = list(
-        Pair.objects.filter(state=Pair.State.OPEN, votes__gte=F("required_votes")).values_list("pk", flat=True)[:1000]
+        Pair.objects.filter(state=Pair.State.OPEN, votes__gte=F("required_votes"), kind__in=SERVED_KINDS).values_list(
+            "pk", flat=True
+        )[:1000]
     )
     for pair_id in due:
         pair_vote_follow_up(pair_id=pair_id)
@@ -121,12 +137,20 @@ def judgement_submit(
     """Store an annotator's answer to a leased pair, in segment terms.
 
     ``choice`` is what they pressed, in screen terms (left, right, equal, cant_tell).
-    A repeated client_id returns the stored judgement and changes nothing. An answer
-    after the lease expired is kept if the pair still has a free slot.
+    A client_id belongs to one lease: repeated on the same lease it returns the stored
+    judgement and changes nothing; on another lease it is refused. An answer after the
+    lease expired is kept if the pair still has a free slot.
+
+    Where the project requires watching (``Project.require_watching``), an answer that comes
+    before both clips could have played through once since the lease (rules.answer_too_early)
+    is refused and not stored; the annotator may answer again once they have. Synthetic
+    annotators (the "synthetic annotator" group, reward_models.services.synthetic) are exempt
+    from this and from the speed check (annotation.labeling.speed): they are scripts.
 
     Raises:
         ClipwiseError: bad choice or ids. NotAllowed: not this annotator's lease, or
-        they may no longer work here. Conflict: already answered, or no slot left.
+        they may no longer work here. Conflict: already answered, no slot left, a client_id
+        reused on another lease (client_id_reused), or answered too early (answered_too_early).
     """
     token = parse_uuid(assignment_token, field="assignment")
     client = parse_uuid(client_id, field="client_id")
@@ -149,9 +173,9 @@ def _submit_slow(
     *, annotator, token: uuid.UUID, choice: str, client: uuid.UUID, decision_ms: int | None
 ) -> SubmitResult:
     """Every case through the ORM: replays, refusals with their reasons, late answers."""
-    replay = Judgement.objects.filter(annotator=annotator, client_id=client).values_list("pk", flat=True).first()
+    replay = _replay(annotator=annotator, client=client, token=token)
     if replay is not None:
-        return SubmitResult(judgement_id=replay, created=False)
+        return replay
 
     assignment = Assignment.objects.select_related("pair__project").filter(token=token).first()
     if assignment is None or assignment.annotator_id != annotator.pk:
@@ -159,8 +183,14 @@ def _submit_slow(
     pair = assignment.pair
     if pair.kind not in SERVED_KINDS:
         raise NotAllowed("This pair is not production work.", code="not_leased")
-    membership_check(annotator=annotator, project=pair.project)
+    project = pair.project
+    membership_check(annotator=annotator, project=project)
     segment_choice = screen_to_segment(choice, left_is_a=assignment.left_is_a)
+    timed = project.require_watching or project.too_fast_window > 0
+    synthetic = timed and user_is_synthetic(annotator.pk)
+    watch_s = _watch_seconds(pair) if timed and not synthetic else None
+    if project.require_watching and not synthetic:
+        watching_check(served_at=assignment.leased_at, duration_s=watch_s, now=timezone.now())
 
     try:
         with transaction.atomic():
@@ -177,6 +207,12 @@ def _submit_slow(
                     .exclude(holder__isnull=False, lease_expires_at__gte=now)
                     .order_by("number")
                     .first()
+                )
+            if slot is None and pair.state == Pair.State.OPEN and _held_by_others(pair=pair, assignment=assignment):
+                raise Conflict(
+                    "Your lease on this pair expired and the pair's remaining votes are held by other annotators "
+                    "right now; your answer was not saved. Carry on with the next pair.",
+                    code="lease_expired",
                 )
             if slot is None or pair.state != Pair.State.OPEN:
                 raise Conflict(
@@ -210,9 +246,54 @@ def _submit_slow(
                 )
             if pair.votes >= pair.required_votes:
                 pair_aggregate(pair=pair)
+            if (
+                project.too_fast_window > 0
+                and not synthetic
+                and answer_too_fast(
+                    decision_ms=decision_ms,
+                    served_at=assignment.leased_at,
+                    answered_at=judgement.created_at,
+                    duration_s=watch_s,
+                    min_decision_ms=project.min_decision_ms,
+                )
+            ):
+                annotator_speed_check(annotator_id=annotator.pk, project=project)
     except IntegrityError as exc:
-        replay = Judgement.objects.filter(annotator=annotator, client_id=client).values_list("pk", flat=True).first()
+        replay = _replay(annotator=annotator, client=client, token=token)
         if replay is not None:
-            return SubmitResult(judgement_id=replay, created=False)
+            return replay
         raise Conflict("You already answered this pair.", code="already_answered") from exc
     return SubmitResult(judgement_id=judgement.pk, created=True)
+
+
+def _replay(*, annotator, client: uuid.UUID, token: uuid.UUID) -> SubmitResult | None:
+    """The stored judgement of a submission repeated on the same lease; a client_id used on another lease is refused."""
+    stored = (
+        Judgement.objects.filter(annotator=annotator, client_id=client).values_list("pk", "assignment__token").first()
+    )
+    if stored is None:
+        return None
+    judgement_id, stored_token = stored
+    if stored_token != token:
+        raise Conflict(
+            "This client_id was already used for an answer to another pair; this answer was not saved. "
+            "Send each answer with a new client_id (repeat a client_id only to retry the same answer).",
+            code="client_id_reused",
+        )
+    return SubmitResult(judgement_id=judgement_id, created=False)
+
+
+def _watch_seconds(pair: Pair) -> float | None:
+    """How long both clips of the pair take to play once (they play side by side: the longer one)."""
+    return Clip.objects.filter(segment_id__in=[pair.segment_a_id, pair.segment_b_id]).aggregate(d=Max("duration_s"))[
+        "d"
+    ]
+
+
+def _held_by_others(*, pair: Pair, assignment: Assignment) -> bool:
+    """Whether the pair's unfilled slots are held by other annotators' live leases."""
+    return (
+        Slot.objects.filter(pair=pair, filled=False, holder__isnull=False, lease_expires_at__gte=timezone.now())
+        .exclude(holder=assignment)
+        .exists()
+    )

@@ -4,6 +4,10 @@ A pair's votes live in slots (annotation.models.Slot). Leasing takes one free sl
 and not held by a live lease), so concurrent annotators never wait on each other and never get
 the same slot. On PostgreSQL the pick, the lock, the re-check and the insert of the lease are one
 statement (annotation.labeling.sql); other databases (the SQLite demo) take the portable ORM path.
+
+An annotator holds at most ``Project.max_live_leases`` live leases on a project (2: the pair on
+screen and the one the page fetched ahead). Both paths count them under a per-annotator lock, so
+racing requests of one account take turns instead of both passing the count.
 """
 
 import secrets
@@ -15,7 +19,7 @@ from django.db import IntegrityError, connection, transaction
 from django.utils import timezone
 
 from annotation.access.memberships import membership_check
-from annotation.core.errors import ClipwiseError, NotFound
+from annotation.core.errors import ClipwiseError, Conflict, NotFound
 from annotation.labeling.rules import SERVED_KINDS, parse_uuid
 from annotation.labeling.sql import LEASE_SQL
 from annotation.models import Assignment, Clip, Membership, Pair, Project, Slot
@@ -46,8 +50,16 @@ def pair_next_for(*, annotator, project: Project | int) -> Lease | None:
     their required votes. A pair the annotator was already shown is never offered.
     ``project`` may be given by id (the API does, so the common case costs one statement).
 
+    At most ``project.max_live_leases`` leases per annotator are live at once. A request beyond
+    that is refused (409 ``too_many_leases``) rather than expiring the oldest lease: expiring would
+    let one account page through any number of pairs without answering (the harvesting finding 7
+    is about), and would turn the answer of a page whose answer and next request cross on the
+    network into a late one. The refused annotator keeps their pairs; a lease they never answer
+    ends when they leave the page (release) or when it runs out, so none is kept forever.
+
     Raises:
         NotFound: no such project. NotAllowed: the annotator may not do production work on it.
+        Conflict: they already hold max_live_leases unanswered pairs (code too_many_leases).
     """
     postgres = connection.vendor == "postgresql"
     if not postgres and not isinstance(project, Project):
@@ -61,11 +73,38 @@ def pair_next_for(*, annotator, project: Project | int) -> Lease | None:
         except IntegrityError:
             continue  # the same annotator raced themselves onto one pair: pick again
         if lease is None:
-            # Nothing waiting, or they may not work here: say which.
+            # Nothing waiting, they may not work here, or they hold all the leases they may: say which.
             project = project if isinstance(project, Project) else _project_get(project)
             membership_check(annotator=annotator, project=project)
+            held = _live_leases(annotator=annotator, project=project)
+            if held >= project.max_live_leases:
+                raise Conflict(
+                    f"You already hold {held} pairs you have not answered; {project.name!r} allows "
+                    f"{project.max_live_leases} at a time. Answer or leave the pair you have before asking for another.",
+                    code="too_many_leases",
+                )
         return lease
     return None
+
+
+def _live_leases(*, annotator, project: Project) -> int:
+    """The annotator's live leases on the project (the ORM form of sql.LIVE_LEASES)."""
+    return Assignment.objects.filter(
+        annotator=annotator, pair__project=project, state=Assignment.State.LIVE, expires_at__gte=timezone.now()
+    ).count()
+
+
+#: First key of the per-annotator advisory lock that serialises their lease requests.
+LEASE_LOCK_KEY = 15
+
+
+def _lease_lock(cur, annotator_id: int) -> None:
+    """Wait for (and hold until commit) the annotator's lease lock, on PostgreSQL.
+
+    Taken in its own statement before the lease's, so the lease statement's snapshot sees a
+    racing lease of the same annotator that committed while this one waited.
+    """
+    cur.execute("SELECT pg_advisory_xact_lock(%s, (%s::bigint %% 2147483647)::int)", [LEASE_LOCK_KEY, annotator_id])
 
 
 def _project_get(project_id: int) -> Project:
@@ -83,10 +122,11 @@ def _lease_postgres(*, annotator, project_id: int) -> Lease | None:
         "token": uuid.uuid4(),
         "left_is_a": bool(secrets.randbits(1)),
     }
-    # One statement is its own transaction: no BEGIN/COMMIT round trips around it. Inside a
-    # caller's transaction the soft commit would spread to the rest of it, so it is not used.
+    # The lease commits softly in a transaction of its own: the lock, then the lease statement.
+    # Inside a caller's transaction the soft commit would spread to the rest of it, so it is not used.
     window_sql, all_sql = LEASE_SQL[not connection.in_atomic_block]
-    with connection.cursor() as cur:
+    with transaction.atomic(), connection.cursor() as cur:
+        _lease_lock(cur, annotator.pk)
         cur.execute(window_sql, params)
         row = cur.fetchone()
         if row is None:
@@ -121,6 +161,11 @@ def _lease_portable(*, annotator, project: Project) -> Lease | None:
     ).exists():
         return None
     with transaction.atomic():
+        if connection.vendor == "postgresql":
+            with connection.cursor() as cur:
+                _lease_lock(cur, annotator.pk)
+        if _live_leases(annotator=annotator, project=project) >= project.max_live_leases:
+            return None  # pair_next_for says why
         seen = Assignment.objects.filter(annotator=annotator).values("pair_id")
         ready = Clip.objects.filter(status=Clip.Status.READY).values("segment_id")
         slot = (

@@ -8,8 +8,9 @@ annotation.models (Choice, Preference.Outcome, Pair.Kind) carry the same values.
 import uuid
 from collections import Counter
 from collections.abc import Mapping
+from datetime import datetime
 
-from annotation.core.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError, Conflict
 
 #: Answers in segment terms (annotation.models.Choice).
 A, B, EQUAL, CANT_TELL = "a", "b", "equal", "cant_tell"
@@ -77,3 +78,64 @@ def majority_outcome(counts: Mapping[str, int]) -> tuple[str, int]:
     """The outcome of vote counts by choice, and the top count (the rule the SQL hot path states too)."""
     winner, top = majority(list(Counter(counts).elements()))
     return outcome_for(winner), top
+
+
+#: An answer counts as watched once this share of the clips' duration has passed since they were
+#: served: the page waits for a full play-through, and the margin absorbs the page's load time,
+#: timer granularity and the clocks of two machines (the lease and the answer are both stamped by
+#: the database on the fast path, by the web process on the ORM path).
+WATCH_TOLERANCE = 0.9
+
+
+def answer_too_early(*, served_at: datetime, duration_s: float | None, now: datetime) -> bool:
+    """Whether an answer at ``now`` came before both clips (``duration_s`` long) could have played once.
+
+    Measured from ``served_at``: the lease for production work, the item being served for a
+    qualification test item. The two clips play side by side, so pass the longer duration. A clip
+    without a known duration cannot be timed and never makes an answer too early.
+    """
+    if not duration_s:
+        return False
+    return (now - served_at).total_seconds() < WATCH_TOLERANCE * duration_s
+
+
+def watching_check(*, served_at: datetime, duration_s: float | None, now: datetime) -> None:
+    """Refuse an answer that came before both clips could have played once (answer_too_early), saying why.
+
+    The qualification flow calls it for a test item with the time the item was served.
+
+    Raises:
+        Conflict: code ``answered_too_early``.
+    """
+    if answer_too_early(served_at=served_at, duration_s=duration_s, now=now):
+        raise Conflict(
+            f"Watch both clips to the end before answering: they are {duration_s:.1f} s long and were shown "
+            f"{max(0.0, (now - served_at).total_seconds()):.1f} s ago. Your answer was not saved; answer again "
+            "once they have played through.",
+            code="answered_too_early",
+        )
+
+
+def answer_too_fast(
+    *,
+    decision_ms: int | None,
+    served_at: datetime,
+    answered_at: datetime,
+    duration_s: float | None,
+    min_decision_ms: int,
+) -> bool:
+    """Whether a stored answer was too fast: reported quicker than min_decision_ms, or before the clips played once."""
+    if decision_ms is not None and decision_ms < min_decision_ms:
+        return True
+    return answer_too_early(served_at=served_at, duration_s=duration_s, now=answered_at)
+
+
+def too_fast_pause_due(*, too_fast: list[bool], window: int, share: float) -> bool:
+    """Whether an annotator's recent answers (newest first, at most ``window``) are mostly too fast.
+
+    Judged only on a full window (window 0 turns the check off); "mostly" is more than ``share``.
+    """
+    if window <= 0 or len(too_fast) < window:
+        return False
+    recent = too_fast[:window]
+    return sum(recent) / window > share

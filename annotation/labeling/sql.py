@@ -6,7 +6,8 @@ tests/annotation/test_aggregation.py and test_labeling_rules.py keep them equal.
 
 from django.contrib.auth import get_user_model
 
-from annotation.labeling.rules import MU
+from annotation.access.roles import SYNTHETIC_ANNOTATOR
+from annotation.labeling.rules import MU, WATCH_TOLERANCE
 
 #: rules.MU as the branches of a SQL CASE on an outcome.
 MU_CASE = " ".join(f"WHEN '{outcome}' THEN {mu:.1f}" for outcome, mu in MU.items())
@@ -29,6 +30,20 @@ MAY_WORK = f"""
       AND u.is_active AND pr.status = 'active'
 """
 
+#: The annotator's live leases on the project: handed out, not answered, released or run out
+#: (the ORM path counts the same in leasing._live_leases).
+LIVE_LEASES = """
+    SELECT count(*) FROM annotation_assignment l JOIN annotation_pair lp ON lp.id = l.pair_id
+    WHERE l.annotator_id = %(user)s AND l.state = 'live' AND l.expires_at >= now() AND lp.project_id = %(project)s
+"""
+
+#: Another lease is allowed: fewer live leases than the project's max_live_leases. The count is
+#: exact because the caller holds the annotator's lease lock (leasing._lease_lock), taken before
+#: this statement and so before its snapshot: two racing requests of one annotator take turns.
+UNDER_LEASE_CAP = (
+    f"""({LIVE_LEASES}) < (SELECT cap.max_live_leases FROM annotation_project cap WHERE cap.id = %(project)s)"""
+)
+
 #: The pairs an annotator may be given, in serving order. Pairs are tested once each (not
 #: once per slot): never shown to this annotator, a free slot, both clips ready.
 #: "Never shown" is a probe of the pair's few assignments for each candidate, whatever the
@@ -46,6 +61,7 @@ CANDIDATES = f"""
       AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_a_id AND c.status = 'ready')
       AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_b_id AND c.status = 'ready')
       AND EXISTS ({MAY_WORK.format(project="%(project)s")})
+      AND {UNDER_LEASE_CAP}
     ORDER BY p.priority DESC, p.kind_rank, p.remaining, p.id
 """
 
@@ -141,8 +157,23 @@ COMPLETES = (
     "AND x.votes + 1 = w.n AND x.votes + 1 >= x.required_votes"
 )
 
-#: The common case in one round trip: the lease is live and still holds its slot, and the
-#: annotator may work. Fill the slot, insert the judgement (screen answer mapped to segment
+#: The account is a synthetic annotator (exempt from the watching and speed rules).
+IS_SYNTHETIC = f"""EXISTS (
+    SELECT 1 FROM {get_user_model().groups.through._meta.db_table} ug JOIN auth_group g ON g.id = ug.group_id
+    WHERE ug.user_id = %(user)s AND g.name = '{SYNTHETIC_ANNOTATOR}')"""
+
+#: The lease `a` of pair `p` is answered before both clips could have played through once
+#: (rules.answer_too_early: the longer clip's duration times WATCH_TOLERANCE since the lease).
+TOO_EARLY = f"""now() < a.leased_at + make_interval(secs => {WATCH_TOLERANCE} * coalesce(
+    (SELECT max(c.duration_s) FROM annotation_clip c WHERE c.segment_id IN (p.segment_a_id, p.segment_b_id)), 0))"""
+
+#: rules.answer_too_fast, for the speed check: only a project that checks speed reads the clips
+#: or the groups, and only for an answer reported faster than min_decision_ms or early.
+TOO_FAST = f"""CASE WHEN pr.too_fast_window > 0 AND (%(ms)s::int < pr.min_decision_ms OR {TOO_EARLY})
+         THEN NOT {IS_SYNTHETIC} ELSE false END"""
+
+#: The common case in one round trip: the lease is live and still holds its slot, the
+#: annotator may work, and (where the project requires watching) the clips had time to play once. Fill the slot, insert the judgement (screen answer mapped to segment
 #: terms), close the lease and count the vote; and when this is the vote
 #: that completes a production or overlap pair with a clear majority, store its Preference
 #: and close the pair in the same statement (the majority rule of aggregation.majority and
@@ -152,13 +183,14 @@ COMPLETES = (
 #: pair_vote_follow_up, which reads again under the pair's lock.
 SUBMIT_SQL = f"""
 WITH a AS (
-    SELECT a.id, a.pair_id, a.left_is_a, a.expires_at
+    SELECT a.id, a.pair_id, a.left_is_a, a.expires_at, {TOO_FAST} AS too_fast
     FROM annotation_assignment a
     JOIN annotation_pair p ON p.id = a.pair_id
     JOIN annotation_project pr ON pr.id = p.project_id
     WHERE a.token = %(token)s AND a.annotator_id = %(user)s AND a.state = 'live'
       AND p.state = 'open' AND p.kind = ANY(%(kinds)s) AND pr.status = 'active'
       AND EXISTS ({MAY_WORK.format(project="p.project_id")})
+      AND (NOT pr.require_watching OR NOT ({TOO_EARLY}) OR {IS_SYNTHETIC})
 ), slot AS (
     UPDATE annotation_slot s SET filled = true, holder_id = NULL, lease_expires_at = NULL
     FROM a WHERE s.holder_id = a.id AND NOT s.filled
@@ -196,7 +228,7 @@ WITH a AS (
 ), pref AS (
     {PREFERENCE_UPSERT.format(src="p")}
 )
-SELECT j.id, p.id, p.votes, p.required_votes, p.kind, p.project_id, p.state FROM j, p
+SELECT j.id, p.id, p.votes, p.required_votes, p.kind, p.project_id, p.state, a.too_fast FROM j, p, a
 """
 
 

@@ -73,6 +73,31 @@ class Project(models.Model):
         default=0, help_text="Retrain the reward model after this many new preferences (0: only when started by hand)."
     )
     lease_minutes = models.PositiveSmallIntegerField(default=5)
+    max_live_leases = models.PositiveSmallIntegerField(
+        default=2,
+        help_text="Unanswered pairs one annotator may hold at a time: the pair on screen and one fetched ahead. "
+        "Asking for more is refused until they answer or leave one.",
+    )
+    require_watching = models.BooleanField(
+        default=True,
+        help_text="Refuse an answer that comes before both clips could have played through once "
+        "(measured from the lease). Synthetic annotators are exempt.",
+    )
+    min_decision_ms = models.PositiveIntegerField(
+        default=1000,
+        help_text="An answer reported faster than this many milliseconds counts as too fast (as does one that "
+        "arrives before the clips could have played through).",
+    )
+    too_fast_window = models.PositiveSmallIntegerField(
+        default=20,
+        help_text="Recent answers the speed check looks at; it judges once an annotator has this many "
+        "(0 turns the check off).",
+    )
+    too_fast_share = models.FloatField(
+        default=0.5,
+        help_text="Pause an annotator (and flag those answers for review) when more than this share of "
+        "their recent answers is too fast.",
+    )
     alpha_target = models.FloatField(default=0.7)
     price_per_comparison = models.DecimalField(max_digits=8, decimal_places=4, default=0)
     aggregation_method = models.CharField(
@@ -101,6 +126,10 @@ class Project(models.Model):
             ),
             models.CheckConstraint(
                 condition=Q(honeypot_rate__gte=0) & Q(honeypot_rate__lte=1), name="project_honeypot_range"
+            ),
+            models.CheckConstraint(condition=Q(max_live_leases__gte=1), name="project_max_live_leases_positive"),
+            models.CheckConstraint(
+                condition=Q(too_fast_share__gte=0) & Q(too_fast_share__lte=1), name="project_too_fast_share_range"
             ),
             models.CheckConstraint(
                 condition=Q(render_width__gte=16)

@@ -21,6 +21,7 @@ from django.db.models import F
 from django.db.models.functions import Greatest
 from django.utils import timezone
 
+from annotation.access.roles import SYNTHETIC_ANNOTATOR
 from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
 from annotation.core.jobs import enqueue_now
 from annotation.labeling.judging import judgement_submit
@@ -33,7 +34,7 @@ from reward_models.selectors import segment_arrays
 
 logger = logging.getLogger(__name__)
 
-SYNTHETIC_GROUP = "synthetic annotator"
+SYNTHETIC_GROUP = SYNTHETIC_ANNOTATOR
 
 #: Teacher -> its parameters (name -> (default, lowest, highest, whether the lowest is allowed)):
 #: a view of reward_models.ml.teachers.TEACHERS, which holds them beside the factories.

@@ -45,6 +45,8 @@ def _submit(user, lease, choice="left", client_id=None):
 
 
 def test_highest_priority_then_closest_to_complete(project, segs):
+    project.max_live_leases = 10  # the order of service, seen by leasing ahead of the cap
+    project.save(update_fields=["max_live_leases"])
     low = pair_create(project=project, segment_a=segs[0], segment_b=segs[1])
     high = pair_create(project=project, segment_a=segs[2], segment_b=segs[3], priority=5.0)
     nearly = pair_create(project=project, segment_a=segs[4], segment_b=segs[5])

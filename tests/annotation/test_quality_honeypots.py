@@ -144,7 +144,9 @@ def test_low_honeypot_accuracy_pauses_the_annotator_and_flags_their_recent_work(
     ]  # fmt: skip
     with pytest.raises(NotAllowed) as refused:
         pair_next_for(annotator=user, project=project)
-    assert refused.value.code == "paused" and "Honeypot accuracy" in refused.value.message
+    # The annotator is told their work is paused for review, never their score (the PM sees it above).
+    assert refused.value.code == "paused" and "paused for review" in refused.value.message
+    assert "Honeypot" not in refused.value.message and "2 of 4" not in refused.value.message
 
 
 def test_no_pause_before_the_minimum_number_of_honeypots(gold_project):

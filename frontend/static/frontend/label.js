@@ -19,7 +19,7 @@ const REFUSALS = {
   },
   paused: {
     title: "Your work here is paused",
-    next: "The project manager has paused your work on this project. They will tell you when you can go on.",
+    next: "Your project manager will review your work; you will be able to continue if the pause is lifted.",
     link: "home",
     linkText: "Back to the project page",
   },
