@@ -158,8 +158,8 @@ paths:
   /api/v1/judgements:
     post:
       operationId: judgements_create
-      description: Answer a leased pair in screen terms; a repeated client_id is a
-        no-op.
+      description: Answer a leased pair in screen terms; a client_id repeated on the
+        same lease is a no-op.
       tags:
       - annotation
       requestBody:
@@ -182,7 +182,8 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/JudgementSubmitOutput'
-          description: 'The same client_id was submitted before: nothing changed.'
+          description: 'The same client_id was submitted before for this lease: nothing
+            changed.'
         '400':
           content:
             application/json:
@@ -200,7 +201,10 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ApiError'
-          description: Already answered, or the lease expired and the pair is full.
+          description: already_answered; lease_expired (the pair has all its votes,
+            or its remaining votes are held by other annotators); client_id_reused
+            (the client_id was used for another lease); answered_too_early (the project
+            requires watching and the clips have not played through once).
   /api/v1/leases/release:
     post:
       operationId: leases_release_create
@@ -557,6 +561,13 @@ paths:
               schema:
                 $ref: '#/components/schemas/ApiError'
           description: No such project.
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: 'too_many_leases: the annotator already holds the project''s
+            max_live_leases unanswered pairs; answer or leave one first.'
   /api/v1/projects/{project_id}/pairs:
     get:
       operationId: projects_pairs_list

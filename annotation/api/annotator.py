@@ -126,6 +126,11 @@ class PairNextApi(AnnotationApi):
             204: OpenApiResponse(description="No pair is waiting for this annotator right now."),
             403: OpenApiResponse(ErrorSerializer, description="Not admitted, not qualified, paused or removed."),
             404: OpenApiResponse(ErrorSerializer, description="No such project."),
+            409: OpenApiResponse(
+                ErrorSerializer,
+                description="too_many_leases: the annotator already holds the project's max_live_leases unanswered "
+                "pairs; answer or leave one first.",
+            ),
         },
         tags=["annotation"],
     )
@@ -147,7 +152,7 @@ class PairNextApi(AnnotationApi):
 
 
 class JudgementSubmitApi(AnnotationApi):
-    """Answer a leased pair in screen terms; a repeated client_id is a no-op."""
+    """Answer a leased pair in screen terms; a client_id repeated on the same lease is a no-op."""
 
     class InputSerializer(serializers.Serializer):
         assignment = serializers.UUIDField()
@@ -163,12 +168,15 @@ class JudgementSubmitApi(AnnotationApi):
         responses={
             201: OutputSerializer,
             200: OpenApiResponse(
-                OutputSerializer, description="The same client_id was submitted before: nothing changed."
+                OutputSerializer, description="The same client_id was submitted before for this lease: nothing changed."
             ),
             400: OpenApiResponse(ErrorSerializer, description="Bad choice or ids."),
             403: OpenApiResponse(ErrorSerializer, description="Not your lease, or you may not work on this project."),
             409: OpenApiResponse(
-                ErrorSerializer, description="Already answered, or the lease expired and the pair is full."
+                ErrorSerializer,
+                description="already_answered; lease_expired (the pair has all its votes, or its remaining votes are "
+                "held by other annotators); client_id_reused (the client_id was used for another lease); "
+                "answered_too_early (the project requires watching and the clips have not played through once).",
             ),
         },
         tags=["annotation"],

@@ -154,7 +154,7 @@ def test_racing_lease_requests_of_one_annotator_never_exceed_the_cap(path):
     for _round in range(6):
         barrier = threading.Barrier(5)
 
-        def ask():
+        def ask(barrier=barrier):
             try:
                 barrier.wait()
                 pair_next_for(annotator=user, project=project.pk)

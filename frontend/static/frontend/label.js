@@ -1,6 +1,8 @@
 // The comparison page: lease a pair, play it in lockstep, take the answer from a key or a button,
 // send it in the background (retried with the same client id) and show the next pair at once:
 // one lease ahead is always fetched and its clips preloaded while the current pair is on screen.
+// Where the project requires watching (data-require-watching), the answer keys and buttons work
+// only once both clips have played through once; the server refuses an earlier answer anyway.
 import { csrfToken, postJsonWithRetry, uuid4 } from "./http.js";
 import { PairPlayer, bindPairKeys, instructionsToggle, preloadPair, toast } from "./pair_player.js";
 
@@ -54,6 +56,8 @@ class LabelPage {
       site: root.dataset.siteUrl || "/",
       qualification: root.dataset.qualificationUrl,
     };
+    this.requireWatching = root.dataset.requireWatching === "true";
+    this.lastSend = null; // the answer in flight: the next lease waits for it (the server caps live leases)
     this.playerRoot = root.querySelector("[data-pair-player]");
     this.notice = root.querySelector("[data-notice]");
     this.status = root.querySelector("[data-stage-status]");
@@ -154,7 +158,12 @@ class LabelPage {
     this.setState("loading", "Loading clips…");
     this.player.load(lease, preload).then(
       (shown) => {
-        if (shown && this.current === lease) this.setState("ready");
+        if (!shown || this.current !== lease) return;
+        if (!this.requireWatching || this.player.isWatched) return this.setState("ready");
+        this.setState("watching", "Watch both clips to answer");
+        this.player.watched.then(() => {
+          if (this.current === lease && this.state === "watching") this.setState("ready");
+        });
       },
       () => {
         if (this.current !== lease) return;
@@ -167,7 +176,8 @@ class LabelPage {
 
   /** Lease the pair after this one and preload its clips; data-next on the player says how far it got. */
   prefetch() {
-    const pending = this.lease();
+    // After the answer in flight is stored: the server holds at most the pair on screen and one ahead.
+    const pending = Promise.resolve(this.lastSend).then(() => this.lease());
     this.next = pending;
     const mark = (value) => {
       if (this.next === pending) this.playerRoot.dataset.next = value;
@@ -191,7 +201,7 @@ class LabelPage {
     this.count += 1;
     this.counter.textContent = String(this.count);
     this.setState("submitting", "Loading the next pair…");
-    this.send(body);
+    this.lastSend = this.send(body);
     this.advance();
   }
 

@@ -5,7 +5,8 @@
 // Markup it binds to (inside the player root):
 //   [data-pane=left] / [data-pane=right]  each holding a [data-screen] box for the <video>
 //   [data-action=play] / [data-action=slow]  optional buttons it keeps labelled
-// The visible videos carry data-side="left" / "right". The root gets data-playing and data-slow.
+// The visible videos carry data-side="left" / "right". The root gets data-playing and data-slow,
+// and data-watched="true" once both clips of the pair have played through to their end once.
 
 /** HTMLMediaElement.HAVE_FUTURE_DATA: enough to play forward without stalling at once. */
 const HAVE_FUTURE_DATA = 3;
@@ -139,6 +140,9 @@ export class PairPlayer {
     this.loops = 0;
     this.corrections = 0;
     this.ready = Promise.resolve(false);
+    this.isWatched = false; // both clips of this pair have played through once
+    this.watched = Promise.resolve(false); // resolves (true) when they have
+    this._watchedResolve = null;
     this._gen = 0;
     this._restarting = false;
     this._nudging = false;
@@ -178,6 +182,11 @@ export class PairPlayer {
     this.isReady = false;
     this.readyAt = null;
     this.loops = 0;
+    this.isWatched = false;
+    this.root.dataset.watched = "false";
+    this.watched = new Promise((resolve) => {
+      this._watchedResolve = resolve;
+    });
     this._nudging = false;
     this.playing = this.autoplay;
     this._syncUi();
@@ -266,6 +275,14 @@ export class PairPlayer {
     this.isReady = false;
   }
 
+  /** Both clips reached their end (the moment they loop): the pair has been watched once. */
+  _markWatched() {
+    if (this.isWatched || !this.left) return;
+    this.isWatched = true;
+    this.root.dataset.watched = "true";
+    this._watchedResolve?.(true);
+  }
+
   /** Start both from where they are (from the top if they ended), aligned first. */
   async _start() {
     const { left, right } = this;
@@ -308,10 +325,12 @@ export class PairPlayer {
     }
   }
 
-  async _restart() {
+  /** Seek both to the start and play them together; fromEnd: they got there by playing to the end. */
+  async _restart(fromEnd = true) {
     const gen = this._gen;
     const { left, right } = this;
     if (!left || this._restarting) return;
+    if (fromEnd) this._markWatched();
     this._restarting = true;
     clearTimeout(this._endTimer);
     left.pause();
@@ -371,7 +390,7 @@ export class PairPlayer {
       if (seekable(f, m.currentTime)) {
         this._seekFollower();
       } else if (Math.abs(drift) > 4 * frame) {
-        this._restart(); // the start is always seekable: begin both again together
+        this._restart(false); // the start is always seekable: begin both again together
         return;
       } else {
         // A server without HTTP Range requests makes the clip unseekable: catch up by speed instead.
