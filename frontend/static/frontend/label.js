@@ -177,7 +177,9 @@ class LabelPage {
   /** Lease the pair after this one and preload its clips; data-next on the player says how far it got. */
   prefetch() {
     // After the answer in flight is stored: the server holds at most the pair on screen and one ahead.
-    const pending = Promise.resolve(this.lastSend).then(() => this.lease());
+    const pending = Promise.resolve(this.lastSend)
+      .catch(() => {})
+      .then(() => this.lease());
     this.next = pending;
     const mark = (value) => {
       if (this.next === pending) this.playerRoot.dataset.next = value;
