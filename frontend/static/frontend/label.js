@@ -1,6 +1,8 @@
 // The comparison page: lease a pair, play it in lockstep, take the answer from a key or a button,
 // send it in the background (retried with the same client id) and show the next pair at once:
 // one lease ahead is always fetched and its clips preloaded while the current pair is on screen.
+// Where the project requires watching (data-require-watching), the answer keys and buttons work
+// only once both clips have played through once; the server refuses an earlier answer anyway.
 import { csrfToken, poll, postJsonWithRetry, uuid4 } from "./http.js";
 import { PairPlayer, bindPairKeys, instructionsToggle, preloadPair, toast } from "./pair_player.js";
 
@@ -23,7 +25,7 @@ const REFUSALS = {
   },
   paused: {
     title: "Your work here is paused",
-    next: "The project manager has paused your work on this project. They will tell you when you can go on.",
+    next: "Your project manager will review your work; you will be able to continue if the pause is lifted.",
     link: "home",
     linkText: "Back to the project page",
   },
@@ -58,6 +60,8 @@ class LabelPage {
       site: root.dataset.siteUrl || "/",
       qualification: root.dataset.qualificationUrl,
     };
+    this.requireWatching = root.dataset.requireWatching === "true";
+    this.lastSend = null; // the answer in flight: the next lease waits for it (the server caps live leases)
     this.playerRoot = root.querySelector("[data-pair-player]");
     this.notice = root.querySelector("[data-notice]");
     this.status = root.querySelector("[data-stage-status]");
@@ -183,7 +187,12 @@ class LabelPage {
     this.setState("loading", "Loading clips…");
     this.player.load(lease, preload).then(
       (shown) => {
-        if (shown && this.current === lease) this.setState("ready");
+        if (!shown || this.current !== lease) return;
+        if (!this.requireWatching || this.player.isWatched) return this.setState("ready");
+        this.setState("watching", "Watch both clips to answer");
+        this.player.watched.then(() => {
+          if (this.current === lease && this.state === "watching") this.setState("ready");
+        });
       },
       () => {
         if (this.current !== lease) return;
@@ -196,7 +205,10 @@ class LabelPage {
 
   /** Lease the pair after this one and preload its clips; data-next on the player says how far it got. */
   prefetch() {
-    const pending = this.lease();
+    // After the answer in flight is stored: the server holds at most the pair on screen and one ahead.
+    const pending = Promise.resolve(this.lastSend)
+      .catch(() => {})
+      .then(() => this.lease());
     this.next = pending;
     const mark = (value) => {
       if (this.next === pending) this.playerRoot.dataset.next = value;
@@ -223,7 +235,8 @@ class LabelPage {
     this.counter.textContent = String(this.count);
     if (this.openCounter) this.openCounter.textContent = String(this.open);
     this.setState("submitting", "Loading the next pair…");
-    this.send(body).then(() => {
+    this.lastSend = this.send(body);
+    this.lastSend.then(() => {
       if (this.answeredHere % PROGRESS_EVERY === 0) this.refreshProgress();
     });
     this.advance();
