@@ -3,6 +3,7 @@
 from django import forms
 from django.contrib import admin, messages
 from django.db.models import Count, Q
+from django.urls import reverse
 from django.utils.html import format_html
 
 from annotation.access.memberships import membership_set_status
@@ -170,6 +171,11 @@ def rerender(modeladmin, request, queryset):
     messages.info(request, f"Queued {len(ids)} clips for rendering.")
 
 
+def _clip_file_url(clip: Clip, file: str) -> str:
+    """The PM-only URL of a clip's file (nothing under /media/ is public)."""
+    return reverse("pm-clip-media", args=[clip.segment.project_id, clip.pk, file])
+
+
 @admin.register(Clip)
 class ClipAdmin(admin.ModelAdmin):
     """Rendered clips with a preview, their status and errors."""
@@ -183,13 +189,13 @@ class ClipAdmin(admin.ModelAdmin):
     @admin.display(description="poster")
     def preview(self, obj: Clip):
         if obj.poster:
-            return format_html('<img src="{}" width="64" height="64" alt="">', obj.poster.url)
+            return format_html('<img src="{}" width="64" height="64" alt="">', _clip_file_url(obj, "poster"))
         return "—"
 
     @admin.display(description="video")
     def preview_video(self, obj: Clip):
         if obj.video:
-            return format_html('<video src="{}" controls loop muted width="256"></video>', obj.video.url)
+            return format_html('<video src="{}" controls loop muted width="256"></video>', _clip_file_url(obj, "video"))
         return "—"
 
 

@@ -5,13 +5,14 @@ from drf_spectacular.views import SpectacularAPIView, SpectacularRedocView, Spec
 
 from annotation.api.annotator import JudgementSubmitApi, LeaseReleaseApi, PairNextApi
 from annotation.api.ml import datasets, labels, projects, segments, trajectories
-from qualification.apis import ItemAnswerApi
+from qualification.apis import ItemAnswerApi, ItemNextApi
 from reward_models import apis as run_apis
 
 urlpatterns = [
     path("projects/<int:project_id>/next-pair", PairNextApi.as_view(), name="api-pair-next"),
     path("judgements", JudgementSubmitApi.as_view(), name="api-judgement-submit"),
     path("leases/release", LeaseReleaseApi.as_view(), name="api-lease-release"),
+    path("qualification/attempts/<int:attempt_id>/next", ItemNextApi.as_view(), name="api-qualification-next"),
     path("qualification/items/<uuid:token>/answer", ItemAnswerApi.as_view(), name="api-qualification-answer"),
     path("schema", SpectacularAPIView.as_view(), name="api-schema"),
     path("docs", SpectacularSwaggerView.as_view(url_name="api-schema"), name="api-docs"),
@@ -31,6 +32,7 @@ urlpatterns += [
     path("projects/<int:project_id>/segments", segments.SegmentListApi.as_view(), name="api-segment-list"),
     path("segments/<int:segment_id>", segments.SegmentDetailApi.as_view(), name="api-segment-detail"),
     path("clips/<int:clip_id>", segments.ClipDetailApi.as_view(), name="api-clip-detail"),
+    path("clips/<int:clip_id>/<str:file>", segments.ClipFileApi.as_view(), name="api-clip-file"),
     path("projects/<int:project_id>/pairs", labels.PairListApi.as_view(), name="api-pair-list"),
     path("projects/<int:project_id>/queries/next", labels.QueryNextApi.as_view(), name="api-query-next"),
     path("projects/<int:project_id>/judgements", labels.JudgementListApi.as_view(), name="api-judgement-list"),

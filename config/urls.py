@@ -1,11 +1,10 @@
-"""Top-level URLs: admin, accounts, pages, API and (outside production) media."""
+"""Top-level URLs: admin, accounts, pages, API and checked media (nothing under MEDIA_ROOT is public)."""
 
-from django.conf import settings
 from django.contrib import admin
 from django.contrib.auth import views as auth_views
-from django.urls import include, path, re_path
+from django.urls import include, path
 
-from frontend.views.media import serve_media
+from frontend.views.checked_media import pm_clip_media, presented_media
 
 admin.site.site_header = "Clipwise administration"
 admin.site.site_title = "Clipwise admin"
@@ -15,8 +14,8 @@ urlpatterns = [
     path("accounts/login/", auth_views.LoginView.as_view(), name="login"),
     path("accounts/logout/", auth_views.LogoutView.as_view(), name="logout"),
     path("api/v1/", include("config.api_urls")),
+    # Media: a presentation's signed URLs (annotators) and a clip's files (PMs); see frontend.views.checked_media.
+    path("m/<str:token>", presented_media, name="presented-media"),
+    path("projects/<int:pk>/clips/<int:clip_id>/<str:file>", pm_clip_media, name="pm-clip-media"),
     path("", include("frontend.urls")),
 ]
-
-if settings.CLIPWISE_SERVE_MEDIA:
-    urlpatterns.append(re_path(r"^media/(?P<path>.+)$", serve_media, name="media"))

@@ -55,7 +55,12 @@ class QualificationAttempt(models.Model):
 
 
 class QualificationItem(models.Model):
-    """One comparison of an attempt, in its shown order, answered in segment terms."""
+    """One comparison of an attempt, in its shown order, answered in segment terms.
+
+    Items are served one at a time (``served_at``), each after the previous one is answered; only
+    a served, unanswered item's clips can be fetched. ``answer_shown_at`` is set when a result page
+    showed its right answer: that gold pair is then retired for this annotator.
+    """
 
     attempt = models.ForeignKey(QualificationAttempt, on_delete=models.CASCADE, related_name="items")
     gold = models.ForeignKey(GoldPair, on_delete=models.PROTECT, related_name="+")
@@ -63,6 +68,10 @@ class QualificationItem(models.Model):
     token = models.UUIDField(default=uuid.uuid4, unique=True, editable=False)
     left_is_a = models.BooleanField()
     choice = models.CharField(max_length=16, choices=Choice.choices, blank=True)
+    served_at = models.DateTimeField(null=True, blank=True, help_text="When the page was given this item.")
+    answer_shown_at = models.DateTimeField(
+        null=True, blank=True, help_text="When a result page showed its answer (the gold pair is retired for them)."
+    )
     decision_ms = models.PositiveIntegerField(null=True, blank=True)
     answered_at = models.DateTimeField(null=True, blank=True)
     correct = models.BooleanField(null=True, blank=True)

@@ -1,9 +1,10 @@
-"""Read-side queries of qualification: pass rates and honeypot accuracy, for the PM dashboard."""
+"""Read-side queries of qualification: pass rates and honeypot accuracy for the PM dashboard, test items' media."""
 
 from django.db.models import Count, Q
 
+from annotation.media.presentations import FILES, MediaGrant, side_file_name
 from annotation.models import Membership, Project
-from qualification.models import HoneypotAnswer, QualificationAttempt
+from qualification.models import HoneypotAnswer, QualificationAttempt, QualificationItem
 
 
 def honeypot_accuracy_by_annotator(*, project: Project) -> dict[int, tuple[int, int]]:
@@ -32,3 +33,25 @@ def qualification_figures(*, project: Project) -> dict[str, int]:
         admitted=Count("id"), qualified=Count("id", filter=Q(qualified_at__isnull=False))
     )
     return {**attempts, **members}
+
+
+def item_media_name(*, grant: MediaGrant, user) -> str | None:
+    """The stored name a test item's grant opens: the user's served, unanswered item of an open attempt."""
+    field = FILES[grant.file]
+    row = (
+        QualificationItem.objects.filter(
+            token=grant.holder,
+            attempt__annotator_id=user.pk,
+            attempt__submitted_at__isnull=True,
+            served_at__isnull=False,
+            answered_at__isnull=True,
+            attempt__project__memberships__user_id=user.pk,
+            attempt__project__memberships__status__in=[Membership.Status.ACTIVE, Membership.Status.PAUSED],
+        )
+        .values_list("left_is_a", f"gold__pair__segment_a__clip__{field}", f"gold__pair__segment_b__clip__{field}")
+        .first()
+    )
+    if row is None:
+        return None
+    left_is_a, a, b = row
+    return side_file_name(left_is_a=left_is_a, side=grant.side, names={"a": a, "b": b}) or None

@@ -91,23 +91,9 @@ def attempt_start(*, annotator, project: Project, rng: np.random.Generator | Non
     if status.state == "cooldown":
         minutes = max(1, round((status.retry_at - timezone.now()).total_seconds() / 60))
         raise Conflict(f"You can retry the test in about {minutes} minutes.", code="cooldown")
-    gold = list(
-        GoldPair.objects.filter(
-            pair__project=project,
-            active=True,
-            pair__segment_a__clip__status=Clip.Status.READY,
-            pair__segment_b__clip__status=Clip.Status.READY,
-        ).values_list("pk", flat=True)
-    )
-    size = project.qualification_size
-    if len(gold) < size:
-        raise ClipwiseError(
-            f"This project has {len(gold)} gold pairs with rendered clips; the test needs {size}. "
-            "Your project manager must add more before anyone can qualify.",
-            code="not_enough_gold",
-        )
     rng = rng or np.random.default_rng(secrets.randbits(64))
-    picked = rng.choice(gold, size=size, replace=False)
+    picked = _draw_items(annotator=annotator, project=project, rng=rng)
+    size = len(picked)
     try:
         with transaction.atomic():
             attempt = QualificationAttempt.objects.create(
@@ -124,18 +110,124 @@ def attempt_start(*, annotator, project: Project, rng: np.random.Generator | Non
     return attempt
 
 
+def _draw_items(*, annotator, project: Project, rng: np.random.Generator) -> list[int]:
+    """The gold pair ids of a new attempt: never one whose answer a result page showed them, unseen ones first.
+
+    A retry draws gold pairs this annotator has not been served while the pool allows, then fills
+    up with ones they were served but never saw the answer to. Gold pairs whose right answer was
+    shown on a result page (their wrong items) are retired for this annotator.
+    """
+    gold = set(
+        GoldPair.objects.filter(
+            pair__project=project,
+            active=True,
+            pair__segment_a__clip__status=Clip.Status.READY,
+            pair__segment_b__clip__status=Clip.Status.READY,
+        ).values_list("pk", flat=True)
+    )
+    mine = QualificationItem.objects.filter(attempt__project=project, attempt__annotator=annotator)
+    retired = set(mine.filter(answer_shown_at__isnull=False).values_list("gold_id", flat=True))
+    seen = set(mine.filter(served_at__isnull=False).values_list("gold_id", flat=True)) - retired
+    size = project.qualification_size
+    usable = gold - retired
+    if len(usable) < size:
+        if retired & gold:
+            raise ClipwiseError(
+                f"This project has {len(usable)} gold pairs you have not seen the answers to; the test needs {size}. "
+                "Ask your project manager to add gold pairs before you retry.",
+                code="not_enough_gold",
+            )
+        raise ClipwiseError(
+            f"This project has {len(gold)} gold pairs with rendered clips; the test needs {size}. "
+            "Your project manager must add more before anyone can qualify.",
+            code="not_enough_gold",
+        )
+    fresh = sorted(usable - seen)
+    picked = [int(g) for g in rng.permutation(fresh)[:size]] if fresh else []
+    if len(picked) < size:
+        again = sorted(usable & seen)
+        picked += [int(g) for g in rng.permutation(again)[: size - len(picked)]]
+    return [int(g) for g in rng.permutation(picked)]
+
+
+@dataclass(frozen=True)
+class ServedItem:
+    """The one test item the page may show now, or done (every item answered, ready to submit)."""
+
+    item: QualificationItem | None
+    answered: int
+    total: int
+
+    @property
+    def done(self) -> bool:
+        return self.item is None
+
+
+def item_next(*, annotator, attempt: QualificationAttempt) -> ServedItem:
+    """Serve the attempt's next item: the one served and not answered yet, else the next in order (now served).
+
+    Items are given one at a time, each only after the previous one is answered, so the page never
+    holds an item (or its clips' URLs) ahead of time. ``served_at`` records when the page got it:
+    the clips' URLs open from then until it is answered, and the answer-time check starts there.
+
+    Raises:
+        NotAllowed: not their attempt. Conflict: the attempt is submitted.
+    """
+    with transaction.atomic():
+        attempt = QualificationAttempt.objects.select_for_update(of=("self",)).get(pk=attempt.pk)
+        if attempt.annotator_id != annotator.pk:
+            raise NotAllowed("This attempt is not yours.", code="not_yours")
+        if attempt.submitted_at:
+            raise Conflict("This attempt has been submitted; see your result.", code="submitted")
+        items = list(attempt.items.order_by("position"))
+        answered = sum(1 for i in items if i.choice)
+        item = next((i for i in items if i.served_at and not i.choice), None)
+        if item is None:
+            item = next((i for i in items if not i.choice), None)
+            if item is not None:
+                item.served_at = timezone.now()
+                item.save(update_fields=["served_at"])
+    return ServedItem(item=item, answered=answered, total=attempt.total)
+
+
 def item_answer(*, annotator, item_token, choice: str, decision_ms: int | None) -> QualificationItem:
-    """Record (or change, until submitted) the answer to one test item, given in screen terms."""
-    item = QualificationItem.objects.select_related("attempt").filter(token=item_token).first()
-    if item is None or item.attempt.annotator_id != annotator.pk:
-        raise NotAllowed("This test item is not yours.", code="not_yours")
-    if item.attempt.submitted_at:
-        raise Conflict("This attempt has been submitted; answers can no longer change.", code="submitted")
-    item.choice = screen_to_segment(choice, left_is_a=item.left_is_a)
-    item.decision_ms = decision_ms
-    item.answered_at = timezone.now()
-    item.save(update_fields=["choice", "decision_ms", "answered_at"])
+    """Record the answer to the test item being shown, in screen terms; it is final.
+
+    Only a served item can be answered, once: the same answer again (a retried request) changes
+    nothing; another answer to an answered item is refused.
+    """
+    with transaction.atomic():
+        item = (
+            QualificationItem.objects.select_for_update(of=("self",))
+            .select_related("attempt")
+            .filter(token=item_token)
+            .first()
+        )
+        if item is None or item.attempt.annotator_id != annotator.pk:
+            raise NotAllowed("This test item is not yours.", code="not_yours")
+        if item.attempt.submitted_at:
+            raise Conflict("This attempt has been submitted; answers can no longer change.", code="submitted")
+        if item.served_at is None:
+            raise Conflict("This item has not been shown yet; answer the item on screen.", code="not_served")
+        segment_choice = screen_to_segment(choice, left_is_a=item.left_is_a)
+        if item.choice:
+            if item.choice == segment_choice:
+                return item  # the same answer sent again
+            raise Conflict("This item is answered already; answers are final.", code="answered")
+        # A1: the answer-too-early rule goes here, measured from item.served_at against the clip
+        # duration: annotation.labeling.rules.answer_too_early(...) -> raise its refusal.
+        item.choice = segment_choice
+        item.decision_ms = decision_ms
+        item.answered_at = timezone.now()
+        item.save(update_fields=["choice", "decision_ms", "answered_at"])
     return item
+
+
+def attempt_answers_shown(*, attempt: QualificationAttempt, items: list[QualificationItem]) -> None:
+    """Record that a result page showed these items' right answers: their gold pairs retire for this annotator."""
+    ids = [i.pk for i in items if i.answer_shown_at is None]
+    if ids:
+        QualificationItem.objects.filter(attempt=attempt, pk__in=ids).update(answer_shown_at=timezone.now())
 
 
 def attempt_submit(*, annotator, attempt: QualificationAttempt) -> QualificationAttempt:

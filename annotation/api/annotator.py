@@ -12,7 +12,6 @@ endpoints (bench/RESULTS.md#annotate_load, docs/adr/0006-lean-post-dispatch.md).
 
 import json
 
-from django.core.files.storage import default_storage
 from django.http import HttpResponse
 from drf_spectacular.utils import OpenApiResponse, extend_schema
 from rest_framework import exceptions, serializers, status
@@ -29,6 +28,7 @@ from annotation.core.http import ErrorSerializer, uniform_exception_handler
 from annotation.labeling.judging import judgement_submit
 from annotation.labeling.leasing import leases_release, pair_next_for
 from annotation.labeling.rules import SCREEN_CHOICES
+from annotation.media.presentations import LEASE, presentation_urls
 
 
 class AnnotationApi(APIView):
@@ -101,7 +101,7 @@ def _json_response(response: Response) -> HttpResponse:
 
 
 class ClipMediaSerializer(serializers.Serializer):
-    """Opaque media URLs of one side of a pair."""
+    """Media URLs of one side of a pair: opaque, for this lease and this annotator only, until the lease ends."""
 
     video = serializers.CharField()
     poster = serializers.CharField()
@@ -133,12 +133,13 @@ class PairNextApi(AnnotationApi):
         lease = pair_next_for(annotator=request.user, project=project_id)
         if lease is None:
             return Response(status=status.HTTP_204_NO_CONTENT)
-        url = default_storage.url
+        # Opaque URLs of this presentation only: they open for this user while this lease is live.
+        media = presentation_urls(kind=LEASE, holder=lease.token, user_id=request.user.pk, expires_at=lease.expires_at)
         body = {
             "assignment": str(lease.token),
             "expires_at": lease.expires_at.isoformat().replace("+00:00", "Z"),
-            "left": {"video": url(lease.left_video), "poster": url(lease.left_poster)},
-            "right": {"video": url(lease.right_video), "poster": url(lease.right_poster)},
+            "left": media["left"],
+            "right": media["right"],
             "fps": lease.fps,
             "duration_s": lease.duration_s,
             "n_frames": lease.n_frames,

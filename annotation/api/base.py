@@ -1,7 +1,7 @@
 """Base classes of the ML engineers' API: token or session auth, uniform errors, pagination, downloads."""
 
-from django.core.files.storage import default_storage
 from django.shortcuts import get_object_or_404
+from django.urls import reverse
 from rest_framework.authentication import SessionAuthentication
 from rest_framework.pagination import LimitOffsetPagination
 from rest_framework.response import Response
@@ -48,8 +48,11 @@ def _project(project_id: int) -> Project:
     return get_object_or_404(Project, pk=project_id)
 
 
-def _media_url(request, name: str) -> str | None:
-    return request.build_absolute_uri(default_storage.url(name)) if name else None
+def _clip_file_url(request, clip, file: str) -> str | None:
+    """The absolute URL of a clip's file on the ML API's checked download endpoint (nothing under /media/ is public)."""
+    if not getattr(clip, file).name:
+        return None
+    return request.build_absolute_uri(reverse("api-clip-file", args=[clip.pk, file]))
 
 
 class DownloadApi(MlApi):

@@ -226,8 +226,10 @@ LOGGING = {
     "root": {"handlers": ["console"], "level": os.environ.get("LOG_LEVEL", "INFO")},
     "loggers": {"django.db.backends": {"level": "WARNING"}},
 }
-#: Serve /media/ from Django: on in the demo and tests; elsewhere nginx serves it (deploy/nginx).
-CLIPWISE_SERVE_MEDIA = env_bool("CLIPWISE_SERVE_MEDIA", False)
+#: Nothing under MEDIA_ROOT is public: checked views (frontend.views.checked_media) send each file.
+#: Empty: Django streams the file (demo, tests). A prefix such as "/_clipwise_media/": Django answers
+#: with X-Accel-Redirect to that internal nginx location, which sends it (deploy/nginx/clipwise.conf).
+CLIPWISE_MEDIA_ACCEL_PREFIX = os.environ.get("CLIPWISE_MEDIA_ACCEL_PREFIX", "")
 
 # --- Security headers (safe everywhere; HTTPS-only settings are in production.py) -------
 X_FRAME_OPTIONS = "DENY"

@@ -17,7 +17,6 @@ DEBUG = env_bool("DEBUG", True)
 SECRET_KEY = os.environ.get("SECRET_KEY") or "clipwise-insecure-dev-key-never-use-in-production"
 CLIPWISE_ANONYMISATION_KEY = os.environ.get("CLIPWISE_ANONYMISATION_KEY") or SECRET_KEY
 ALLOWED_HOSTS = env_list("ALLOWED_HOSTS", ["127.0.0.1", "localhost"])
-CLIPWISE_SERVE_MEDIA = env_bool("CLIPWISE_SERVE_MEDIA", True)
 
 if DATABASES["default"]["ENGINE"].endswith("sqlite3"):
     # The demo runs a worker beside the web process: wait for locks instead of failing.

@@ -1,5 +1,7 @@
 """Production settings: HTTPS-only cookies and headers, and a refusal to start on any unsafe value."""
 
+import os
+
 from django.core.exceptions import ImproperlyConfigured
 
 from config.settings.base import *  # noqa: F403
@@ -48,4 +50,5 @@ STORAGES = {
     "default": {"BACKEND": "django.core.files.storage.FileSystemStorage"},
     "staticfiles": {"BACKEND": "whitenoise.storage.CompressedManifestStaticFilesStorage"},
 }
-CLIPWISE_SERVE_MEDIA = env_bool("CLIPWISE_SERVE_MEDIA", False)
+#: nginx sends checked media from its internal location (deploy/nginx/clipwise.conf).
+CLIPWISE_MEDIA_ACCEL_PREFIX = os.environ.get("CLIPWISE_MEDIA_ACCEL_PREFIX", "/_clipwise_media/")

@@ -14,7 +14,6 @@ SECRET_KEY = os.environ.get("SECRET_KEY") or "clipwise-insecure-test-key-never-u
 CLIPWISE_ANONYMISATION_KEY = os.environ.get("CLIPWISE_ANONYMISATION_KEY") or SECRET_KEY
 # The test client's "testserver" and the live server's host are added by Django and pytest-django.
 ALLOWED_HOSTS = env_list("ALLOWED_HOSTS", ["127.0.0.1", "localhost"])
-CLIPWISE_SERVE_MEDIA = env_bool("CLIPWISE_SERVE_MEDIA", True)
 
 PASSWORD_HASHERS = ["django.contrib.auth.hashers.MD5PasswordHasher"]
 MEDIA_ROOT = VAR_DIR / "test-media"

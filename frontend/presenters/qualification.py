@@ -1,4 +1,7 @@
-"""The qualification pages' data: the items as the player takes them, and answers as the annotator saw them."""
+"""The qualification pages' data: the API URLs the test page uses, and answers as the annotator saw them.
+
+The test page holds no item: its script asks the server for each one in turn (qualification.apis).
+"""
 
 from django.urls import reverse
 
@@ -7,25 +10,14 @@ from qualification.models import QualificationAttempt
 _TOKEN_PLACEHOLDER = "00000000-0000-0000-0000-000000000000"
 
 
-def qualification_items(*, attempt: QualificationAttempt) -> list[dict]:
-    """The attempt's items for the player, left and right as shown on screen, without any answer."""
-    items = []
-    for item in attempt.items.select_related("gold__pair__segment_a__clip", "gold__pair__segment_b__clip"):
-        pair = item.gold.pair
-        a, b = pair.segment_a.clip, pair.segment_b.clip
-        left, right = (a, b) if item.left_is_a else (b, a)
-        items.append(
-            {
-                "token": str(item.token),
-                "position": item.position,
-                "left": {"video": left.video.url, "poster": left.poster.url},
-                "right": {"video": right.video.url, "poster": right.poster.url},
-                "fps": left.fps,
-                "duration_s": left.duration_s,
-                "answered": bool(item.choice),
-            }
-        )
-    return items
+def next_item_url(*, attempt: QualificationAttempt) -> str:
+    """The URL the test page asks for its next item."""
+    return reverse("api-qualification-next", args=[attempt.pk])
+
+
+def answered_count(*, attempt: QualificationAttempt) -> int:
+    """How many of the attempt's items are answered (to resume from the right item)."""
+    return attempt.items.exclude(choice="").count()
 
 
 def answer_url_template() -> str:

@@ -15,12 +15,13 @@ from frontend.markdown import render_instructions
 from frontend.permissions import membership_or_404
 from frontend.presenters.qualification import (
     answer_url_template,
-    qualification_items,
+    answered_count,
+    next_item_url,
     qualification_needed,
     qualification_wrong_items,
 )
 from qualification.models import QualificationAttempt
-from qualification.services import attempt_start, attempt_submit, qualification_status
+from qualification.services import attempt_answers_shown, attempt_start, attempt_submit, qualification_status
 
 
 def join(request, token: str):
@@ -112,18 +113,18 @@ def _attempt_for(request, pk: int, attempt_id: int) -> QualificationAttempt:
 
 @login_required
 def qualification_take(request, pk: int, attempt_id: int):
-    """The test itself: the items on the same player as real work, without any answer."""
+    """The test itself, on the same player as real work: the page holds no item; its script asks for one at a time."""
     attempt = _attempt_for(request, pk, attempt_id)
     if attempt.submitted_at:
         return redirect("qualification-result", pk=pk, attempt_id=attempt.pk)
-    items = qualification_items(attempt=attempt)
     return render(
         request,
         "frontend/qualification_take.html",
         {
             "project": attempt.project,
             "attempt": attempt,
-            "items": items,
+            "answered": answered_count(attempt=attempt),
+            "next_url": next_item_url(attempt=attempt),
             "answer_url_template": answer_url_template(),
             "submit_url": reverse("qualification-submit", args=[pk, attempt.pk]),
             "instructions_html": render_instructions(attempt.project.instructions),
@@ -146,11 +147,12 @@ def qualification_submit(request, pk: int, attempt_id: int):
 
 @login_required
 def qualification_result(request, pk: int, attempt_id: int):
-    """The score, and which items were wrong with their explanations."""
+    """The score, and which items were wrong with their explanations (those gold pairs retire for this annotator)."""
     attempt = _attempt_for(request, pk, attempt_id)
     if not attempt.submitted_at:
         return redirect("qualification-take", pk=pk, attempt_id=attempt.pk)
     wrong = qualification_wrong_items(attempt=attempt)
+    attempt_answers_shown(attempt=attempt, items=wrong)
     status = qualification_status(annotator=request.user, project=attempt.project)
     needed = qualification_needed(attempt=attempt)
     return render(

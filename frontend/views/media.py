@@ -1,29 +1,48 @@
-"""Serves media files with HTTP Range support, so browsers can seek and loop clips.
+"""Sends a stored media file once a view has checked who asks: HTTP Range in Django, or X-Accel-Redirect to nginx.
 
-In production nginx serves /media/ itself; this view is for the demo and the tests.
+Nothing under MEDIA_ROOT is public. A view that has decided the request may have a file calls
+``send_media``. With ``CLIPWISE_MEDIA_ACCEL_PREFIX`` set (production) the answer is empty and
+carries ``X-Accel-Redirect: <prefix><stored name>``: nginx sends the file from an internal
+location (deploy/nginx/clipwise.conf), with Range support and without ETag or Last-Modified.
+Otherwise (the demo, the tests) Django streams it and answers a single byte range, so browsers
+can seek and loop clips.
+
+Every answer for the same kind of file carries the same headers: its Content-Type, one
+Cache-Control, Accept-Ranges and the length; no ETag, no Last-Modified, no file name. With clips
+padded to one size per project (annotation.rendering.encode) two clips of a project cannot be
+told apart by their headers.
 """
 
-import mimetypes
 import os
 import re
 
 from django.conf import settings
-from django.http import FileResponse, Http404, HttpResponse
-from django.utils._os import safe_join
+from django.core.files.storage import default_storage
+from django.http import FileResponse, Http404, HttpRequest, HttpResponse
 
 _RANGE = re.compile(r"bytes=(\d*)-(\d*)$")
 
+#: One Cache-Control for every checked media answer: private to the browser that asked, briefly.
+MEDIA_CACHE_CONTROL = "private, max-age=600"
 
-def serve_media(request, path: str):
-    """Return the file under MEDIA_ROOT, honouring a single byte range."""
+
+def send_media(request: HttpRequest, name: str, *, content_type: str) -> HttpResponse:
+    """Answer with the stored file ``name``, honouring a single byte range; 404 if it is not there."""
+    if not name:
+        raise Http404("No such file.")
+    prefix = getattr(settings, "CLIPWISE_MEDIA_ACCEL_PREFIX", "")
+    if prefix:
+        resp = HttpResponse(content_type=content_type)
+        resp["X-Accel-Redirect"] = prefix.rstrip("/") + "/" + name.lstrip("/")
+        resp["Cache-Control"] = MEDIA_CACHE_CONTROL
+        return resp
     try:
-        full = safe_join(str(settings.MEDIA_ROOT), path)
-    except Exception as exc:
+        full = default_storage.path(name)
+    except Exception as exc:  # noqa: BLE001 - a name outside MEDIA_ROOT or a storage without paths
         raise Http404("No such file.") from exc
     if not os.path.isfile(full):
         raise Http404("No such file.")
     size = os.path.getsize(full)
-    content_type = mimetypes.guess_type(full)[0] or "application/octet-stream"
     match = _RANGE.match(request.headers.get("Range", "").strip())
     if match and (match.group(1) or match.group(2)):
         first, last = match.groups()
@@ -35,6 +54,7 @@ def serve_media(request, path: str):
         if start > end or start >= size:
             resp = HttpResponse(status=416)
             resp["Content-Range"] = f"bytes */{size}"
+            resp["Cache-Control"] = MEDIA_CACHE_CONTROL
             return resp
         with open(full, "rb") as fh:
             fh.seek(start)
@@ -44,6 +64,8 @@ def serve_media(request, path: str):
     else:
         resp = FileResponse(open(full, "rb"), content_type=content_type)  # noqa: SIM115 (FileResponse closes it)
         resp["Content-Length"] = str(size)
+        if "Content-Disposition" in resp:
+            del resp["Content-Disposition"]  # FileResponse names the file; the name says nothing anyone needs
     resp["Accept-Ranges"] = "bytes"
-    resp["Cache-Control"] = "private, max-age=3600"
+    resp["Cache-Control"] = MEDIA_CACHE_CONTROL
     return resp

@@ -45,19 +45,11 @@ def page(browser):
 
 
 @pytest.fixture(autouse=True)
-def media_with_ranges(monkeypatch):
-    """Serve media from the live server with HTTP Range support, as nginx and frontend.views.media do.
+def no_public_media(monkeypatch):
+    """The live server serves nothing under /media/ itself, as in production: media go through checked views.
 
-    Django's live server answers /media/ itself with django.views.static.serve, which ignores
-    Range, so Chromium treats the clips as unseekable streams and no player could seek them.
+    Django's live server would answer MEDIA_URL with its own files handler (no checks, no Range).
     """
-    from django.conf import settings
     from django.test import testcases
 
-    from frontend.views.media import serve_media
-
-    monkeypatch.setattr(
-        testcases._MediaFilesHandler,
-        "serve",
-        lambda self, request: serve_media(request, request.path[len(settings.MEDIA_URL) :]),
-    )
+    monkeypatch.setattr(testcases._MediaFilesHandler, "_should_handle", lambda self, path: False)

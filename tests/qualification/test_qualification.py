@@ -1,6 +1,5 @@
-"""The qualification test: drawn from gold pairs, scored on the server, strict pass mark, retries."""
+"""The qualification test: drawn from gold pairs, served one item at a time, scored on the server, retries."""
 
-import json
 import re
 from datetime import timedelta
 
@@ -11,8 +10,16 @@ from django.utils import timezone
 from annotation.access.invitations import invitation_create
 from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
 from annotation.models import Membership
-from qualification.models import GoldPair, QualificationAttempt
-from qualification.services import attempt_start, attempt_submit, gold_pair_create, item_answer, qualification_status
+from qualification.models import GoldPair, QualificationAttempt, QualificationItem
+from qualification.services import (
+    attempt_answers_shown,
+    attempt_start,
+    attempt_submit,
+    gold_pair_create,
+    item_answer,
+    item_next,
+    qualification_status,
+)
 
 from factories import make_project, make_ready_segments, make_user
 
@@ -41,13 +48,21 @@ def annotator(project):
     return user
 
 
+def _screen(item, *, right: bool = True) -> str:
+    """The item's right (or a wrong) answer in screen terms."""
+    answer = item.gold.correct
+    if not right:
+        answer = "b" if answer != "b" else "a"
+    return answer if answer == "equal" else ("left" if (answer == "a") == item.left_is_a else "right")
+
+
 def _answer(attempt, n_right: int) -> None:
-    """Answer the first n_right items right and the rest wrong, in screen terms."""
-    for k, item in enumerate(attempt.items.select_related("gold")):
-        right = item.gold.correct
-        if k >= n_right:
-            right = "b" if right != "b" else "a"
-        screen = right if right == "equal" else ("left" if (right == "a") == item.left_is_a else "right")
+    """Answer the items as they are served: the first n_right right and the rest wrong, in screen terms."""
+    for k in range(attempt.total):
+        served = item_next(annotator=attempt.annotator, attempt=attempt)
+        item = QualificationItem.objects.select_related("gold").get(pk=served.item.pk)
+        assert item.position == k + 1
+        screen = _screen(item, right=k < n_right)
         item_answer(annotator=attempt.annotator, item_token=item.token, choice=screen, decision_ms=1500)
 
 
@@ -65,7 +80,7 @@ def test_pass_needs_strictly_more_than_ninety_percent(project, annotator, n_righ
 
 def test_submit_refuses_unanswered_items(project, annotator):
     attempt = attempt_start(annotator=annotator, project=project)
-    first = attempt.items.first()
+    first = item_next(annotator=annotator, attempt=attempt).item
     item_answer(annotator=annotator, item_token=first.token, choice="left", decision_ms=10)
     with pytest.raises(ClipwiseError, match="Answer every item"):
         attempt_submit(annotator=annotator, attempt=attempt)
@@ -110,40 +125,113 @@ def test_someone_elses_item_is_refused(project, annotator):
         item_answer(annotator=other, item_token=attempt.items.first().token, choice="left", decision_ms=1)
 
 
-def test_the_test_page_carries_no_answer_or_gold_flag(project, annotator):
+def test_the_test_page_holds_no_item_and_the_api_serves_one_at_a_time(project, annotator):
     client = Client()
     client.force_login(annotator)
     r = client.post(f"/projects/{project.pk}/qualification/")
     assert r.status_code == 302
-    page = client.get(r["Location"])
-    html = page.content.decode()
+    html = client.get(r["Location"]).content.decode()
     attempt = QualificationAttempt.objects.get()
-    items = json.loads(
-        re.search(r'<script id="qualification-items" type="application/json">(.*?)</script>', html, re.S).group(1)
-    )
-    assert len(items) == 20
-    assert all(set(i) <= {"token", "position", "left", "right", "fps", "duration_s", "answered"} for i in items)
+    # Before the test starts the page holds no item, no token and no media URL.
+    assert "/m/" not in html and "/media/" not in html and "qualification-items" not in html
+    for item in attempt.items.all():
+        assert str(item.token) not in html
     lowered = html.lower()
     for word in ("gold", "correct", "explanation", "honeypot"):
         assert word not in lowered, f"the test page mentions {word!r}"
-    for gold in GoldPair.objects.filter(pk__in=attempt.items.values("gold")):
-        assert gold.explanation not in html
+
+    next_url = f"/api/v1/qualification/attempts/{attempt.pk}/next"
+    first = client.post(next_url, content_type="application/json").json()
+    assert first["done"] is False and first["answered"] == 0 and first["total"] == 20
+    item = first["item"]
+    assert set(item) == {"token", "position", "left", "right", "fps", "duration_s"} and item["position"] == 1
+    # Media URLs are opaque and of this presentation: no clip, gold, pair or file name in them.
+    for side in ("left", "right"):
+        assert re.fullmatch(r"/m/[A-Za-z0-9_\-:]+", item[side]["video"]), item[side]["video"]
+        assert "clip" not in item[side]["video"]
+    # Asking again before answering gives the same item, never the next one.
+    assert client.post(next_url, content_type="application/json").json()["item"]["token"] == item["token"]
+    assert QualificationItem.objects.filter(attempt=attempt, served_at__isnull=False).count() == 1
+    r = client.post(
+        f"/api/v1/qualification/items/{item['token']}/answer", {"choice": "left"}, content_type="application/json"
+    )
+    assert r.status_code == 200
+    second = client.post(next_url, content_type="application/json").json()["item"]
+    assert second["position"] == 2 and second["token"] != item["token"]
     # Screen order is randomised per presentation: not all items show A on the left.
-    orders = set(attempt.items.values_list("left_is_a", flat=True))
-    assert orders == {True, False}
-    # Media URLs are opaque: the clip token only, no segment, pair or trajectory ids.
-    for i in items:
-        for side in ("left", "right"):
-            assert re.fullmatch(
-                r"/media/clips/[0-9a-f]{2}/[0-9a-f]{32}/\w+\.\w+|/media/test-placeholders/clip\.bin", i[side]["video"]
-            )
+    assert set(attempt.items.values_list("left_is_a", flat=True)) == {True, False}
+
+
+def test_an_item_not_served_yet_cannot_be_answered_and_answers_are_final(project, annotator):
+    attempt = attempt_start(annotator=annotator, project=project)
+    later = attempt.items.get(position=5)
+    with pytest.raises(Conflict, match="not been shown yet"):
+        item_answer(annotator=annotator, item_token=later.token, choice="left", decision_ms=1)
+    first = item_next(annotator=annotator, attempt=attempt).item
+    item_answer(annotator=annotator, item_token=first.token, choice="left", decision_ms=1)
+    item_answer(annotator=annotator, item_token=first.token, choice="left", decision_ms=1)  # a retried request
+    with pytest.raises(Conflict, match="answered already"):
+        item_answer(annotator=annotator, item_token=first.token, choice="right", decision_ms=1)
+
+
+def test_a_retry_draws_unseen_items_and_never_one_whose_answer_was_shown(project, annotator):
+    project.qualification_size = 10
+    project.qualification_cooldown_minutes = 0
+    project.qualification_max_attempts = 5
+    project.save()
+    first = attempt_start(annotator=annotator, project=project)
+    _answer(first, 7)
+    attempt_submit(annotator=annotator, attempt=first)
+    wrong = list(first.items.filter(correct=False))
+    attempt_answers_shown(attempt=first, items=wrong)  # the result page showed their answers
+    first_gold = set(first.items.values_list("gold_id", flat=True))
+    # 24 gold pairs: 10 seen, 14 unseen. The retry takes 10 unseen ones.
+    second = attempt_start(annotator=annotator, project=project)
+    second_gold = set(second.items.values_list("gold_id", flat=True))
+    assert not second_gold & first_gold
+    _answer(second, 10)
+    attempt_submit(annotator=annotator, attempt=second)
+    Membership.objects.filter(user=annotator).update(qualified_at=None)
+    # Now 4 unseen, 17 seen without their answer shown, 3 retired: the third takes the 4 and 6 of the 17.
+    third = attempt_start(annotator=annotator, project=project)
+    third_gold = set(third.items.values_list("gold_id", flat=True))
+    assert not third_gold & {i.gold_id for i in wrong}, "an item whose answer was shown came back"
+    assert len(third_gold - first_gold - second_gold) == 4
+
+
+def test_when_only_retired_items_are_left_the_retry_says_to_ask_the_pm(project, annotator):
+    project.qualification_cooldown_minutes = 0
+    project.save()
+    first = attempt_start(annotator=annotator, project=project)
+    _answer(first, 15)
+    attempt_submit(annotator=annotator, attempt=first)
+    attempt_answers_shown(attempt=first, items=list(first.items.filter(correct=False)))
+    with pytest.raises(ClipwiseError, match="19 gold pairs you have not seen the answers to; the test needs 20"):
+        attempt_start(annotator=annotator, project=project)
+
+
+def test_the_result_page_retires_the_items_it_shows(project, annotator):
+    project.qualification_cooldown_minutes = 0
+    project.save()
+    attempt = attempt_start(annotator=annotator, project=project)
+    _answer(attempt, 18)
+    attempt_submit(annotator=annotator, attempt=attempt)
+    client = Client()
+    client.force_login(annotator)
+    page = client.get(f"/projects/{project.pk}/qualification/{attempt.pk}/result")
+    assert page.status_code == 200
+    shown = attempt.items.filter(answer_shown_at__isnull=False)
+    assert set(shown.values_list("pk", flat=True)) == set(
+        attempt.items.filter(correct=False).values_list("pk", flat=True)
+    )
+    assert shown.count() == 2
 
 
 def test_answer_api_scores_nothing_until_submit(project, annotator):
     client = Client()
     client.force_login(annotator)
     attempt = attempt_start(annotator=annotator, project=project)
-    item = attempt.items.first()
+    item = item_next(annotator=annotator, attempt=attempt).item
     r = client.post(
         f"/api/v1/qualification/items/{item.token}/answer",
         {"choice": "left", "decision_ms": 800},

@@ -1,11 +1,15 @@
 """ML API: segments and clips."""
 
+from django.core.files.storage import default_storage
+from django.http import FileResponse
 from django.shortcuts import get_object_or_404
-from drf_spectacular.utils import extend_schema
+from drf_spectacular.types import OpenApiTypes
+from drf_spectacular.utils import OpenApiResponse, extend_schema
 from rest_framework import serializers
 from rest_framework.response import Response
 
-from annotation.api.base import READ_ERRORS, MlApi, MlListApi, _media_url, _project
+from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi, _clip_file_url, _project
+from annotation.core.errors import NotFound
 from annotation.core.http import error_responses
 from annotation.media.selectors import segments_of
 from annotation.models import Clip, Segment
@@ -14,7 +18,7 @@ from annotation.models import Clip, Segment
 
 
 class ClipSerializer(serializers.Serializer):
-    """A segment's rendered media (absolute URLs once ready)."""
+    """A segment's rendered media (absolute URLs of the checked download endpoint once ready)."""
 
     id = serializers.IntegerField()
     segment = serializers.IntegerField()
@@ -46,9 +50,9 @@ def _clip_data(request, clip: Clip) -> dict:
         "id": clip.pk,
         "segment": clip.segment_id,
         "status": clip.status,
-        "video": _media_url(request, clip.video.name),
-        "poster": _media_url(request, clip.poster.name),
-        "frames": _media_url(request, clip.frames.name),
+        "video": _clip_file_url(request, clip, "video"),
+        "poster": _clip_file_url(request, clip, "poster"),
+        "frames": _clip_file_url(request, clip, "frames"),
         "fps": clip.fps,
         "n_frames": clip.n_frames,
         "duration_s": clip.duration_s,
@@ -112,3 +116,31 @@ class ClipDetailApi(MlApi):
     def get(self, request, clip_id: int):
         clip = get_object_or_404(Clip, pk=clip_id)
         return Response(ClipSerializer(_clip_data(request, clip)).data)
+
+
+#: The files of a clip the ML API sends, with their content types.
+CLIP_FILES = {"video": "video/mp4", "poster": "image/jpeg", "frames": "application/octet-stream"}
+_EXTENSIONS = {"video": "mp4", "poster": "jpg", "frames": "npy"}
+
+
+class ClipFileApi(DownloadApi):
+    """Download one file of a ready clip: video (MP4), poster (JPEG) or frames (.npy) (PM or ML engineer; read scope)."""
+
+    @extend_schema(
+        responses={
+            (200, "application/octet-stream"): OpenApiResponse(OpenApiTypes.BINARY, description="The file."),
+            **error_responses(*READ_ERRORS),
+        },
+        tags=["segments"],
+    )
+    def get(self, request, clip_id: int, file: str):
+        clip = get_object_or_404(Clip, pk=clip_id, status=Clip.Status.READY)
+        name = getattr(clip, file).name if file in CLIP_FILES else ""
+        if not name:
+            raise NotFound(f"A clip has no file {file!r}; ask for one of {', '.join(CLIP_FILES)}.", code="no_such_file")
+        return FileResponse(
+            default_storage.open(name, "rb"),
+            as_attachment=True,
+            filename=f"clip-{clip.pk}-{file}.{_EXTENSIONS[file]}",
+            content_type=CLIP_FILES[file],
+        )

@@ -1,23 +1,19 @@
-// The qualification test: a start screen with the instructions, then each item on the same lockstep
-// player and keys as real work, "Item k of n", and a submit button once every answer is saved.
-// Right and wrong are never shown here: only the server knows them, and it says so after submit.
+// The qualification test: a start screen with the instructions, then one item at a time on the same
+// lockstep player and keys as real work, "Item k of n", and a submit button once every answer is saved.
+// The page holds no item before the test starts: it asks the server for each item after the previous
+// answer is saved, so no item, clip URL or order is known ahead. Right and wrong are never shown here:
+// only the server knows them, and it says so after submit.
 import { postJsonWithRetry } from "./http.js";
-import { PairPlayer, bindPairKeys, instructionsToggle, preloadPair, toast } from "./pair_player.js";
+import { PairPlayer, bindPairKeys, instructionsToggle, toast } from "./pair_player.js";
 
 const RETRY_MS = [500, 1000, 2000, 4000, 8000, 10000, 15000];
-
-function readItems() {
-  const el = document.getElementById("qualification-items");
-  let data = el ? JSON.parse(el.textContent) : [];
-  if (typeof data === "string") data = data ? JSON.parse(data) : []; // given as a JSON string
-  return [...data].sort((a, b) => a.position - b.position);
-}
 
 class QualificationTest {
   constructor(root) {
     this.root = root;
-    this.items = readItems();
-    this.total = this.items.length;
+    this.total = Number(root.dataset.total);
+    this.answered = Number(root.dataset.answered || 0);
+    this.nextUrl = root.dataset.nextUrl;
     this.answerUrl = (token) => root.dataset.answerUrlTemplate.replace("{token}", token);
     this.steps = Object.fromEntries([...root.querySelectorAll("[data-step]")].map((el) => [el.dataset.step, el]));
     this.playerRoot = root.querySelector("[data-pair-player]");
@@ -27,17 +23,14 @@ class QualificationTest {
     this.answerButtons = [...root.querySelectorAll("[data-answer]")];
     this.submitButton = root.querySelector("[data-submit]");
     this.player = new PairPlayer(this.playerRoot, { autoplay: true });
-    this.saved = new Set(this.items.filter((it) => it.answered).map((it) => it.token));
+    this.item = null; // the item on screen
     this.sending = 0;
-    this.index = -1;
     this.step = "start";
-    this.preloaded = null; // {index, clips}
     this.bind();
-    const firstOpen = this.firstUnanswered();
-    if (firstOpen === -1 && this.total > 0) {
+    if (this.total > 0 && this.answered >= this.total) {
       this.showStep("done");
-    } else if (firstOpen > 0) {
-      root.querySelector("[data-start-label]").textContent = `Continue from item ${firstOpen + 1} of ${this.total}`;
+    } else if (this.answered > 0) {
+      root.querySelector("[data-start-label]").textContent = `Continue from item ${this.answered + 1} of ${this.total}`;
     }
   }
 
@@ -68,16 +61,6 @@ class QualificationTest {
     });
   }
 
-  /** Not answered yet: neither saved on the server nor on its way there. */
-  isOpen(i) {
-    return !this.saved.has(this.items[i].token) && !this.items[i].answeredLocally;
-  }
-
-  firstUnanswered() {
-    for (let i = 0; i < this.total; i++) if (this.isOpen(i)) return i;
-    return -1;
-  }
-
   showStep(step) {
     this.step = step;
     for (const [name, el] of Object.entries(this.steps)) el.hidden = name !== step;
@@ -87,7 +70,7 @@ class QualificationTest {
   begin() {
     if (this.step !== "start") return;
     this.showStep("items");
-    this.showItem(this.firstUnanswered());
+    this.fetchNext();
   }
 
   setState(state, message = "") {
@@ -97,102 +80,91 @@ class QualificationTest {
     if (this.status) this.status.textContent = message;
   }
 
-  showItem(index) {
-    if (index === -1) {
+  /** Ask the server for the item to show now (the next one, once the previous answer is saved). */
+  async fetchNext() {
+    this.setState("loading", "Loading the next item…");
+    this.sending += 1;
+    let sent;
+    try {
+      sent = await postJsonWithRetry(this.nextUrl, {}, { retryMs: RETRY_MS });
+    } finally {
+      this.sending -= 1;
+    }
+    if (sent.outcome === "refused") {
+      if (sent.data.code === "submitted") {
+        window.location.reload(); // submitted elsewhere: the server shows the result instead
+        return;
+      }
+      this.setState("error", sent.data.detail || `The server answered ${sent.response.status}. Reload the page to try again.`);
+      return;
+    }
+    if (sent.outcome !== "saved") {
+      this.setState("error", "The server could not be reached. Check your connection, then reload the page.");
+      return;
+    }
+    const data = await sent.response.json();
+    this.answered = data.answered;
+    if (data.done) {
+      this.item = null;
       this.player.destroy();
       this.showStep("done");
       return;
     }
-    this.index = index;
-    const item = this.items[index];
-    const k = index + 1;
-    this.root.querySelector("[data-progress-label]").textContent = `Item ${k} of ${this.total}`;
-    this.root.querySelector("[data-progress-bar]").style.width = `${(100 * this.saved.size) / this.total}%`;
+    this.showItem(data.item);
+  }
+
+  showItem(item) {
+    this.item = item;
+    this.root.querySelector("[data-progress-label]").textContent = `Item ${item.position} of ${this.total}`;
+    this.root.querySelector("[data-progress-bar]").style.width = `${(100 * this.answered) / this.total}%`;
     this.playerRoot.dataset.item = item.token;
     this.setState("loading", "Loading clips…");
-    const pre = this.preloaded?.index === index ? this.preloaded.clips : null;
-    if (this.preloaded && !pre) this.preloaded.clips.discard();
-    this.preloaded = null;
-    this.player.load(item, pre).then(
+    this.player.load(item).then(
       (shown) => {
-        if (shown && this.index === index) this.setState("ready");
+        if (shown && this.item === item) this.setState("ready");
       },
       () => {
-        if (this.index !== index) return;
+        if (this.item !== item) return;
         this.setState("error", "These clips could not be loaded. Reload the page to try again.");
       },
     );
-    // Load the next open item's clips while this one is on screen.
-    const after = this.nextOpen(index);
-    if (after !== -1 && after !== index) this.preloaded = { index: after, clips: preloadPair(this.items[after]) };
   }
 
-  /** The next item still to answer after index, not counting index itself. */
-  nextOpen(index) {
-    for (let i = index + 1; i < this.total; i++) if (this.isOpen(i)) return i;
-    return this.firstUnanswered();
-  }
-
-  answer(choice) {
-    if (this.state !== "ready" || this.index < 0) return;
-    const item = this.items[this.index];
+  /** Save the answer to the item on screen; the next item is asked for once the server has it. */
+  async answer(choice) {
+    if (this.state !== "ready" || !this.item) return;
+    const item = this.item;
     const decision_ms = Math.max(0, Math.round(performance.now() - this.player.readyAt));
-    this.setState("submitting", "Loading the next pair…");
-    item.answeredLocally = true;
-    this.send(item, { choice, decision_ms });
-    this.showItem(this.nextOpen(this.index));
-  }
-
-  async send(item, body) {
+    this.setState("submitting", "Saving your answer…");
     this.sending += 1;
-    this.refreshDone();
+    let sent;
     try {
-      const sent = await postJsonWithRetry(this.answerUrl(item.token), body, { retryMs: RETRY_MS });
-      if (sent.outcome === "saved") {
-        this.saved.add(item.token);
-      } else if (sent.outcome === "refused") {
-        if (sent.data.code === "submitted") {
-          window.location.reload(); // submitted elsewhere: the server shows the result instead
-          return;
-        }
-        item.answeredLocally = false;
-        toast(this.toasts, `Answer to item ${item.position} not saved: ${sent.data.detail || `the server answered ${sent.response.status}.`}`, {
-          kind: "error",
-        });
-      } else {
-        item.answeredLocally = false;
-        toast(this.toasts, `Answer to item ${item.position} could not be sent. Check your connection; you will be asked it again.`, {
-          kind: "error",
-        });
-      }
+      sent = await postJsonWithRetry(this.answerUrl(item.token), { choice, decision_ms }, { retryMs: RETRY_MS });
     } finally {
       this.sending -= 1;
-      this.refreshDone();
     }
+    if (sent.outcome === "saved" || (sent.outcome === "refused" && sent.data.code === "answered")) {
+      this.fetchNext();
+      return;
+    }
+    if (sent.outcome === "refused" && sent.data.code === "submitted") {
+      window.location.reload();
+      return;
+    }
+    const why =
+      sent.outcome === "refused"
+        ? sent.data.detail || `the server answered ${sent.response.status}.`
+        : "it could not be sent. Check your connection and answer again.";
+    toast(this.toasts, `Answer to item ${item.position} not saved: ${why}`, { kind: "error" });
+    this.setState("ready");
   }
 
-  /** On the last screen: enable and focus Submit once every answer is saved, or go back to a lost one. */
+  /** On the last screen: enable and focus Submit. */
   refreshDone() {
-    if (this.step !== "done") return;
-    const label = this.root.querySelector("[data-done-label]");
-    const detail = this.root.querySelector("[data-done-detail]");
-    const allSaved = this.saved.size === this.total;
-    if (allSaved) {
-      label.textContent = `All ${this.total} answered`;
-      detail.textContent = "Submit the test to see your score and the items you got wrong.";
-      this.submitButton.disabled = false;
-      this.submitButton.focus();
-      return;
-    }
-    this.submitButton.disabled = true;
-    if (this.sending > 0) {
-      label.textContent = `All ${this.total} answered`;
-      detail.textContent = "Saving your last answers…";
-      return;
-    }
-    // Some answer was refused or lost: ask it again.
-    this.showStep("items");
-    this.showItem(this.firstUnanswered());
+    this.root.querySelector("[data-done-label]").textContent = `All ${this.total} answered`;
+    this.root.querySelector("[data-done-detail]").textContent = "Submit the test to see your score and the items you got wrong.";
+    this.submitButton.disabled = false;
+    this.submitButton.focus();
   }
 }
 
