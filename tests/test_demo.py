@@ -6,6 +6,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -51,7 +52,8 @@ def test_demo_builds_renders_and_serves_on_embedded_defaults(tmp_path):
     assert "Reusing project" in again.stdout and "rolled out" not in again.stdout
     assert db.execute("SELECT count(*) FROM annotation_trajectory").fetchone()[0] == 6
 
-    # The dev server serves the login page and the clip with byte ranges (browsers seek and loop).
+    # The dev server serves the login page, and nothing under /media/: clips go through checked URLs
+    # (tests/integrity/test_media_access.py; byte ranges in tests/annotation/rendering).
     server = subprocess.Popen(
         [sys.executable, "manage.py", "runserver", "127.0.0.1:8799", "--noreload"], cwd=ROOT, env=env,
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -65,9 +67,9 @@ def test_demo_builds_renders_and_serves_on_embedded_defaults(tmp_path):
                 time.sleep(0.2)
         assert "Log in" in page
         req = urllib.request.Request(f"http://127.0.0.1:8799/media/{video}", headers={"Range": "bytes=0-99"})
-        with urllib.request.urlopen(req, timeout=5) as resp:
-            assert resp.status == 206 and resp.headers["Content-Range"].startswith("bytes 0-99/")
-            assert len(resp.read()) == 100
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.urlopen(req, timeout=5)
+        assert refused.value.code == 404
     finally:
         server.terminate()
         server.wait(timeout=10)

@@ -32,7 +32,7 @@ def test_lease_and_submit_round_trip(setup):
     assert r.status_code == 200
     body = r.json()
     assert set(body) == {"assignment", "expires_at", "left", "right", "fps", "duration_s", "n_frames"}
-    assert body["left"]["video"].startswith("/media/")
+    assert body["left"]["video"].startswith("/m/") and client.get(body["left"]["video"]).status_code == 200
     s = client.post(
         "/api/v1/judgements",
         {"assignment": body["assignment"], "choice": "equal", "client_id": str(uuid.uuid4()), "decision_ms": 700},

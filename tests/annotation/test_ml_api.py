@@ -264,7 +264,7 @@ def test_segments_carry_absolute_media_urls(world):
     page = client.get(f"/api/v1/projects/{world['project'].pk}/segments?limit=2").json()
     assert page["count"] == 8 and len(page["results"]) == 2 and page["next"]
     clip = page["results"][0]["clip"]
-    assert clip["status"] == "ready" and clip["video"].startswith("http://testserver/media/")
+    assert clip["status"] == "ready" and clip["video"] == f"http://testserver/api/v1/clips/{clip['id']}/video"
     assert client.get(f"/api/v1/projects/{world['project'].pk}/segments?clip_status=failed").json()["count"] == 0
     r = client.get(f"/api/v1/projects/{world['project'].pk}/segments?clip_status=nope")
     assert r.status_code == 400 and r.json()["field"] == "clip_status"
