@@ -27,7 +27,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from annotation.rendering.encode import ClipEncoder, save_frames, save_poster, shrink
+from annotation.rendering.encode import ClipEncoder, cbr_bitrate, save_frames, save_poster, shrink
 from annotation.sim.envs import make_env, mujoco_warnings_to_logging
 
 _X264_PRESETS = (
@@ -71,7 +71,9 @@ class RenderConfig:
     frames_size: int = 96
     """Side of the square frames kept for vision models (frames.npy), pixels."""
     crf: int = 23
-    """x264 constant rate factor: 0 lossless .. 51 worst; 23 is x264's default."""
+    """x264 constant rate factor: 0 lossless .. 51 worst; 23 is x264's default. Used only when constant_size is off."""
+    constant_size: bool = True
+    """Encode at a constant bit rate and pad clips and posters to one size per settings and length, so sizes say nothing."""
     preset: str = "veryfast"
     """x264 speed preset."""
     encoder_threads: int = 1
@@ -312,6 +314,7 @@ class ClipRenderer:
             crf=cfg.crf,
             preset=cfg.preset,
             threads=cfg.encoder_threads,
+            bitrate=cbr_bitrate(width=cfg.width, height=cfg.height, fps=cfg.fps) if cfg.constant_size else None,
         )
         encode_s += time.perf_counter() - t0
         try:
@@ -336,7 +339,7 @@ class ClipRenderer:
             encoder.abort()
             raise
         assert poster is not None
-        save_poster(poster_path, poster, quality=cfg.poster_quality)
+        save_poster(poster_path, poster, quality=cfg.poster_quality, padded=cfg.constant_size)
         save_frames(frames_path, small)
         encode_s += time.perf_counter() - t0
         return RenderResult(
