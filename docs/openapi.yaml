@@ -52,6 +52,60 @@ paths:
                 $ref: '#/components/schemas/ApiError'
           description: Too many requests for this token; retry after the Retry-After
             header's seconds.
+  /api/v1/clips/{clip_id}/{file}:
+    get:
+      operationId: clips_file_retrieve
+      description: 'Download one file of a ready clip: video (MP4), poster (JPEG)
+        or frames (.npy) (PM or ML engineer; read scope).'
+      parameters:
+      - in: path
+        name: clip_id
+        schema:
+          type: integer
+        required: true
+      - in: path
+        name: file
+        schema:
+          type: string
+        required: true
+      tags:
+      - segments
+      security:
+      - tokenAuth: []
+      - cookieAuth: []
+      responses:
+        '200':
+          content:
+            application/octet-stream:
+              schema:
+                type: string
+                format: binary
+          description: The file.
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: No credentials, or an unknown, revoked or expired token.
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: Authenticated, but this role or token scope may not do this.
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: No such object.
+        '429':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: Too many requests for this token; retry after the Retry-After
+            header's seconds.
   /api/v1/exports/{export_id}:
     get:
       operationId: exports_retrieve
@@ -1127,11 +1181,51 @@ paths:
                 $ref: '#/components/schemas/ApiError'
           description: Too many requests for this token; retry after the Retry-After
             header's seconds.
+  /api/v1/qualification/attempts/{attempt_id}/next:
+    post:
+      operationId: qualification_attempts_next_create
+      description: The attempt's item to show now (served one at a time, each after
+        the previous answer), or done.
+      parameters:
+      - in: path
+        name: attempt_id
+        schema:
+          type: integer
+        required: true
+      tags:
+      - qualification
+      security:
+      - cookieAuth: []
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ItemNextOutput'
+          description: ''
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: This attempt is not yours.
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: No such object.
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: The attempt is submitted; see the result.
   /api/v1/qualification/items/{token}/answer:
     post:
       operationId: qualification_items_answer_create
-      description: Record the answer to one test item, in screen terms; it can change
-        until the attempt is submitted.
+      description: Record the answer to the item on screen, in screen terms; answers
+        are final, scoring happens on submit.
       parameters:
       - in: path
         name: token
@@ -1179,7 +1273,8 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ApiError'
-          description: The attempt is submitted; answers are final.
+          description: The item is not shown yet or answered already, or the attempt
+            is submitted.
   /api/v1/runs/{run_id}:
     get:
       operationId: runs_retrieve
@@ -1469,7 +1564,8 @@ components:
         * `resnet18` - ResNet-18 encoder + MLP head on frames
     Clip:
       type: object
-      description: A segment's rendered media (absolute URLs once ready).
+      description: A segment's rendered media (absolute URLs of the checked download
+        endpoint once ready).
       properties:
         id:
           type: integer
@@ -1537,7 +1633,8 @@ components:
       - total
     ClipMedia:
       type: object
-      description: Opaque media URLs of one side of a pair.
+      description: 'Media URLs of one side of a pair: opaque, for this lease and this
+        annotator only, until the lease ends.'
       properties:
         video:
           type: string
@@ -1751,6 +1848,32 @@ components:
       description: |-
         * `jsonl` - JSONL + per-segment .npz, zipped
         * `parquet` - Parquet tables, zipped
+    Item:
+      type: object
+      description: 'One test item as the player shows it: no answer, no gold id, no
+        clip name.'
+      properties:
+        token:
+          type: string
+          format: uuid
+        position:
+          type: integer
+        left:
+          $ref: '#/components/schemas/ItemMedia'
+        right:
+          $ref: '#/components/schemas/ItemMedia'
+        fps:
+          type: integer
+        duration_s:
+          type: number
+          format: double
+      required:
+      - duration_s
+      - fps
+      - left
+      - position
+      - right
+      - token
     ItemAnswerInputRequest:
       type: object
       properties:
@@ -1771,6 +1894,37 @@ components:
           type: integer
       required:
       - answered
+      - total
+    ItemMedia:
+      type: object
+      description: 'Media URLs of one side of an item: opaque, for this item and this
+        annotator only, until it is answered.'
+      properties:
+        video:
+          type: string
+        poster:
+          type: string
+      required:
+      - poster
+      - video
+    ItemNextOutput:
+      type: object
+      properties:
+        done:
+          type: boolean
+          description: 'Every item is answered: submit the test.'
+        answered:
+          type: integer
+        total:
+          type: integer
+        item:
+          allOf:
+          - $ref: '#/components/schemas/Item'
+          nullable: true
+      required:
+      - answered
+      - done
+      - item
       - total
     JudgementListOutput:
       type: object

@@ -29,7 +29,7 @@ class QualificationApi(APIView):
         return uniform_exception_handler
 
 
-class ClipMediaSerializer(serializers.Serializer):
+class ItemMediaSerializer(serializers.Serializer):
     """Media URLs of one side of an item: opaque, for this item and this annotator only, until it is answered."""
 
     video = serializers.CharField()
@@ -41,8 +41,8 @@ class ItemSerializer(serializers.Serializer):
 
     token = serializers.UUIDField()
     position = serializers.IntegerField()
-    left = ClipMediaSerializer()
-    right = ClipMediaSerializer()
+    left = ItemMediaSerializer()
+    right = ItemMediaSerializer()
     fps = serializers.IntegerField()
     duration_s = serializers.FloatField()
 

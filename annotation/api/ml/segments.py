@@ -131,6 +131,7 @@ class ClipFileApi(DownloadApi):
             (200, "application/octet-stream"): OpenApiResponse(OpenApiTypes.BINARY, description="The file."),
             **error_responses(*READ_ERRORS),
         },
+        operation_id="clips_file_retrieve",
         tags=["segments"],
     )
     def get(self, request, clip_id: int, file: str):
