@@ -66,7 +66,11 @@ def _shot(page, name: str) -> None:
 
 
 def _build_project():
-    """8 rendered segments (4 gait, 4 random), 20 gold pairs between them, 12 production pairs and a sign-up link."""
+    """8 rendered segments (4 gait, 4 random), 24 gold pairs between them, 12 production pairs and a sign-up link.
+
+    24, not 20: the two items whose answers the first result page shows are retired for the annotator,
+    so the retry needs 20 others.
+    """
     project = make_project(name="Journey project", instructions=INSTRUCTIONS, qualification_cooldown_minutes=0)
     for policy, seed in (("gait", 0), ("gait", 1), ("random", 0), ("random", 1)):
         trajectory_rollout(project=project, policy=policy, steps=60, seed=seed)
@@ -79,7 +83,7 @@ def _build_project():
     gait = list(segments.filter(trajectory__source=Trajectory.Source.SCRIPTED))
     rand = list(segments.filter(trajectory__source=Trajectory.Source.RANDOM))
     combos = list(itertools.product(gait, rand))  # 16 combinations, each in either order: up to 32 gold pairs
-    for k in range(20):
+    for k in range(24):
         g, r = combos[k % len(combos)]
         gait_first = (k < len(combos)) == (k % 2 == 0)
         a, b = (g, r) if gait_first else (r, g)
@@ -100,6 +104,9 @@ def _take_test(page, attempt: QualificationAttempt, wrong_positions: set[int]) -
     page.wait_for_selector("[data-step=start]:not([hidden])")
     _shot(page, f"test{attempt.number}_start")
     assert "forward" in page.inner_text("[data-step=start]"), "the instructions come first"
+    html = page.content()
+    assert "/m/" not in html and "/media/" not in html, "a clip URL is in the page before the test starts"
+    assert not any(str(t) in html for t in attempt.items.values_list("token", flat=True)), "an item is in the page"
     page.keyboard.press("Enter")
     for k in range(1, attempt.total + 1):
         page.wait_for_selector("[data-pair-player][data-state=ready]", timeout=30_000)
@@ -167,6 +174,8 @@ def test_new_annotator_signs_up_qualifies_and_labels_by_keyboard(celery_worker, 
     with page.expect_navigation():
         page.click("button:has-text('Retry the test')")
     second = QualificationAttempt.objects.get(annotator__username="newbie", number=2)
+    shown = set(QualificationItem.objects.filter(attempt=first, position__in=(4, 11)).values_list("gold_id", flat=True))
+    assert not shown & set(second.items.values_list("gold_id", flat=True)), "an item whose answer was shown came back"
     _take_test(page, second, wrong_positions={7})
     assert page.inner_text("[data-score]") == "19 of 20"
     assert page.get_attribute("[data-result]", "data-result") == "passed"
