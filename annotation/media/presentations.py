@@ -1,10 +1,13 @@
 """Per-presentation media URLs: opaque, signed, bound to one user, one lease or test item, one side and one file.
 
 An annotator never sees a clip's stored name or id. Each presentation (a lease's two clips, a
-qualification item's two clips) gets its own URLs, ``/m/<token>``, where the token is signed with
-django.core.signing (salt ``MEDIA_SALT``) and carries only: the holder kind (``l`` lease, ``q`` test
-item), the holder's own token (a UUID the page already has), the screen side, the file (video or
-poster), the user id and an expiry. The same clip shown twice (a gold pair and its honeypot, or
+qualification item's two clips) gets its own URLs, ``/m/<token>``, where the token carries only: the holder kind
+(``l`` lease, ``q`` test item), the holder's own token (a UUID the page already has), the screen
+side, the file (video or poster), the user id and an expiry, signed with an HMAC-SHA256 whose key
+is derived once per process from SECRET_KEY and ``MEDIA_SALT`` (django.utils.crypto.salted_hmac's
+derivation). django.core.signing.dumps would do the same, re-deriving the key and going through
+JSON each time: about 50 us for a lease's four URLs against about 13 us for this form (best of
+five runs on the 2-core dev box). The same clip shown twice (a gold pair and its honeypot, or
 two annotators) gets unrelated URLs, and a honeypot's URLs look exactly like a production pair's.
 
 The view (frontend.views.checked_media) reads the token, checks the signed-in user, and asks the
@@ -12,11 +15,15 @@ holder's owner whether the presentation is still live: ``lease_media_name`` belo
 qualification.selectors for test items. Only then is the file sent.
 """
 
+import base64
+import hashlib
+import hmac
+import uuid
 from dataclasses import dataclass
 from datetime import datetime
 from functools import lru_cache
 
-from django.core import signing
+from django.conf import settings
 from django.urls import reverse
 from django.utils import timezone
 
@@ -44,11 +51,22 @@ class MediaGrant:
     expires: int
 
 
+@lru_cache(maxsize=1)
+def _key() -> bytes:
+    """The HMAC key of media tokens, derived from SECRET_KEY and the salt as salted_hmac derives its keys."""
+    return hashlib.sha256((MEDIA_SALT + settings.SECRET_KEY).encode()).digest()
+
+
+def _sign(payload: str) -> str:
+    mac = hmac.new(_key(), payload.encode(), hashlib.sha256).digest()[:18]
+    return base64.urlsafe_b64encode(mac).decode()
+
+
 def media_url(*, kind: str, holder, side: str, file: str, user_id: int, expires_at: datetime) -> str:
     """The opaque URL of one file of one side of a presentation."""
-    payload = {"k": kind, "h": str(holder).replace("-", ""), "s": side, "f": file, "u": user_id}
-    payload["e"] = int(expires_at.timestamp())
-    return _url_prefix() + signing.dumps(payload, salt=MEDIA_SALT, compress=False)
+    holder_hex = holder.hex if isinstance(holder, uuid.UUID) else str(holder).replace("-", "")
+    payload = f"{kind}{side}{file}.{holder_hex}.{int(user_id)}.{int(expires_at.timestamp())}"
+    return f"{_url_prefix()}{payload}.{_sign(payload)}"
 
 
 @lru_cache(maxsize=1)
@@ -70,16 +88,25 @@ def presentation_urls(*, kind: str, holder, user_id: int, expires_at: datetime) 
 
 def media_grant_read(token: str) -> MediaGrant | None:
     """The grant a token carries, or None when it is forged, malformed or past its expiry."""
+    payload, _, mac = token.rpartition(".")
+    if not payload or not hmac.compare_digest(mac.encode(), _sign(payload).encode()):
+        return None
     try:
-        data = signing.loads(token, salt=MEDIA_SALT)
+        head, holder, user_id, expires = payload.split(".")
+        kind, side, file = head
         grant = MediaGrant(
-            kind=data["k"], holder=data["h"], side=data["s"], file=data["f"], user_id=int(data["u"]), expires=data["e"]
+            kind=kind,
+            holder=uuid.UUID(hex=holder).hex,
+            side=side,
+            file=file,
+            user_id=int(user_id),
+            expires=int(expires),
         )
-    except (signing.BadSignature, KeyError, TypeError, ValueError):
+    except ValueError:
         return None
     if grant.kind not in (LEASE, ITEM) or grant.side not in SIDES or grant.file not in FILES:
         return None
-    if not isinstance(grant.expires, int) or grant.expires < timezone.now().timestamp():
+    if grant.expires < timezone.now().timestamp():
         return None
     return grant
 

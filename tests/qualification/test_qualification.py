@@ -147,7 +147,7 @@ def test_the_test_page_holds_no_item_and_the_api_serves_one_at_a_time(project, a
     assert set(item) == {"token", "position", "left", "right", "fps", "duration_s"} and item["position"] == 1
     # Media URLs are opaque and of this presentation: no clip, gold, pair or file name in them.
     for side in ("left", "right"):
-        assert re.fullmatch(r"/m/[A-Za-z0-9_\-:]+", item[side]["video"]), item[side]["video"]
+        assert re.fullmatch(r"/m/[A-Za-z0-9_.\-]+", item[side]["video"]), item[side]["video"]
         assert "clip" not in item[side]["video"]
     # Asking again before answering gives the same item, never the next one.
     assert client.post(next_url, content_type="application/json").json()["item"]["token"] == item["token"]
