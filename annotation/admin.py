@@ -184,6 +184,7 @@ class ClipAdmin(admin.ModelAdmin):
     list_filter = ("status", "segment__project")
     readonly_fields = ("token", "preview_video", "error", "attempts", "render_seconds", "n_frames", "duration_s")
     raw_id_fields = ("segment",)
+    list_select_related = ("segment",)  # the previews' URLs name the segment's project
     actions = [rerender]
 
     @admin.display(description="poster")
