@@ -6,6 +6,7 @@ from django.contrib.auth.admin import UserAdmin
 from django.contrib.auth.forms import AdminUserCreationForm, UserChangeForm
 from django.contrib.auth.models import User
 from django.db.models import Count, Q
+from django.urls import reverse
 from django.utils.html import format_html
 
 from annotation.access.memberships import membership_set_status
@@ -197,6 +198,11 @@ def rerender(modeladmin, request, queryset):
     messages.info(request, f"Queued {len(ids)} clips for rendering.")
 
 
+def _clip_file_url(clip: Clip, file: str) -> str:
+    """The PM-only URL of a clip's file (nothing under /media/ is public)."""
+    return reverse("pm-clip-media", args=[clip.segment.project_id, clip.pk, file])
+
+
 @admin.register(Clip)
 class ClipAdmin(admin.ModelAdmin):
     """Rendered clips with a preview, their status and errors."""
@@ -205,18 +211,19 @@ class ClipAdmin(admin.ModelAdmin):
     list_filter = ("status", "segment__project")
     readonly_fields = ("token", "preview_video", "error", "attempts", "render_seconds", "n_frames", "duration_s")
     raw_id_fields = ("segment",)
+    list_select_related = ("segment",)  # the previews' URLs name the segment's project
     actions = [rerender]
 
     @admin.display(description="poster")
     def preview(self, obj: Clip):
         if obj.poster:
-            return format_html('<img src="{}" width="64" height="64" alt="">', obj.poster.url)
+            return format_html('<img src="{}" width="64" height="64" alt="">', _clip_file_url(obj, "poster"))
         return "—"
 
     @admin.display(description="video")
     def preview_video(self, obj: Clip):
         if obj.video:
-            return format_html('<video src="{}" controls loop muted width="256"></video>', obj.video.url)
+            return format_html('<video src="{}" controls loop muted width="256"></video>', _clip_file_url(obj, "video"))
         return "—"
 
 

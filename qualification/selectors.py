@@ -1,4 +1,4 @@
-"""Read-side queries of qualification: gold pools, pass rates and honeypot accuracy, for the PM dashboard."""
+"""Read-side queries of qualification: gold pools and their health, pass rates and honeypot accuracy for the PM dashboard, test items' media."""
 
 import math
 from collections import Counter
@@ -9,8 +9,9 @@ from django.db.models import Count, Q, QuerySet
 
 from annotation.core.cache import TtlCache
 from annotation.media.clips import clip_frames
+from annotation.media.presentations import FILES, MediaGrant, side_file_name
 from annotation.models import Clip, Membership, Project
-from qualification.models import GoldPair, GoldPoolSettings, HoneypotAnswer, QualificationAttempt
+from qualification.models import GoldPair, GoldPoolSettings, HoneypotAnswer, QualificationAttempt, QualificationItem
 
 #: gold_clip_reuse of a project without a GoldPoolSettings row.
 DEFAULT_GOLD_CLIP_REUSE = GoldPoolSettings._meta.get_field("gold_clip_reuse").default
@@ -272,3 +273,25 @@ def gold_pool_health(*, project: Project) -> tuple[PoolHealth, ...]:
             )
         )
     return tuple(result)
+
+
+def item_media_name(*, grant: MediaGrant, user) -> str | None:
+    """The stored name a test item's grant opens: the user's served, unanswered item of an open attempt."""
+    field = FILES[grant.file]
+    row = (
+        QualificationItem.objects.filter(
+            token=grant.holder,
+            attempt__annotator_id=user.pk,
+            attempt__submitted_at__isnull=True,
+            served_at__isnull=False,
+            answered_at__isnull=True,
+            attempt__project__memberships__user_id=user.pk,
+            attempt__project__memberships__status__in=[Membership.Status.ACTIVE, Membership.Status.PAUSED],
+        )
+        .values_list("left_is_a", f"gold__pair__segment_a__clip__{field}", f"gold__pair__segment_b__clip__{field}")
+        .first()
+    )
+    if row is None:
+        return None
+    left_is_a, a, b = row
+    return side_file_name(left_is_a=left_is_a, side=grant.side, names={"a": a, "b": b}) or None

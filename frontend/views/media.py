@@ -1,36 +1,52 @@
-"""Serves media files with HTTP Range support, so browsers can seek and loop clips.
+"""Sends a stored media file once a view has checked who asks: HTTP Range in Django, or X-Accel-Redirect to nginx.
 
-In production nginx serves /media/ itself (deploy/nginx/clipwise.conf, with the same rule);
-this view is for the demo and the tests. Only rendered clip media (clips/: video, poster, frames)
-is sent inline, with its own type; every other file (an uploaded MJCF model, a trajectory) is
-sent as an attachment of type application/octet-stream, so no upload is ever shown as a page
-of this site.
+Nothing under MEDIA_ROOT is public. A view that has decided the request may have a file calls
+``send_media``. With ``CLIPWISE_MEDIA_ACCEL_PREFIX`` set (production) the answer is empty and
+carries ``X-Accel-Redirect: <prefix><stored name>``: nginx sends the file from an internal
+location (deploy/nginx/clipwise.conf), with Range support and without ETag or Last-Modified.
+Otherwise (the demo, the tests) Django streams it and answers a single byte range, so browsers
+can seek and loop clips.
+
+Every answer for the same kind of file carries the same headers: its Content-Type, one
+Cache-Control, Accept-Ranges and the length; no ETag, no Last-Modified, no file name. With clips
+padded to one size per project (annotation.rendering.encode) two clips of a project cannot be
+told apart by their headers. Every answer carries ``X-Content-Type-Options: nosniff``, and a view
+sends anything that is not rendered clip media as an attachment (``attachment=True``), so no upload
+is ever shown as a page of this site.
 """
 
-import mimetypes
 import os
 import re
 
 from django.conf import settings
-from django.http import FileResponse, Http404, HttpResponse
-from django.utils._os import safe_join
+from django.core.files.storage import default_storage
+from django.http import FileResponse, Http404, HttpRequest, HttpResponse
 
 _RANGE = re.compile(r"bytes=(\d*)-(\d*)$")
-#: The extensions of rendered clip media, the only files sent inline.
-_INLINE_CLIP_SUFFIXES = (".mp4", ".jpg", ".npy")
+
+#: One Cache-Control for every checked media answer: private to the browser that asked, briefly.
+MEDIA_CACHE_CONTROL = "private, max-age=600"
 
 
-def serve_media(request, path: str):
-    """Return the file under MEDIA_ROOT, honouring a single byte range."""
+def send_media(request: HttpRequest, name: str, *, content_type: str, attachment: bool = False) -> HttpResponse:
+    """Answer with the stored file ``name``, honouring a single byte range; 404 if it is not there.
+
+    attachment: send it as a download (Content-Disposition: attachment), never shown inline.
+    """
+    if not name:
+        raise Http404("No such file.")
+    prefix = getattr(settings, "CLIPWISE_MEDIA_ACCEL_PREFIX", "")
+    if prefix:
+        resp = HttpResponse(content_type=content_type)
+        resp["X-Accel-Redirect"] = prefix.rstrip("/") + "/" + name.lstrip("/")
+        return _common_headers(resp, attachment=attachment)
     try:
-        full = safe_join(str(settings.MEDIA_ROOT), path)
-    except Exception as exc:
+        full = default_storage.path(name)
+    except Exception as exc:  # noqa: BLE001 - a name outside MEDIA_ROOT or a storage without paths
         raise Http404("No such file.") from exc
     if not os.path.isfile(full):
         raise Http404("No such file.")
     size = os.path.getsize(full)
-    inline = path.startswith("clips/") and path.endswith(_INLINE_CLIP_SUFFIXES)
-    content_type = (mimetypes.guess_type(full)[0] if inline else None) or "application/octet-stream"
     match = _RANGE.match(request.headers.get("Range", "").strip())
     if match and (match.group(1) or match.group(2)):
         first, last = match.groups()
@@ -42,7 +58,7 @@ def serve_media(request, path: str):
         if start > end or start >= size:
             resp = HttpResponse(status=416)
             resp["Content-Range"] = f"bytes */{size}"
-            return resp
+            return _common_headers(resp, attachment=attachment)
         with open(full, "rb") as fh:
             fh.seek(start)
             body = fh.read(end - start + 1)
@@ -51,9 +67,15 @@ def serve_media(request, path: str):
     else:
         resp = FileResponse(open(full, "rb"), content_type=content_type)  # noqa: SIM115 (FileResponse closes it)
         resp["Content-Length"] = str(size)
-    if not inline:
-        resp["Content-Disposition"] = f'attachment; filename="{os.path.basename(full)}"'
-    resp["X-Content-Type-Options"] = "nosniff"
+        if "Content-Disposition" in resp:
+            del resp["Content-Disposition"]  # FileResponse names the file; the name says nothing anyone needs
     resp["Accept-Ranges"] = "bytes"
-    resp["Cache-Control"] = "private, max-age=3600"
+    return _common_headers(resp, attachment=attachment)
+
+
+def _common_headers(resp: HttpResponse, *, attachment: bool) -> HttpResponse:
+    resp["Cache-Control"] = MEDIA_CACHE_CONTROL
+    resp["X-Content-Type-Options"] = "nosniff"
+    if attachment:
+        resp["Content-Disposition"] = "attachment"
     return resp
