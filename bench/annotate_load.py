@@ -1,6 +1,7 @@
 """Load benchmark of the annotation cycle (lease the next pair, submit a judgement) on gunicorn + PostgreSQL.
 
-Simulated annotators loop next-pair -> judgement over keep-alive HTTP connections at
+Simulated annotators loop next-pair -> (the first KiB of both clips through their checked
+per-lease URLs, as a video element asks; --no-media skips it) -> judgement over keep-alive HTTP connections at
 1, 5, 20 and 50 at once, each level for a bounded time. Prints cycles/s and p50/p95/p99
 per endpoint, the load client's own CPU use, the CPU the server used per cycle (gunicorn's
 processes, PostgreSQL's) and how many of the machine's cores were busy, then checks the
@@ -87,11 +88,18 @@ def setup_database(n_pairs: int, n_users: int) -> tuple[int, list[tuple[str, str
     )
     Clip.objects.bulk_create(
         [
-            Clip(segment=s, status="ready", video=f"clips/{i}.mp4", poster=f"clips/{i}.jpg", frames=f"clips/{i}.npy",
+            Clip(segment=s, status="ready", video=f"bench-clips/{i}.mp4", poster=f"bench-clips/{i}.jpg", frames=f"bench-clips/{i}.npy",
                  fps=30, duration_s=1.5, n_frames=45, width=256, height=256)
             for i, s in enumerate(segs)
         ]
     )  # fmt: skip
+    # Real files behind the clips (64 KiB of noise each), so the media checks send bytes as for a real clip.
+    clip_dir = Path(settings.MEDIA_ROOT) / "bench-clips"
+    clip_dir.mkdir(parents=True, exist_ok=True)
+    for i in range(200):
+        path = clip_dir / f"{i}.mp4"
+        if not path.exists() or path.stat().st_size != 65536:
+            path.write_bytes(os.urandom(65536))
     rng = np.random.default_rng(0)
     with transaction.atomic():
         pairs = []
@@ -116,7 +124,7 @@ def setup_database(n_pairs: int, n_users: int) -> tuple[int, list[tuple[str, str
         Membership.objects.create(project=project, user=user, qualified_at=timezone.now())
         store = SessionStore()  # the configured engine's, so the server reads it back
         store["_auth_user_id"] = str(user.pk)
-        store["_auth_user_backend"] = settings.AUTHENTICATION_BACKENDS[0]
+        store["_auth_user_backend"] = next(b for b in settings.AUTHENTICATION_BACKENDS if "axes" not in b)
         store["_auth_user_hash"] = user.get_session_auth_hash()
         store.save()
         creds.append((store.session_key, secrets.token_hex(16)))
@@ -145,6 +153,13 @@ class KeepAliveConnection:
     def post(self, path: str, body: bytes) -> tuple[int, bytes]:
         """POST body to path; returns (status, response body)."""
         request = f"POST {path} HTTP/1.1\r\n{self.head}Content-Length: {len(body)}\r\n\r\n".encode() + body
+        return self._send(request)
+
+    def get_range(self, path: str, first: int, last: int) -> tuple[int, bytes]:
+        """GET bytes first..last of path (what a video element asks for first); returns (status, body)."""
+        return self._send(f"GET {path} HTTP/1.1\r\n{self.head}Range: bytes={first}-{last}\r\n\r\n".encode())
+
+    def _send(self, request: bytes) -> tuple[int, bytes]:
         for attempt in (0, 1):
             if self.sock is None:
                 self._connect()
@@ -190,9 +205,9 @@ class KeepAliveConnection:
 class Annotator(threading.Thread):
     """One simulated annotator: next-pair, then judgement, over one keep-alive connection."""
 
-    def __init__(self, project_id: int, session: str, csrf: str, stop_at: float, results: dict) -> None:
+    def __init__(self, project_id: int, session: str, csrf: str, stop_at: float, results: dict, media: bool) -> None:
         super().__init__(daemon=True)
-        self.project_id, self.stop_at, self.results = project_id, stop_at, results
+        self.project_id, self.stop_at, self.results, self.media = project_id, stop_at, results, media
         self.headers = {
             "Cookie": f"sessionid={session}; csrftoken={csrf}",
             "X-CSRFToken": csrf,
@@ -208,7 +223,7 @@ class Annotator(threading.Thread):
 
     def run(self) -> None:
         conn = KeepAliveConnection("127.0.0.1", PORT, self.headers)
-        nxt, sub, errors = [], [], 0
+        nxt, sub, media, errors = [], [], [], 0
         cycles = 0
         while time.perf_counter() < self.stop_at:
             status, data, dt = self._post(conn, f"/api/v1/projects/{self.project_id}/next-pair", b"")
@@ -218,9 +233,16 @@ class Annotator(threading.Thread):
             if status != 200:
                 errors += 1
                 continue
+            lease = json.loads(data)
+            if self.media:
+                for side in ("left", "right"):
+                    t0 = time.perf_counter()
+                    got, _ = conn.get_range(lease[side]["video"], 0, 1023)
+                    media.append(time.perf_counter() - t0)
+                    errors += got != 206
             body = json.dumps(
                 {
-                    "assignment": json.loads(data)["assignment"],
+                    "assignment": lease["assignment"],
                     "choice": "left",
                     "client_id": str(uuid.uuid4()),
                     "decision_ms": 800,
@@ -236,6 +258,7 @@ class Annotator(threading.Thread):
         with RESULTS_LOCK:
             self.results["next"].extend(nxt)
             self.results["submit"].extend(sub)
+            self.results["media"].extend(media)
             self.results["cycles"] += cycles
             self.results["errors"] += errors
 
@@ -273,14 +296,16 @@ def machine_busy_seconds() -> float:
     return (sum(fields[:8]) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")
 
 
-def run_level(project_id: int, creds, n: int, seconds: float, server_pgid: int | None = None) -> dict:
+def run_level(
+    project_id: int, creds, n: int, seconds: float, server_pgid: int | None = None, *, media: bool = True
+) -> dict:
     """n annotators for `seconds`; returns throughput, latencies and the CPU used per cycle."""
-    results = {"next": [], "submit": [], "cycles": 0, "errors": 0}
+    results = {"next": [], "submit": [], "media": [], "cycles": 0, "errors": 0}
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     srv0 = server_cpu_seconds(server_pgid) if server_pgid else (0.0, 0.0)
     busy0 = machine_busy_seconds()
     t0 = time.perf_counter()
-    threads = [Annotator(project_id, s, c, t0 + seconds, results) for s, c in creds[:n]]
+    threads = [Annotator(project_id, s, c, t0 + seconds, results, media) for s, c in creds[:n]]
     for t in threads:
         t.start()
     for t in threads:
@@ -293,7 +318,7 @@ def run_level(project_id: int, creds, n: int, seconds: float, server_pgid: int |
     per_cycle = 1000 / max(1, results["cycles"])  # ms of CPU per completed cycle
     return {"n": n, "wall": wall, "cycles_per_s": results["cycles"] / wall, "errors": results["errors"],
             "client_cores": client_cpu, "web_ms": (srv1[0] - srv0[0]) * per_cycle,
-            "db_ms": (srv1[1] - srv0[1]) * per_cycle, "busy_cores": busy, **{k: results[k] for k in ("next", "submit")}}  # fmt: skip
+            "db_ms": (srv1[1] - srv0[1]) * per_cycle, "busy_cores": busy, **{k: results[k] for k in ("next", "submit", "media")}}  # fmt: skip
 
 
 def vacuum() -> None:
@@ -351,6 +376,12 @@ def main() -> None:
         action="store_true",
         help="do not VACUUM between levels (this machine's PostgreSQL runs with autovacuum off)",
     )
+    parser.add_argument(
+        "--no-media",
+        dest="media",
+        action="store_false",
+        help="do not fetch the two clips' first KiB through their checked URLs after each lease",
+    )
     parser.add_argument("--session-engine", default=None, help="SESSION_ENGINE for the server (default: the settings')")
     args = parser.parse_args()
     levels = [int(x) for x in args.levels.split(",")]
@@ -381,20 +412,20 @@ def main() -> None:
                 break
             except OSError:
                 time.sleep(0.2)
-        run_level(project_id, creds, 2, 2.0)  # warm up every worker's connections
+        run_level(project_id, creds, 2, 2.0, media=args.media)  # warm up every worker's connections
         print(
             f"\ngunicorn {args.worker_class} x{args.workers}{f' ({args.threads} threads)' if args.worker_class == 'gthread' else ''}, PostgreSQL, {args.seconds:.0f} s per level, keep-alive HTTP/1.1 client threads"
         )
         print(
-            f"{'annotators':>10} {'cycles/s':>9} {'next p50/p95/p99 ms':>22} {'submit p50/p95/p99 ms':>24} {'errors':>7} {'client cores':>13} {'CPU ms/cycle web+db':>20} {'busy cores':>10}"
+            f"{'annotators':>10} {'cycles/s':>9} {'next p50/p95/p99 ms':>22} {'submit p50/p95/p99 ms':>24} {'media p50/p95/p99 ms':>23} {'errors':>7} {'client cores':>13} {'CPU ms/cycle web+db':>20} {'busy cores':>10}"
         )
         for n in levels:
             if not args.no_vacuum:
                 vacuum()
-            r = run_level(project_id, creds, n, args.seconds, server.pid)
+            r = run_level(project_id, creds, n, args.seconds, server.pid, media=args.media)
             fmt = lambda xs: f"{pct(xs, 0.5):5.1f}/{pct(xs, 0.95):5.1f}/{pct(xs, 0.99):6.1f}"  # noqa: E731
             print(
-                f"{n:>10} {r['cycles_per_s']:>9.1f} {fmt(r['next']):>22} {fmt(r['submit']):>24} {r['errors']:>7} {r['client_cores']:>13.2f} {r['web_ms']:>11.2f} + {r['db_ms']:4.2f} {r['busy_cores']:>10.2f}",
+                f"{n:>10} {r['cycles_per_s']:>9.1f} {fmt(r['next']):>22} {fmt(r['submit']):>24} {fmt(r['media']) if r['media'] else '-':>23} {r['errors']:>7} {r['client_cores']:>13.2f} {r['web_ms']:>11.2f} + {r['db_ms']:4.2f} {r['busy_cores']:>10.2f}",
                 flush=True,
             )
     finally:
