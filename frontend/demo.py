@@ -126,8 +126,11 @@ def _demo_segments_by_kind(project: Project) -> dict[str, list[Segment]]:
     """Ready segments of the demo that clearly show one behaviour (warm-up segments left out by their return)."""
     ready = Segment.objects.filter(project=project, clip__status=Clip.Status.READY).select_related("trajectory")
     kinds: dict[str, list[Segment]] = {"fast": [], "slow": [], "backwards": [], "flail": []}
+    # The thresholds are returns of the demo's 1.5 s segments; shorter segments (the integrity tests' 0.5 s
+    # clips) are held to the same return per second.
+    per_demo_segment = 1.5 / project.segment_seconds
     for seg in ready.order_by("pk"):
-        r, name = seg.true_return or 0.0, seg.trajectory.policy_name
+        r, name = (seg.true_return or 0.0) * per_demo_segment, seg.trajectory.policy_name
         if seg.trajectory.source == Trajectory.Source.RANDOM and r < -3:
             kinds["flail"].append(seg)
         elif name == "gait" and r > 40:
