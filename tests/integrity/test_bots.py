@@ -19,8 +19,8 @@ from email.utils import parsedate_to_datetime
 
 import pytest
 
-from annotation.models import Assignment, Membership
-from qualification.models import GoldPair, QualificationItem
+from annotation.models import Assignment, Judgement, Membership, Pair
+from qualification.models import GoldPair, HoneypotAnswer, QualificationItem
 from qualification.selectors import gold_pool_health, gold_pool_ready, pass_chance_at_accuracy
 
 from .flow import AnnotatorClient, Item, Lease, Refused, run_threads, watch
@@ -381,10 +381,17 @@ def test_bots_at_work_are_paused_by_honeypots_or_the_speed_check_before_their_10
         return name, work(client, choose, min_wait_s=min_wait)
 
     runs = dict(run_threads(run, list(zip(bots.items(), qualified_logins, strict=True)), workers=len(bots)))
+    seen = {}
     for (name, outcome), (username, _) in zip(runs.items(), qualified_logins, strict=True):
         membership = Membership.objects.get(project=project, user__username=username)
-        print(f"\n{name}: {outcome.answered} answers, then {outcome.refused and outcome.refused.get('code')}; "
-              f"membership {membership.status}: {membership.status_reason!r}")  # fmt: skip
+        judged = Judgement.objects.filter(annotator=membership.user, pair__project=project)
+        honeypots = HoneypotAnswer.objects.filter(annotator=membership.user, project=project)
+        seen[name] = (outcome, membership)
+        print(f"\n{name}: {outcome.answered} answers ({judged.filter(pair__kind=Pair.Kind.HONEYPOT).count()} honeypots, "
+              f"{honeypots.filter(correct=True).count()} of {honeypots.count()} scored right), then "
+              f"{outcome.refused and outcome.refused.get('code')}; membership {membership.status}: "
+              f"{membership.status_reason!r}")  # fmt: skip
+    for name, (outcome, membership) in seen.items():
         if name == "honest":
             assert outcome.answered == PRODUCTION_ANSWERS and outcome.refused is None
             assert membership.status == Membership.Status.ACTIVE

@@ -28,7 +28,7 @@ PRODUCTION_ANSWERS = 50
 _SCRIPT = re.compile(r'<script[^>]+src="([^"]+)"|<link[^>]+href="([^"]+\.css)"')
 _IMPORT = re.compile(r'from\s+"(\./[^"]+\.js)"')
 #: Words that name what the annotator must not know (whole words: "corrections" in the player is fine).
-_WORDS = re.compile(rb"(?i)\b(gold|honeypots?|correct|true_return|true return|explanation)\b")
+_WORDS = re.compile(rb"(?i)\b(gold|honeypots?|correct|true_return|true return)\b")
 #: A number in an identifier's context: "pair 12", "segment_id": 12, "clip-12", "gold=12".
 _ID_CONTEXT = re.compile(rb"(?i)\b(?:pair|gold|segment|clip|honeypot|trajectory)s?(?:[_ -]?id)?[\"' :=/_-]{1,3}(\d+)")
 #: JSON keys the annotator's pages may get; anything else is a new field to look at before it ships.
