@@ -6,10 +6,10 @@ import pytest
 from quality_fixtures import build_quality_project
 
 from annotation.access.roles import ANNOTATOR
-from qualification.services import attempt_start
+from qualification.services import attempt_start, gold_pair_create
 
 from e2e_helpers import login
-from factories import make_user
+from factories import make_ready_segments, make_user
 
 pytestmark = [pytest.mark.django_db(transaction=True), pytest.mark.browser, pytest.mark.slow]
 
@@ -40,6 +40,12 @@ def test_the_main_pages_have_no_serious_or_critical_accessibility_violations(bro
     from annotation.models import Membership
 
     Membership.objects.create(project=project, user=newbie)
+    test_segments = make_ready_segments(project, 10, seed=9)  # the test's own pool: honeypots are another one
+    for i in range(5):
+        gold_pair_create(
+            project=project, segment_a=test_segments[2 * i], segment_b=test_segments[2 * i + 1], correct="a",
+            explanation="Runs forward.", use="qualification",
+        )  # fmt: skip
     attempt = attempt_start(annotator=newbie, project=project)
 
     found: dict[str, list[str]] = {}
@@ -52,12 +58,16 @@ def test_the_main_pages_have_no_serious_or_critical_accessibility_violations(bro
         found[path] = axe_violations(page)
 
     def as_user(username: str):
-        context = browser.new_context(viewport={"width": 1366, "height": 768})
+        context = browser.new_context(
+            viewport={"width": 1366, "height": 768}, bypass_csp=True
+        )  # to inject axe; the pages keep their CSP
         page = context.new_page()
         login(page, live_server, username, "test-pass-123")
         return context, page
 
-    anonymous = browser.new_context(viewport={"width": 1366, "height": 768})
+    anonymous = browser.new_context(
+        viewport={"width": 1366, "height": 768}, bypass_csp=True
+    )  # to inject axe; the pages keep their CSP
     check(anonymous.new_page(), "/accounts/login/")
     anonymous.close()
 

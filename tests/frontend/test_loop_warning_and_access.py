@@ -39,11 +39,9 @@ def test_project_managers_and_ml_engineers_open_the_loop_page_and_annotators_get
     project = make_project(name="Loop access")
     url = f"/projects/{project.pk}/loop/"
     assert client.get(url).status_code == 302  # to the login page
-    make_user("ann")
-    client.login(username="ann", password="test-pass-123")
+    client.force_login(make_user("ann"))
     page = client.get(url)
     assert page.status_code == 403 and "project managers and ML engineers" in page.content.decode()
-    make_user("mle", role=ML_ENGINEER)
-    client.login(username="mle", password="test-pass-123")
+    client.force_login(make_user("mle", role=ML_ENGINEER))
     page = client.get(url)
     assert page.status_code == 200 and "No rollouts from a training loop yet" in page.content.decode()

@@ -161,6 +161,8 @@ def test_new_random_pairs_stay_behind_active_ones_and_quality_pairs_are_spread_t
     for qc in (honeypot, overlap):
         assert active[0] < qc.priority < active[-1], (qc.kind, qc.priority, active)
     later = pair_create(project=project, segment_a=s["zero"], segment_b=s["up"])  # a random pair sampled afterwards
+    project.max_live_leases = 10  # lease the whole queue to read its order
+    project.save(update_fields=["max_live_leases"])
     ada = make_user("ada")
     make_qualified(ada, project)
     served = []

@@ -119,7 +119,7 @@ def test_admin_shows_the_error_and_keeps_the_project_unchanged(client):
 
 
 @pytest.mark.django_db
-def test_a_model_uploaded_as_html_is_stored_as_xml_and_downloads_as_an_attachment(client):
+def test_a_model_uploaded_as_html_is_stored_as_xml_and_never_served(client):
     project = make_project()
     client.force_login(make_user("root", is_staff=True, is_superuser=True))
     url = f"/admin/annotation/project/{project.pk}/change/"
@@ -131,26 +131,23 @@ def test_a_model_uploaded_as_html_is_stored_as_xml_and_downloads_as_an_attachmen
     name = project.mjcf_model.name
     assert re.fullmatch(r"models/[0-9a-f]{32}\.xml", name) and "colours2" not in name
 
-    response = client.get(project.mjcf_model.url)
-    assert response.status_code == 200
-    assert response["Content-Disposition"].startswith("attachment")
-    assert response["X-Content-Type-Options"] == "nosniff"
-    assert "html" not in response["Content-Type"] and "xml" not in response["Content-Type"]
-    assert b"".join(response.streaming_content).startswith(red_cheetah().encode()[:20])
+    # Nothing under MEDIA_ROOT is public (issue 15): the stored model is not downloadable at all.
+    assert client.get(project.mjcf_model.url).status_code == 404
 
 
 @pytest.mark.django_db
-def test_rendered_clip_media_is_still_served_inline(client, settings, tmp_path):
+def test_a_checked_clip_is_sent_inline_and_anything_else_as_an_attachment_never_sniffed(rf, settings, tmp_path):
+    from frontend.views.media import send_media
+
     settings.MEDIA_ROOT = tmp_path
     (tmp_path / "clips" / "ab").mkdir(parents=True)
     (tmp_path / "clips" / "ab" / "clip.mp4").write_bytes(b"\x00" * 64)
     (tmp_path / "clips" / "ab" / "page.html").write_bytes(b"<script>alert(1)</script>")
-    client.force_login(make_user("ann"))
-    video = client.get("/media/clips/ab/clip.mp4")
-    assert video["Content-Type"] == "video/mp4"
-    assert not video.get("Content-Disposition", "").startswith("attachment")
-    page = client.get("/media/clips/ab/page.html")
-    assert page["Content-Type"] == "application/octet-stream" and page["Content-Disposition"].startswith("attachment")
+    video = send_media(rf.get("/"), "clips/ab/clip.mp4", content_type="video/mp4")
+    assert video["Content-Type"] == "video/mp4" and video["X-Content-Type-Options"] == "nosniff"
+    assert "Content-Disposition" not in video
+    page = send_media(rf.get("/"), "clips/ab/page.html", content_type="application/octet-stream", attachment=True)
+    assert page["Content-Disposition"] == "attachment" and page["X-Content-Type-Options"] == "nosniff"
 
 
 def test_the_renderer_refuses_a_stored_model_that_reads_files():
