@@ -93,7 +93,8 @@ def test_nginx_sends_hsts_and_security_headers_on_every_answer(compose):
     assert f"include {SECURITY_SNIPPET};" in tls_server.split("location")[0]
     # nginx drops the server's add_header in a location that has its own: each such one includes them again.
     locations = re.findall(r"location [^{]+\{(.*?)\n?\s*\}\n", tls_server, re.S)
-    assert len(locations) == 4  # static, media/clips (inline), media (attachments), the app
+    assert len(locations) == 3  # static, the internal media location (X-Accel-Redirect), the app
+    assert "location /media/" not in tls_server  # media are never public: Django checks who asks
     for block in locations:
         if "add_header" in block:
             assert f"include {SECURITY_SNIPPET};" in block
