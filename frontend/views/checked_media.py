@@ -16,7 +16,7 @@ from django.views.decorators.http import require_safe
 
 from annotation.media.presentations import FILES, ITEM, LEASE, lease_media_name, media_grant_read
 from annotation.models import Clip
-from frontend.permissions import pm_required
+from frontend.permissions import pm_or_ml_required
 from frontend.views.media import send_media
 from qualification.selectors import item_media_name
 
@@ -43,9 +43,9 @@ def presented_media(request: HttpRequest, token: str) -> HttpResponse:
 
 
 @require_safe
-@pm_required
+@pm_or_ml_required
 def pm_clip_media(request: HttpRequest, pk: int, clip_id: int, file: str) -> HttpResponse:
-    """A clip's video or poster, for project managers."""
+    """A clip's video or poster, for project managers and ML engineers (the project and Loop pages)."""
     if file not in CONTENT_TYPES:
         raise Http404("No such file.")
     clip = get_object_or_404(Clip, pk=clip_id, segment__project_id=pk, status=Clip.Status.READY)

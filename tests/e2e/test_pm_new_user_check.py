@@ -18,7 +18,7 @@ from annotation.access.roles import PROJECT_MANAGER
 from annotation.labeling.pairs import pairs_sample
 from annotation.models import Clip, Judgement, Membership, Pair, Preference, Project, Segment
 from qualification.models import QualificationItem
-from qualification.services import gold_pair_create
+from qualification.services import gold_pair_create, gold_pool_settings_set
 
 from e2e_helpers import login
 from factories import make_project, make_user, npz_bytes, trajectory_arrays, wait_until
@@ -39,6 +39,7 @@ def shot(page, name: str) -> None:
 def _gold_and_pairs(project: Project) -> None:
     """Gold pairs between the uploaded segments (the test's answers are known) and 4 pairs to label."""
     segments = list(Segment.objects.filter(project=project).order_by("pk"))
+    gold_pool_settings_set(project=project, gold_clip_reuse=len(segments))  # few uploaded clips: a test, not a pool
     for k, (a, b) in enumerate(itertools.combinations(segments, 2)):
         gold_pair_create(
             project=project, segment_a=a, segment_b=b, correct="a" if k % 2 else "b", explanation=f"Gold {k}."

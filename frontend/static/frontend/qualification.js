@@ -14,6 +14,8 @@ class QualificationTest {
     this.total = Number(root.dataset.total);
     this.answered = Number(root.dataset.answered || 0);
     this.nextUrl = root.dataset.nextUrl;
+    // Where the project requires watching, an item's answer keys work once both clips played through once.
+    this.requireWatching = root.dataset.requireWatching === "true";
     this.answerUrl = (token) => root.dataset.answerUrlTemplate.replace("{token}", token);
     this.steps = Object.fromEntries([...root.querySelectorAll("[data-step]")].map((el) => [el.dataset.step, el]));
     this.playerRoot = root.querySelector("[data-pair-player]");
@@ -121,7 +123,12 @@ class QualificationTest {
     this.setState("loading", "Loading clips…");
     this.player.load(item).then(
       (shown) => {
-        if (shown && this.item === item) this.setState("ready");
+        if (!shown || this.item !== item) return;
+        if (!this.requireWatching || this.player.isWatched) return this.setState("ready");
+        this.setState("watching", "Watch both clips to answer");
+        this.player.watched.then(() => {
+          if (this.item === item && this.state === "watching") this.setState("ready");
+        });
       },
       () => {
         if (this.item !== item) return;
