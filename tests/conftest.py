@@ -129,3 +129,11 @@ def _drain_worker_after_test(request):
         if not any(active.values()):
             break
         time.sleep(0.3)
+
+
+def pytest_collection_modifyitems(session, config, items) -> None:
+    """Run tests/faults/ last: they point this process's Celery app at a Redis of their own and stop it,
+    and a test after them that publishes work through the suite's worker found nothing delivered."""
+    faults = [item for item in items if "/tests/faults/" in str(item.path)]
+    if faults:
+        items[:] = [item for item in items if item not in faults] + faults
