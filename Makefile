@@ -8,7 +8,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 # Debian packages: MuJoCo's offscreen rendering without a GPU (Mesa llvmpipe over EGL) ...
 DEB_RENDER := libegl1 libopengl0 libgl1-mesa-dri
 # ... and Chromium for the browser tests.
-DEB_TEST := chromium fonts-dejavu-core npm
+DEB_TEST := chromium fonts-dejavu-core
 PYTEST_ARGS ?=
 export MUJOCO_GL ?= egl
 
@@ -46,10 +46,12 @@ system-deps:
 	if [ -n "$$missing" ]; then echo "Installing Debian packages: $$missing"; \
 	  $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q $$missing; fi
 
-test-deps:  ## Chromium and npm from Debian, then axe-core (tests/e2e/package-lock.json) for the accessibility test
+test-deps:  ## Chromium from Debian, npm (the machine's or Debian's), then axe-core (tests/e2e/package-lock.json) for the accessibility test
 	@missing=$$(for p in $(DEB_TEST); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
 	if [ -n "$$missing" ]; then echo "Installing Debian packages: $$missing"; \
 	  $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q $$missing; fi
+	@# npm: the machine's own (NodeSource's nodejs carries it and conflicts with Debian's npm), else Debian's
+	@command -v npm >/dev/null || { $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q npm; }
 	@test -f tests/e2e/node_modules/axe-core/axe.min.js || (cd tests/e2e && npm ci --no-audit --no-fund)
 
 lock:  ## Re-resolve requirements.in into requirements.lock
