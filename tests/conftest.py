@@ -132,8 +132,9 @@ def _drain_worker_after_test(request):
 
 
 def pytest_collection_modifyitems(session, config, items) -> None:
-    """Run tests/faults/ last: they point this process's Celery app at a Redis of their own and stop it,
-    and a test after them that publishes work through the suite's worker found nothing delivered."""
+    """Run tests/faults/ last: they point this process's Celery app at a Redis of their own, stop it and
+    kill workers; whatever they leave behind (the kombu pool leak was one, fixed in
+    tests/faults/conftest.py ``_point_app_at``) then cannot reach the tests that need the suite's worker."""
     faults = [item for item in items if "/tests/faults/" in str(item.path)]
     if faults:
         items[:] = [item for item in items if item not in faults] + faults

@@ -64,13 +64,20 @@ class OwnRedis:
 
 
 def _point_app_at(url: str) -> None:
-    """Make this process's Celery app publish to url (drops its pooled connections)."""
+    """Make this process's Celery app publish to url (drops its pooled connections).
+
+    Kombu keeps connection and producer pools in a process-wide registry keyed by the broker URL:
+    closing only the app's pool left a closed pool there, which the app got back when pointed at
+    the suite's broker again ("Acquire on closed pool": every later publish went to the outbox and
+    the suite's worker received nothing). ``kombu.pools.reset()`` closes and forgets them all.
+    """
+    from kombu import pools
+
     from config.celery import app
 
     os.environ["CELERY_BROKER_URL"] = url  # Celery reads the variable before its settings
     app.conf.broker_url = url
-    if app._pool is not None:
-        app._pool.force_close_all()
+    pools.reset()
     app._pool = None
     if "amqp" in app.__dict__:  # created on first publish
         app.__dict__["amqp"]._producer_pool = None
