@@ -3,6 +3,10 @@
     nice -n 15 env MUJOCO_GL=egl DATABASE_URL=postgres://... CELERY_BROKER_URL=redis://... \\
         .venv/bin/python bench/closed_loop.py --env HalfCheetah-v5 --steps 20000 --seeds 0 --arms true,online
 
+Arms can run in parallel, one process each (own --out, DATABASE_URL and broker), then be merged:
+``bench/closed_loop.py --out DIR --combine DIR_TRUE DIR_ONLINE ...`` prints and writes one table
+and picture from them.
+
 Arms (same SB3 PPO and hyperparameters everywhere, rl-zoo's HalfCheetah-v5 settings scaled to
 the step budget; ``PPO_KWARGS``):
 
@@ -312,7 +316,12 @@ def main() -> None:
     parser.add_argument("--upload-every", type=int, default=5000)
     parser.add_argument("--episode-steps", type=int, default=1000)
     parser.add_argument("--out", default=str(ROOT / "bench" / "out" / f"closed_loop-{int(time.time())}"))
+    parser.add_argument("--combine", nargs="+", type=Path, metavar="DIR",
+                        help="only report: merge the --out directories of arms run in parallel into --out")  # fmt: skip
     args = parser.parse_args()
+    if args.combine:
+        combine(args.combine, Path(args.out))
+        return
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     arms = [a.strip() for a in args.arms.split(",") if a.strip()]
@@ -340,7 +349,12 @@ def main() -> None:
     finally:
         if service is not None:
             service.stop()
-    wall = time.monotonic() - wall0
+    _report(Path(args.out), results, args, wall=time.monotonic() - wall0, render_s=render_s)
+
+
+def _report(out: Path, results: dict[str, dict], args, *, wall: float, render_s: float) -> None:
+    """Write curves.csv, runs.csv, the picture and summary.json under out, and print the table."""
+    out.mkdir(parents=True, exist_ok=True)
     finals = {name: _final(r["curve"], args.steps) for name, r in results.items()}
     true_mean = np.mean([v for k, v in finals.items() if k.startswith("true/") and v is not None] or [np.nan])
     with open(out / "curves.csv", "w", newline="") as fh:
@@ -357,22 +371,61 @@ def main() -> None:
     picture = _plot(out, results, args.steps)
     train_s = sum(x["seconds"] for r in results.values() for x in r["runs"])
     rl_s = sum(r["rl_s"] for r in results.values())
-    print(f"\n{args.env}, {args.steps:,} steps, seeds {seeds}; curves: {out / picture}")
+    print(f"\n{args.env}, {args.steps:,} steps; curves: {out / picture}")
     print(f"{'arm':18s} {'final true return':>18s} {'ratio to true':>14s} {'labels':>7s} {'runs':>5s} "
           f"{'on-policy acc (last)':>21s} {'wall s':>7s} {'RL steps/s':>10s}")  # fmt: skip
     for name, r in results.items():
         f = finals[name]
         ratio = f / true_mean if f is not None and np.isfinite(true_mean) and true_mean != 0 else None
-        acc = next((x["on_policy_accuracy"] for x in reversed(r["runs"]) if x["on_policy_accuracy"] is not None), None)
+        acc = next(
+            (x["on_policy_accuracy"] for x in reversed(r["runs"]) if x["on_policy_accuracy"] not in (None, "")), None
+        )
         print(f"{name:18s} {f if f is not None else float('nan'):18.1f} "
               f"{ratio if ratio is not None else float('nan'):14.2f} {r['labels']:7d} {len(r['runs']):5d} "
-              f"{acc if acc is not None else float('nan'):21.3f} {r['wall_s']:7.0f} {args.steps / r['rl_s']:10.0f}")  # fmt: skip
+              f"{float(acc) if acc is not None else float('nan'):21.3f} {r['wall_s']:7.0f} {args.steps / r['rl_s']:10.0f}")  # fmt: skip
     print(f"\nwall {wall:.0f} s; CPU split: rendering {render_s:.0f} s (clips' render seconds), reward training "
           f"{train_s:.0f} s (runs' durations), RL {rl_s:.0f} s (PPO learn, waits on the service included)")  # fmt: skip
     (out / "summary.json").write_text(json.dumps({
         "args": vars(args), "finals": finals, "wall_s": wall, "render_s": render_s, "train_s": train_s, "rl_s": rl_s,
         "labels": {k: r["labels"] for k, r in results.items()},
+        "arms": {k: {"wall_s": r["wall_s"], "rl_s": r["rl_s"]} for k, r in results.items()},
     }, indent=2))  # fmt: skip
+
+
+def _load(directory: Path) -> tuple[dict[str, dict], dict]:
+    """The results one run of this script wrote under directory (its curves, runs and summary)."""
+    summary = json.loads((directory / "summary.json").read_text())
+    results: dict[str, dict] = {}
+    for name in summary["finals"]:
+        timing = summary.get("arms", {}).get(name, {"wall_s": summary["wall_s"], "rl_s": summary["rl_s"]})
+        results[name] = {"curve": [], "runs": [], "labels": summary["labels"][name], **timing}
+    with open(directory / "curves.csv", newline="") as fh:
+        for row in csv.DictReader(fh):
+            results[row["arm"]]["curve"].append((int(row["step"]), float(row["true_return"])))
+    with open(directory / "runs.csv", newline="") as fh:
+        for row in csv.DictReader(fh):
+            results[row["arm"]]["runs"].append({
+                "run": row["run"], "labels": int(row["labels"]), "accuracy": row["held_out_accuracy"],
+                "on_policy_accuracy": row["on_policy_accuracy"] or None, "seconds": float(row["train_seconds"]),
+            })  # fmt: skip
+    return results, summary
+
+
+def combine(directories: list[Path], out: Path) -> None:
+    """One table and picture from arms run in parallel (one process per arm, same --env and --steps)."""
+    results: dict[str, dict] = {}
+    summaries = []
+    for directory in directories:
+        part, summary = _load(directory)
+        results.update(part)
+        summaries.append(summary)
+    steps = {s["args"]["steps"] for s in summaries}
+    envs = {s["args"]["env"] for s in summaries}
+    if len(steps) != 1 or len(envs) != 1:
+        raise SystemExit(f"cannot combine runs of different --env or --steps: {sorted(envs)} {sorted(steps)}")
+    args = argparse.Namespace(**{**summaries[0]["args"], "arms": ",".join(results), "out": str(out)})
+    _report(out, results, args, wall=max(s["wall_s"] for s in summaries),
+            render_s=sum(s["render_s"] for s in summaries))  # fmt: skip
 
 
 if __name__ == "__main__":
