@@ -104,3 +104,61 @@ class InvitationEmailForm(forms.Form):
         widget=forms.DateTimeInput(attrs={"type": "datetime-local"}),
         help_text="UTC; empty: never.",
     )
+
+
+#: The PM's answer on the gold page, in screen terms: the left clip is the pair's segment A.
+GOLD_BETTER = (("left", "The left clip is better"), ("right", "The right clip is better"), ("equal", "About equal"))
+GOLD_CORRECT = {"left": "a", "right": "b", "equal": "equal"}
+
+
+class GoldPairForm(forms.Form):
+    """A new gold pair: two of the project's rendered clips, the better side, its pool and a one-line explanation."""
+
+    left = forms.IntegerField(label="Left clip", widget=forms.Select)
+    right = forms.IntegerField(label="Right clip", widget=forms.Select)
+    better = forms.ChoiceField(label="Which is better?", choices=GOLD_BETTER, widget=forms.RadioSelect)
+    use = forms.ChoiceField(
+        label="Pool",
+        widget=forms.RadioSelect,
+        help_text="Test items and honeypots never share a pair: an annotator who saw the test cannot spot a honeypot.",
+    )
+    explanation = forms.CharField(
+        label="Explanation",
+        max_length=300,
+        widget=forms.TextInput(attrs={"placeholder": "The left clip runs forward; the right one flails in place."}),
+        help_text="One line; annotators see it on their result page when they got this item wrong.",
+    )
+
+    def __init__(self, *args, clip_choices: list, pools: list, **kwargs):
+        super().__init__(*args, **kwargs)
+        empty = [("", "Choose a clip…")]
+        self.fields["left"].widget.choices = empty + clip_choices
+        self.fields["right"].widget.choices = empty + clip_choices
+        self.fields["use"].choices = pools
+        self.fields["left"].error_messages["required"] = "Choose the left clip."
+        self.fields["right"].error_messages["required"] = "Choose the right clip."
+        self.fields["better"].error_messages["required"] = "Say which clip is better (or that they are about equal)."
+        self.fields["explanation"].error_messages["required"] = (
+            "Write a one-line explanation of the answer; annotators see it after the test."
+        )
+        for name in ("left", "right"):
+            self.fields[name].error_messages["invalid"] = "Choose a clip from the list."
+
+    def clean(self):
+        """Two different clips."""
+        data = super().clean()
+        if data.get("left") is not None and data.get("left") == data.get("right"):
+            self.add_error("right", "Pick two different clips: a clip compared with itself has no better side.")
+        return data
+
+
+class GoldReuseForm(forms.Form):
+    """How many gold pairs one clip may be in."""
+
+    gold_clip_reuse = forms.IntegerField(
+        label="Gold pairs one clip may be in",
+        min_value=1,
+        max_value=100,
+        widget=forms.NumberInput(attrs={"min": "1", "max": "100"}),
+        help_text="1 (the default) is safest: a clip that repeats across items tells a bot which side lost before.",
+    )

@@ -31,6 +31,12 @@ class GoldPair(models.Model):
         help_text="The pool it is drawn from: the qualification test or honeypots; never both.",
     )
     active = models.BooleanField(default=True, help_text="Drawn from its pool (test items or honeypots).")
+    retired_at = models.DateTimeField(
+        null=True, blank=True, help_text="When a PM retired it: never served again; its row and answers are kept."
+    )
+    retired_by = models.ForeignKey(
+        settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+"
+    )
     created_by = models.ForeignKey(
         settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+"
     )

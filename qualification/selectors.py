@@ -5,12 +5,12 @@ from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
-from django.db.models import Count, Q, QuerySet
+from django.db.models import Count, F, Q, QuerySet
 
 from annotation.core.cache import TtlCache
 from annotation.media.clips import clip_frames
 from annotation.media.presentations import FILES, MediaGrant, side_file_name
-from annotation.models import Clip, Membership, Project
+from annotation.models import Assignment, Clip, Membership, Project
 from qualification.models import GoldPair, GoldPoolSettings, HoneypotAnswer, QualificationAttempt, QualificationItem
 
 #: gold_clip_reuse of a project without a GoldPoolSettings row.
@@ -44,6 +44,96 @@ def gold_pool_ready(*, project: Project, use: str) -> QuerySet[GoldPair]:
         pair__segment_a__clip__status=Clip.Status.READY,
         pair__segment_b__clip__status=Clip.Status.READY,
     )
+
+
+@dataclass(frozen=True)
+class GoldPairUse:
+    """A gold pair with how much it was used: test items served and answered, honeypots served and answered."""
+
+    gold: GoldPair
+    served: int
+    """Test items shown (qualification pool) or honeypot pairs leased (honeypot pool)."""
+    answered: int
+    right: int
+
+    @property
+    def accuracy(self) -> float | None:
+        """Share of answers that were right."""
+        return self.right / self.answered if self.answered else None
+
+
+def gold_pairs_with_use(*, project: Project) -> list[GoldPairUse]:
+    """Every gold pair of the project, retired ones included (newest first), with its use so far."""
+    golds = list(
+        GoldPair.objects.filter(pair__project=project)
+        .select_related("pair__segment_a__clip", "pair__segment_b__clip", "pair__segment_a__trajectory",
+                        "pair__segment_b__trajectory", "created_by", "retired_by")
+        .order_by("-pk")
+    )  # fmt: skip
+    ids = [g.pk for g in golds]
+    items = {
+        row["gold_id"]: row
+        for row in QualificationItem.objects.filter(gold_id__in=ids)
+        .values("gold_id")
+        .annotate(
+            served=Count("id", filter=Q(served_at__isnull=False)),
+            answered=Count("id", filter=Q(attempt__submitted_at__isnull=False) & ~Q(choice="")),
+            right=Count("id", filter=Q(correct=True)),
+        )
+    }
+    honeypots = {
+        row["gold_id"]: row
+        for row in Assignment.objects.filter(pair__honeypot__gold_id__in=ids)
+        .values(gold_id=F("pair__honeypot__gold_id"))
+        .annotate(served=Count("id"))
+    }
+    answers = {
+        row["gold_id"]: row
+        for row in HoneypotAnswer.objects.filter(honeypot__gold_id__in=ids)
+        .values(gold_id=F("honeypot__gold_id"))
+        .annotate(answered=Count("id"), right=Count("id", filter=Q(correct=True)))
+    }
+    result = []
+    for g in golds:
+        if g.use == GoldPair.Use.QUALIFICATION:
+            row = items.get(g.pk, {})
+            served, answered, right = row.get("served", 0), row.get("answered", 0), row.get("right", 0)
+        else:
+            row = answers.get(g.pk, {})
+            served, answered, right = (
+                honeypots.get(g.pk, {}).get("served", 0),
+                row.get("answered", 0),
+                row.get("right", 0),
+            )
+        result.append(GoldPairUse(gold=g, served=served, answered=answered, right=right))
+    return result
+
+
+#: Most clips the gold page offers to pick from.
+GOLD_CLIP_CHOICES_MAX = 600
+
+
+def gold_clip_choices(*, project: Project) -> tuple[list[tuple[Clip, int]], int]:
+    """The project's rendered clips a new gold pair may use (in fewer than gold_clip_reuse gold pairs).
+
+    Returns (clip, gold pairs it is in) in trajectory and time order, at most GOLD_CLIP_CHOICES_MAX,
+    and how many rendered clips are used up.
+    """
+    limit = gold_clip_reuse_for(project=project)
+    uses = gold_clip_uses(project=project)
+    clips = (
+        Clip.objects.filter(segment__project=project, status=Clip.Status.READY)
+        .select_related("segment__trajectory")
+        .order_by("segment__trajectory_id", "segment__start")
+    )
+    free, used_up = [], 0
+    for clip in clips:
+        n = uses.get(clip.segment_id, 0)
+        if n >= limit:
+            used_up += 1
+        elif len(free) < GOLD_CLIP_CHOICES_MAX:
+            free.append((clip, n))
+    return free, used_up
 
 
 def honeypot_accuracy_by_annotator(*, project: Project) -> dict[int, tuple[int, int]]:

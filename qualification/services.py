@@ -6,6 +6,7 @@ from datetime import datetime, timedelta
 
 import numpy as np
 from django.db import IntegrityError, transaction
+from django.db.models import Q
 from django.utils import timezone
 
 from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
@@ -41,6 +42,10 @@ def gold_pair_create(
         )
     if segment_a.project_id != project.pk or segment_b.project_id != project.pk:
         raise ClipwiseError("Both segments must belong to the project.", field="segment_a")
+    if segment_a.pk == segment_b.pk:
+        raise ClipwiseError(
+            "Pick two different clips: a clip compared with itself has no better side.", field="segment_b"
+        )
     with transaction.atomic():
         # Lock both segments (in id order) so two PMs adding gold pairs at once cannot both use a clip's last use.
         list(Segment.objects.select_for_update(of=("self",)).filter(pk__in=[segment_a.pk, segment_b.pk]).order_by("pk"))
@@ -49,17 +54,106 @@ def gold_pair_create(
         for field, segment in (("segment_a", segment_a), ("segment_b", segment_b)):
             if uses.get(segment.pk, 0) >= limit:
                 raise ClipwiseError(
-                    f"The clip of segment {segment.pk} is already in {uses[segment.pk]} gold pair"
+                    f"This clip (segment {segment.pk}) is already in {uses[segment.pk]} gold pair"
                     f"{'s' if uses[segment.pk] != 1 else ''}, the project's limit (gold clip reuse {limit}). "
                     "Pick a clip that is in no gold pair yet: a clip that repeats across test items gives the "
                     "answer away.",
                     code="gold_clip_used_up",
                     field=field,
                 )
+        same = Pair.objects.filter(project=project, kind=Pair.Kind.GOLD).filter(
+            Q(segment_a=segment_a, segment_b=segment_b) | Q(segment_a=segment_b, segment_b=segment_a)
+        )
+        if same.exists():
+            raise ClipwiseError(
+                "These two clips are a gold pair already (perhaps a retired one); pick another clip.",
+                code="gold_pair_exists",
+                field="segment_b",
+            )
         pair = pair_create(project=project, segment_a=segment_a, segment_b=segment_b, kind=Pair.Kind.GOLD)
         return GoldPair.objects.create(
             pair=pair, correct=correct, explanation=explanation.strip()[:300], use=use, created_by=user
         )
+
+
+@dataclass(frozen=True)
+class RetireResult:
+    """A retired gold pair and what was taken out of circulation with it."""
+
+    gold: GoldPair
+    honeypots_closed: int
+    """Open honeypot pairs of it that were closed, so they are never leased again."""
+    items_replaced: int
+    """Unserved items of open qualification attempts given another gold pair of the pool."""
+    items_dropped: int
+    """Unserved items of open attempts dropped because the pool had no other pair to give (the test is shorter)."""
+
+
+def gold_pair_retire(*, gold: GoldPair, user=None) -> RetireResult:
+    """Retire a gold pair: it is never served again, and its row, test items and honeypot answers are kept.
+
+    Its open honeypot pairs are closed (a lease already on screen can no longer be answered), and
+    an open attempt's items that drew it but were not shown yet get another active gold pair of
+    the qualification pool that the attempt does not hold and whose answer the annotator has not
+    seen; with none left the item is dropped and the attempt is one item shorter. An item on
+    screen stays: the annotator has seen its clips already. Its clips stay counted against
+    ``gold_clip_reuse``: annotators may have seen them. Retiring twice changes nothing.
+    """
+    with transaction.atomic():
+        gold = GoldPair.objects.select_for_update(of=("self",)).select_related("pair__project").get(pk=gold.pk)
+        if gold.retired_at is not None:
+            return RetireResult(gold=gold, honeypots_closed=0, items_replaced=0, items_dropped=0)
+        now = timezone.now()
+        gold.active, gold.retired_at, gold.retired_by = False, now, user
+        gold.save(update_fields=["active", "retired_at", "retired_by"])
+        closed = Pair.objects.filter(honeypot__gold=gold, state=Pair.State.OPEN).update(
+            state=Pair.State.COMPLETE, completed_at=now
+        )
+        replaced = dropped = 0
+        pending = list(
+            QualificationItem.objects.select_for_update(of=("self",))
+            .filter(gold=gold, served_at__isnull=True, attempt__submitted_at__isnull=True)
+            .select_related("attempt")
+        )
+        for item in pending:
+            # The attempt's lock keeps two retirements from giving its items the same replacement.
+            attempt = QualificationAttempt.objects.select_for_update(of=("self",)).get(pk=item.attempt_id)
+            if _item_replace(item=item, project=gold.pair.project):
+                replaced += 1
+                continue
+            item.delete()
+            for later in attempt.items.filter(position__gt=item.position).order_by("position"):
+                later.position -= 1  # one at a time, in order: each moves into the place just freed
+                later.save(update_fields=["position"])
+            QualificationAttempt.objects.filter(pk=attempt.pk).update(total=attempt.total - 1)
+            dropped += 1
+    return RetireResult(gold=gold, honeypots_closed=closed, items_replaced=replaced, items_dropped=dropped)
+
+
+def _item_replace(*, item: QualificationItem, project: Project) -> bool:
+    """Give an unserved item another gold pair of the pool: one the attempt lacks and whose answer they never saw."""
+    attempt = item.attempt
+    held = QualificationItem.objects.filter(attempt=attempt).values("gold_id")
+    shown = QualificationItem.objects.filter(
+        attempt__project=project, attempt__annotator_id=attempt.annotator_id, answer_shown_at__isnull=False
+    ).values("gold_id")
+    served = set(
+        QualificationItem.objects.filter(
+            attempt__project=project, attempt__annotator_id=attempt.annotator_id, served_at__isnull=False
+        ).values_list("gold_id", flat=True)
+    )
+    candidates = list(
+        gold_pool_ready(project=project, use=GoldPair.Use.QUALIFICATION)
+        .exclude(pk__in=held)
+        .exclude(pk__in=shown)
+        .values_list("pk", flat=True)
+    )
+    if not candidates:
+        return False
+    fresh = [g for g in candidates if g not in served] or candidates  # unseen ones first, as a new attempt draws
+    item.gold_id = secrets.choice(fresh)
+    item.save(update_fields=["gold"])
+    return True
 
 
 def gold_pool_settings_set(*, project: Project, gold_clip_reuse: int) -> GoldPoolSettings:

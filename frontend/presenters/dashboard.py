@@ -96,16 +96,9 @@ def dashboard_context(*, project: Project) -> dict:
 
 
 def gold_pools_panel(*, project: Project) -> list[dict]:
-    """The pool health check, one row per gold pool (qualification test, honeypots), with its admin link."""
-    return [
-        {
-            "health": health,
-            "link": _admin(
-                "qualification_goldpair_changelist", pair__project__id__exact=project.pk, use__exact=health.use
-            ),
-        }
-        for health in gold_pool_health(project=project)
-    ]
+    """The pool health check, one row per gold pool (qualification test, honeypots), linking to its part of the gold page."""
+    page = reverse("gold-pool", args=[project.pk])
+    return [{"health": health, "link": f"{page}#pool-{health.use}"} for health in gold_pool_health(project=project)]
 
 
 def quality_account(*, project: Project, alpha: dict, methods: dict) -> dict:
