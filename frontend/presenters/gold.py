@@ -17,11 +17,11 @@ ANSWER_SHOWN = {"a": "left", "b": "right", "equal": "about equal"}
 
 
 def clip_label(clip: Clip, uses: int = 0) -> str:
-    """How the page names a clip: its id, its trajectory's policy, its time span and true return."""
+    """How the page names a clip: its id, its trajectory's policy, its time span in the trajectory and true return."""
     seg = clip.segment
     traj = seg.trajectory
     fps = clip.fps or 1
-    label = f"Clip {clip.pk} · {traj.policy_name or traj.get_source_display()} (trajectory {traj.pk})"
+    label = f"Clip {clip.pk} · {traj.policy_name or traj.get_source_display()}"
     label += f" · {seg.start / fps:.1f}–{(seg.start + seg.length) / fps:.1f} s"
     if seg.true_return is not None:
         label += f" · return {seg.true_return:.1f}"

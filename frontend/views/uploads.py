@@ -1,16 +1,18 @@
 """Trajectory upload for project managers: a file input whose upload shows its progress, then the new clips render.
 
 The page's ES module (``static/frontend/upload.js``) sends the file with XMLHttpRequest and reads the JSON
-answer; without JavaScript the form posts normally and the answer is a message on the page.
+answer, then refreshes the list of recent trajectories (when the upload is stored, and again when its clips
+are rendered); without JavaScript the form posts normally and the answer is a message on the page.
 """
 
 from django.contrib import messages
+from django.db.models import Count, Q
 from django.http import HttpRequest, HttpResponse, JsonResponse
 from django.shortcuts import get_object_or_404, redirect, render
 
 from annotation.core.errors import ClipwiseError
 from annotation.media.trajectories import trajectory_create_from_upload
-from annotation.models import Project, Trajectory
+from annotation.models import Clip, Project, Trajectory
 from frontend.permissions import pm_required
 
 #: Sources a PM can give an uploaded trajectory.
@@ -60,7 +62,15 @@ def upload(request: HttpRequest, pk: int) -> HttpResponse:
             )
         messages.success(request, text)
         return redirect("upload", pk=pk)
-    recent = Trajectory.objects.filter(project=project).order_by("-id")[:10]
+    recent = (
+        Trajectory.objects.filter(project=project)
+        .annotate(
+            clips_total=Count("segments__clip"),
+            clips_ready=Count("segments__clip", filter=Q(segments__clip__status=Clip.Status.READY)),
+            clips_failed=Count("segments__clip", filter=Q(segments__clip__status=Clip.Status.FAILED)),
+        )
+        .order_by("-id")[:10]
+    )
     return render(
         request,
         "frontend/pm/upload.html",

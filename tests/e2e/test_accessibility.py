@@ -1,10 +1,16 @@
-"""Every main page passes axe-core with no serious or critical violation (axe from tests/e2e/node_modules, `make test-deps`)."""
+"""Every main page passes axe-core with no serious or critical violation (axe from tests/e2e/node_modules, `make test-deps`).
 
+The PM pages are also walked with the Tab key: every visible control (link, button, field, one
+radio per group) must take the focus in turn, so a PM can work them by keyboard alone.
+"""
+
+import os
 from pathlib import Path
 
 import pytest
 from quality_fixtures import build_quality_project
 
+from annotation.access.invitations import invitation_create
 from annotation.access.roles import ANNOTATOR
 from qualification.services import attempt_start, gold_pair_create
 
@@ -30,6 +36,46 @@ def axe_violations(page) -> list[str]:
     ]
 
 
+#: Marks each visible, enabled control the Tab key should reach; returns how many and their descriptions.
+MARK_CONTROLS_JS = """() => {
+  const shown = (el) => el.getClientRects().length > 0 && getComputedStyle(el).visibility !== 'hidden';
+  const seen = new Set();
+  const out = [];
+  for (const el of document.querySelectorAll('a[href], button, input, select, textarea, [tabindex]')) {
+    if (el.disabled || el.tabIndex < 0 || el.type === 'hidden' || !shown(el)) continue;
+    // Inside a closed menu (details): reached once its summary is opened with Enter, not by Tab alone.
+    const closed = el.closest('details:not([open])');
+    if (closed && el !== closed.querySelector('summary')) continue;
+    const group = el.type === 'radio' ? 'radio:' + el.name : null;  // Tab stops once per radio group
+    if (group && seen.has(group)) { el.dataset.tabKey = group; continue; }
+    if (group) seen.add(group);
+    const key = group || 'c' + out.length;
+    el.dataset.tabKey = key;
+    const name = (el.getAttribute('aria-label') || el.textContent || el.name || el.id || '').trim().slice(0, 40);
+    out.push([key, el.tagName.toLowerCase() + ' ' + JSON.stringify(name)]);
+  }
+  return out;
+}"""
+
+
+def tab_order_misses(page) -> list[str]:
+    """The visible controls that pressing Tab from the top of the page never focuses (before the focus wraps)."""
+    controls = dict(page.evaluate(MARK_CONTROLS_JS))
+    page.evaluate("() => { document.activeElement?.blur(); window.scrollTo(0, 0); }")
+    reached: set[str] = set()
+    first = None
+    # A date-time field takes one Tab per part (day, month, year, ...), a scrolling table one more: room to spare.
+    for _ in range(4 * len(controls) + 60):
+        page.keyboard.press("Tab")
+        key = page.evaluate("() => document.activeElement?.dataset?.tabKey || ''")
+        if key and key == first:
+            break  # wrapped round to the first control
+        first = first or key or None
+        if key:
+            reached.add(key)
+    return [f"not reached by Tab: {controls[k]}" for k in controls if k not in reached]
+
+
 def test_the_main_pages_have_no_serious_or_critical_accessibility_violations(browser, live_server):
     qp = build_quality_project(
         seed=5, n_pairs=24, specs=[{"username": "ann", "accuracy": 0.9}, {"username": "bea", "accuracy": None}],
@@ -47,15 +93,18 @@ def test_the_main_pages_have_no_serious_or_critical_accessibility_violations(bro
             explanation="Runs forward.", use="qualification",
         )  # fmt: skip
     attempt = attempt_start(annotator=newbie, project=project)
+    invitation_create(project=project, max_uses=5)  # the invitations page lists a link
 
     found: dict[str, list[str]] = {}
 
-    def check(page, path: str, ready: str | None = None) -> None:
+    def check(page, path: str, ready: str | None = None, *, keyboard: bool = False) -> None:
         page.goto(f"{live_server.url}{path}")
         if ready:
             page.wait_for_selector(ready, state="attached", timeout=20_000)
         page.wait_for_timeout(500)  # scripts have drawn the page
         found[path] = axe_violations(page)
+        if keyboard:
+            found[path] += tab_order_misses(page)
 
     def as_user(username: str):
         context = browser.new_context(
@@ -72,9 +121,30 @@ def test_the_main_pages_have_no_serious_or_critical_accessibility_violations(bro
     anonymous.close()
 
     context, page = as_user("pm")
-    for path in ("/", f"/projects/{project.pk}/", f"/projects/{project.pk}/dashboard/",
-                 f"/projects/{project.pk}/runs/", "/account/api-tokens/"):  # fmt: skip
+    for path in ("/", f"/projects/{project.pk}/runs/", "/account/api-tokens/"):
         check(page, path)
+    # The PM pages, the gold pool page included: axe, and every control reached by Tab.
+    annotator_id = qp.annotators[0].user.pk
+    for path in ("/projects/new/", f"/projects/{project.pk}/", f"/projects/{project.pk}/dashboard/",
+                 f"/projects/{project.pk}/settings/", f"/projects/{project.pk}/invitations/",
+                 f"/projects/{project.pk}/annotators/{annotator_id}/", f"/projects/{project.pk}/upload/",
+                 f"/projects/{project.pk}/exports/", f"/projects/{project.pk}/gold/"):  # fmt: skip
+        check(page, path, keyboard=True)
+        if "/annotators/" in path and os.environ.get("SCREENSHOTS"):  # its 1920x1080 picture for docs/screenshots
+            page.set_viewport_size({"width": 1920, "height": 1080})
+            page.evaluate("() => { document.activeElement?.blur(); window.scrollTo(0, 0); }")
+            page.screenshot(path=str(Path(os.environ["SCREENSHOTS"]) / "pm-annotator-1920x1080.png"))
+            page.set_viewport_size({"width": 1366, "height": 768})
+    # The gold page with two clips picked (the player shown) and a form sent back with its errors.
+    page.goto(f"{live_server.url}/projects/{project.pk}/gold/")
+    values = page.eval_on_selector_all("select[name=left] option[value]:not([value=''])", "os => os.map(o => o.value)")
+    page.select_option("select[name=left]", values[0])
+    page.select_option("select[name=right]", values[1])
+    with page.expect_navigation():
+        page.click("button:has-text('Add the gold pair')")
+    page.wait_for_timeout(500)
+    found["gold page with errors"] = axe_violations(page) + tab_order_misses(page)
+    assert page.locator(".field-error").count() >= 2, "the missing answer and explanation are said beside their fields"
     context.close()
 
     context, page = as_user(qp.annotators[0].user.username)

@@ -16,7 +16,7 @@ import pytest
 
 from annotation.access.roles import PROJECT_MANAGER
 from annotation.labeling.pairs import pairs_sample
-from annotation.models import Clip, Judgement, Membership, Pair, Preference, Project, Segment
+from annotation.models import Clip, Judgement, Membership, Pair, Preference, Project, Segment, Trajectory
 from qualification.models import QualificationItem
 from qualification.services import gold_pair_create, gold_pool_settings_set
 
@@ -110,6 +110,13 @@ def test_a_pm_sets_up_a_second_project_an_invited_annotator_labels_it_and_the_pm
         assert page.locator("[data-upload-bar]").get_attribute("style") == "width: 100%;"
         assert "2 segments" in page.inner_text("[data-upload-message]")
         page.wait_for_selector("[data-render-label]:has-text('2 of 2 clips ready')", timeout=240_000)
+        # The list below shows the new trajectory with its clips ready, without a reload.
+        newest = Trajectory.objects.filter(project=project).latest("pk")
+        page.wait_for_selector(
+            f"[data-recent-trajectories] tr[data-trajectory='{newest.pk}'] [data-col=clips]:has-text('2 of 2')",
+            timeout=10_000,
+        )
+        assert page.locator("[data-recent-trajectories] tr[data-trajectory]").count() == seed + 1
     shot(page, "pm_upload")
     # A file that is not a trajectory is refused beside the file input.
     bad = tmp_path / "bad.npz"
@@ -205,3 +212,118 @@ def test_a_pm_sets_up_a_second_project_an_invited_annotator_labels_it_and_the_pm
         .count()
         == 4
     )
+
+
+#: Where the 1920x1080 screenshots of the PM pages go (copied into docs/screenshots/ by hand after a look).
+SCREENSHOTS_WIDE = SCREENSHOTS / "pm-1920x1080"
+
+
+def wide_shot(page, name: str, *, full_page: bool = False) -> None:
+    """A 1920x1080 screenshot of the page as it is now."""
+    SCREENSHOTS_WIDE.mkdir(parents=True, exist_ok=True)
+    page.set_viewport_size({"width": 1920, "height": 1080})
+    page.screenshot(path=str(SCREENSHOTS_WIDE / f"{name}-1920x1080.png"), full_page=full_page)
+
+
+def _pool_rows(page, use: str) -> int:
+    return page.locator(f"[data-gold-list={use}] tr[data-gold]").count()
+
+
+def test_from_the_demo_database_a_pm_checks_the_gold_pools_adds_a_gold_pair_and_retires_one(
+    celery_worker, live_server, page
+):
+    """`make demo`'s database (frontend.demo, as manage.py demo builds it, clips at 256 px): the PM's gold page."""
+    from frontend.demo import DEMO_GOLD_PLAN, demo_project_build, demo_work_build
+    from qualification.models import GoldPair
+    from qualification.selectors import gold_clip_choices
+
+    project = demo_project_build(log=lambda _: None, render_width=256, render_height=256)
+    clips = Clip.objects.filter(segment__project=project)
+    wait_until(
+        lambda: not clips.exclude(status__in=[Clip.Status.READY, Clip.Status.FAILED]).exists(),
+        timeout=900, interval=1.0, what="the demo's clips rendered",
+    )  # fmt: skip
+    demo_work_build(project=project, log=lambda _: None)
+    qualification = sum(n for _, _, n, _ in DEMO_GOLD_PLAN[GoldPair.Use.QUALIFICATION])
+    honeypots = sum(n for _, _, n, _ in DEMO_GOLD_PLAN[GoldPair.Use.HONEYPOT])
+    make_user("pm", role=PROJECT_MANAGER)
+
+    # From the projects page to the gold page, by the project's nav.
+    login(page, live_server, "pm", "test-pass-123")
+    with page.expect_navigation():
+        page.locator(f"main a:has-text('{project.name}')").first.click()
+    with page.expect_navigation():
+        page.click(".pm-nav a:has-text('Gold pool')")
+    assert page.locator(".pm-nav a[aria-current=page]").inner_text() == "Gold pool"
+    # The demo's pools pass their own check, and each pair is listed in its pool.
+    for use in ("qualification", "honeypot"):
+        assert page.get_attribute(f"[data-pool-table] tr[data-pool={use}]", "data-pool-ok") == "yes", use
+    assert (_pool_rows(page, "qualification"), _pool_rows(page, "honeypot")) == (qualification, honeypots)
+    assert "No gold pair has been retired." in page.inner_text("[data-gold-list=retired]")
+
+    # A new honeypot: a fast forward clip against a flailing one, watched side by side first.
+    free = [clip for clip, _ in gold_clip_choices(project=project)[0] if clip.segment.true_return is not None]
+    fast = max(free, key=lambda c: c.segment.true_return)  # the PM picks a clear winner and a clear loser
+    flail = min(free, key=lambda c: c.segment.true_return)
+    page.select_option("select[name=left]", str(flail.pk))
+    page.select_option("select[name=right]", str(fast.pk))
+    page.wait_for_function(
+        "() => { const vs = document.querySelectorAll('[data-gold-player] video');"
+        " return vs.length === 2 && [...vs].every(v => v.readyState >= 3 && !v.paused && v.currentTime > 0); }",
+        timeout=30_000,
+    )
+    assert page.locator("[data-gold-player] video[data-side=left]").get_attribute("src").endswith(f"/{flail.pk}/video")
+    page.check("input[name=better][value=right]")
+    page.check("input[name=use][value=honeypot]")
+    page.evaluate("() => document.querySelector('#new').scrollIntoView()")
+    wide_shot(page, "pm-gold-new")
+    # Without an explanation nothing is made, and the page says so beside the field, keeping the choices.
+    with page.expect_navigation():
+        page.click("button:has-text('Add the gold pair')")
+    assert "one-line explanation" in page.locator("[data-field=explanation] .field-error").inner_text()
+    assert page.input_value("select[name=left]") == str(flail.pk)
+    assert page.is_checked("input[name=use][value=honeypot]")
+    page.fill("input[name=explanation]", "The right clip runs forward with a steady gait; the left one does not.")
+    with page.expect_navigation():
+        page.click("button:has-text('Add the gold pair')")
+    assert "is in the honeypot during work pool" in page.inner_text(".messages")
+    made = GoldPair.objects.get(pair__segment_a=flail.segment, pair__segment_b=fast.segment)
+    assert (made.use, made.correct) == ("honeypot", "b")
+    row = page.locator(f"[data-gold-list=honeypot] tr[data-gold='{made.pk}']")
+    assert row.locator("[data-col=answer]").inner_text() == "right"
+    assert _pool_rows(page, "honeypot") == honeypots + 1
+    assert page.locator(f"select[name=left] option[value='{flail.pk}']").count() == 0, "its clips are used up"
+    wide_shot(page, "pm-gold-made")
+
+    # The PM replays a test item, then retires it: the test pool is now one short of 20 x 2 and says so.
+    first = page.locator("[data-gold-list=qualification] tr[data-gold]").first
+    retired_id = int(first.get_attribute("data-gold"))
+    first.locator("button[data-replay]").click()
+    page.wait_for_function(
+        "() => { const vs = document.querySelectorAll('[data-replay-player] video');"
+        " return vs.length === 2 && [...vs].every(v => v.readyState >= 3 && !v.paused); }",
+        timeout=30_000,
+    )
+    page.once("dialog", lambda dialog: dialog.accept())
+    with page.expect_navigation():
+        first.locator("button:has-text('Retire')").click()
+    assert "is retired: it is never served again" in page.inner_text(".messages")
+    assert page.get_attribute(f"[data-gold-list=retired] tr[data-gold='{retired_id}']", "data-gold-state") == "retired"
+    assert _pool_rows(page, "qualification") == qualification - 1
+    assert page.get_attribute("[data-pool-table] tr[data-pool=qualification]", "data-pool-ok") == "no"
+    assert f"{qualification - 1} pairs; {qualification} are needed" in page.inner_text(
+        "[data-pool-warnings=qualification]"
+    )
+    assert not GoldPair.objects.get(pk=retired_id).active
+    wide_shot(page, "pm-gold")
+    wide_shot(page, "pm-gold-full", full_page=True)
+
+    # The other PM pages of the demo project, for docs/screenshots.
+    for name, path in (("pm-settings", "settings/"), ("pm-invitations", "invitations/"), ("pm-upload", "upload/"),
+                       ("pm-exports", "exports/")):  # fmt: skip
+        page.goto(f"{live_server.url}/projects/{project.pk}/{path}")
+        if name == "pm-exports":  # one export in the list, built by the worker
+            with page.expect_navigation():
+                page.click("button:has-text('Start the export')")
+            page.wait_for_selector("[data-export] a[data-download]", timeout=120_000)
+        wide_shot(page, name)

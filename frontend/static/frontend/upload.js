@@ -1,5 +1,21 @@
-// Trajectory upload: send the form with XMLHttpRequest to show upload progress, then poll the new clips' render progress.
+// Trajectory upload: send the form with XMLHttpRequest to show upload progress, then poll the new clips' render progress;
+// the list of recent trajectories is refreshed from the page when the upload is stored and when its clips are done.
 import { csrfToken, poll } from "./http.js";
+
+/** Replace the recent-trajectories section with the one the server renders now. */
+async function refreshRecent() {
+  const current = document.querySelector("[data-recent-trajectories]");
+  if (!current) return;
+  try {
+    const res = await fetch(window.location.pathname, { headers: { Accept: "text/html" }, credentials: "same-origin" });
+    if (!res.ok) return;
+    const doc = new DOMParser().parseFromString(await res.text(), "text/html");
+    const fresh = doc.querySelector("[data-recent-trajectories]");
+    if (fresh) current.replaceWith(document.importNode(fresh, true));
+  } catch {
+    // the list stays as it was; a reload shows the new row
+  }
+}
 
 const form = document.querySelector("[data-upload-form]");
 const box = document.querySelector("[data-upload-status]");
@@ -50,9 +66,13 @@ if (form && box) {
           `${c.ready} of ${c.total} clips ready` + (c.failed ? `, ${c.failed} failed` : "");
       };
       update({ ready: 0, total: data.segments, failed: 0 });
+      refreshRecent();
       poll(`${form.dataset.progressUrl}?trajectory=${data.trajectory}`, {
         intervalMs: 1000,
-        onData: update,
+        onData: (c) => {
+          update(c);
+          if (c.pending + c.rendering <= 0) refreshRecent();
+        },
         until: (c) => c.pending + c.rendering <= 0,
       });
     });
