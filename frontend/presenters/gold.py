@@ -16,18 +16,23 @@ from qualification.selectors import (
 ANSWER_SHOWN = {"a": "left", "b": "right", "equal": "about equal"}
 
 
-def clip_label(clip: Clip, uses: int = 0) -> str:
-    """How the page names a clip: its id, its trajectory's policy, its time span in the trajectory and true return."""
+def clip_label_parts(clip: Clip, uses: int = 0) -> list[str]:
+    """How the page names a clip, in parts: its id, its trajectory's policy, its time span and true return."""
     seg = clip.segment
     traj = seg.trajectory
     fps = clip.fps or 1
-    label = f"Clip {clip.pk} · {traj.policy_name or traj.get_source_display()}"
-    label += f" · {seg.start / fps:.1f}–{(seg.start + seg.length) / fps:.1f} s"
+    parts = [f"Clip {clip.pk}", traj.policy_name or traj.get_source_display()]
+    parts.append(f"{seg.start / fps:.1f}–{(seg.start + seg.length) / fps:.1f} s")
     if seg.true_return is not None:
-        label += f" · return {seg.true_return:.1f}"
+        parts.append(f"return {seg.true_return:.1f}")
     if uses:
-        label += f" · in {uses} gold pair{'s' if uses != 1 else ''}"
-    return label
+        parts.append(f"in {uses} gold pair{'s' if uses != 1 else ''}")
+    return parts
+
+
+def clip_label(clip: Clip, uses: int = 0) -> str:
+    """The clip's name as one line (the clip selects)."""
+    return " · ".join(clip_label_parts(clip, uses))
 
 
 def clip_choices(*, project: Project) -> tuple[list, dict[str, Clip], int]:
@@ -99,8 +104,8 @@ def _row(r: GoldPairUse) -> dict:
         "gold": r.gold,
         "a": clip_a,
         "b": clip_b,
-        "a_label": clip_label(clip_a) if clip_a else f"segment {pair.segment_a_id}",
-        "b_label": clip_label(clip_b) if clip_b else f"segment {pair.segment_b_id}",
+        "a_parts": clip_label_parts(clip_a) if clip_a else [f"segment {pair.segment_a_id}"],
+        "b_parts": clip_label_parts(clip_b) if clip_b else [f"segment {pair.segment_b_id}"],
         "answer": ANSWER_SHOWN[r.gold.correct],
         "playable": bool(
             clip_a and clip_b and clip_a.status == Clip.Status.READY and clip_b.status == Clip.Status.READY
