@@ -52,6 +52,12 @@ def test_the_pages_work_under_the_csp_without_violations(live_server, page):
     login(page, live_server, "root", "test-pass-123")
     _visit(page, f"{live_server.url}/", "h1", "home")
     _visit(page, f"{live_server.url}/projects/{project.pk}/dashboard/", "h1", "dashboard")
+    _visit(page, f"{live_server.url}/projects/{project.pk}/gold/", "[data-gold-form]", "gold")
+    # Its module runs under the CSP: picking two clips loads them into the player.
+    values = page.eval_on_selector_all("select[name=left] option[value]:not([value=''])", "os => os.map(o => o.value)")
+    page.select_option("select[name=left]", values[0])
+    page.select_option("select[name=right]", values[1])
+    page.wait_for_selector("[data-gold-player] video[data-side=right]", state="attached")
     _visit(page, f"{live_server.url}/admin/", "#content", "admin")
     _visit(page, f"{live_server.url}/admin/annotation/project/{project.pk}/change/", "#project_form", "admin-project")
     _visit(page, f"{live_server.url}/api/v1/docs", ".swagger-ui .info .title", "swagger")
