@@ -36,6 +36,7 @@ urlpatterns = [
 urlpatterns += [
     path("projects", projects.ProjectListApi.as_view(), name="api-project-list"),
     path("projects/<int:project_id>", projects.ProjectDetailApi.as_view(), name="api-project-detail"),
+    path("projects/<int:project_id>/quotas", projects.ProjectQuotasApi.as_view(), name="api-project-quotas"),
     path(
         "projects/<int:project_id>/trajectories",
         trajectories.TrajectoryUploadApi.as_view(),

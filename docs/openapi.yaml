@@ -920,6 +920,112 @@ paths:
                 $ref: '#/components/schemas/ApiError'
           description: Too many requests for this token; retry after the Retry-After
             header's seconds.
+  /api/v1/projects/{project_id}/quotas:
+    get:
+      operationId: projects_quotas_retrieve
+      description: 'A project''s quotas: read them (PM or ML engineer; read scope),
+        change them (PM; write scope).'
+      parameters:
+      - in: path
+        name: project_id
+        schema:
+          type: integer
+        required: true
+      tags:
+      - projects
+      security:
+      - tokenAuth: []
+      - cookieAuth: []
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProjectQuotas'
+          description: ''
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: No credentials, or an unknown, revoked or expired token.
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: Authenticated, but this role or token scope may not do this.
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: No such object.
+        '429':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: Too many requests for this token; retry after the Retry-After
+            header's seconds.
+    patch:
+      operationId: projects_quotas_partial_update
+      description: 'A project''s quotas: read them (PM or ML engineer; read scope),
+        change them (PM; write scope).'
+      parameters:
+      - in: path
+        name: project_id
+        schema:
+          type: integer
+        required: true
+      tags:
+      - projects
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/PatchedProjectQuotasInputRequest'
+      security:
+      - tokenAuth: []
+      - cookieAuth: []
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProjectQuotas'
+          description: ''
+        '400':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: Invalid input; `field` names the input at fault.
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: No credentials, or an unknown, revoked or expired token.
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: Authenticated, but this role or token scope may not do this.
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: No such object.
+        '429':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: Too many requests for this token; retry after the Retry-After
+            header's seconds.
   /api/v1/projects/{project_id}/runs:
     get:
       operationId: projects_runs_list
@@ -1186,13 +1292,30 @@ paths:
               schema:
                 $ref: '#/components/schemas/ApiError'
           description: No such object.
+        '413':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: The file is larger than the project's max_upload_mib, or would
+            make more segments than its max_segments_per_upload (code quota_exceeded;
+            `quota` names the limit). Nothing was stored.
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ApiError'
+          description: The project would hold more segments than its max_segments
+            (code quota_exceeded). Nothing was stored.
         '429':
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/ApiError'
-          description: Too many requests for this token; retry after the Retry-After
-            header's seconds.
+          description: 'Too many requests for this token (code throttled), or the
+            project''s clips waiting for rendering would go over its max_render_frames_queued
+            (code quota_exceeded): retry after the Retry-After header''s seconds.
+            Nothing was stored.'
   /api/v1/qualification/attempts/{attempt_id}/next:
     post:
       operationId: qualification_attempts_next_create
@@ -1563,9 +1686,40 @@ components:
         field:
           type: string
           description: The input field at fault, when there is one.
+        quota:
+          allOf:
+          - $ref: '#/components/schemas/ApiQuota'
+          description: The limit that was reached (code quota_exceeded only).
       required:
       - code
       - detail
+    ApiQuota:
+      type: object
+      description: Which quota a refused request would have gone over, and by how
+        much.
+      properties:
+        name:
+          type: string
+          description: The project setting, e.g. max_segments_per_upload.
+        limit:
+          type: integer
+          description: 'Its value: the most the project allows.'
+        requested:
+          type: integer
+          description: What this request asked for.
+        in_use:
+          type: integer
+          nullable: true
+          description: What the project holds already (null for a per-upload limit).
+        unit:
+          type: string
+          description: 'What the numbers count: bytes, segments or frames.'
+      required:
+      - in_use
+      - limit
+      - name
+      - requested
+      - unit
     ArchitectureEnum:
       enum:
       - mlp
@@ -2276,6 +2430,24 @@ components:
       - left
       - n_frames
       - right
+    PatchedProjectQuotasInputRequest:
+      type: object
+      properties:
+        max_upload_mib:
+          type: integer
+          minimum: 1
+        max_segments_per_upload:
+          type: integer
+          maximum: 100000
+          minimum: 1
+        max_segments:
+          type: integer
+          maximum: 10000000
+          minimum: 1
+        max_render_frames_queued:
+          type: integer
+          maximum: 100000000
+          minimum: 1
     Preference:
       type: object
       description: 'The aggregate of a complete pair: one line of a dataset.'
@@ -2379,6 +2551,40 @@ components:
       - spec
       - status
       - votes_per_pair
+    ProjectQuotas:
+      type: object
+      description: A project's quotas, the site's upload limit and what the project
+        uses now.
+      properties:
+        max_upload_mib:
+          type: integer
+          description: Largest trajectory file one upload may send, in MiB (the site's
+            CLIPWISE_UPLOAD_MAX_BYTES caps it). Default 50.
+        max_segments_per_upload:
+          type: integer
+          description: Most segments (and clips to render) one trajectory may make;
+            a longer one is refused. Default 200.
+        max_segments:
+          type: integer
+          description: Most segments the project may hold; an upload or rollout that
+            would go over is refused. Default 20,000.
+        max_render_frames_queued:
+          type: integer
+          description: Most video frames the project's clips waiting for a render
+            worker may add up to (36,000 frames are 800 clips of 1.5 s at 30 fps);
+            new work is refused until the queue drains. Default 36,000.
+        site_max_upload_mib:
+          type: integer
+          description: The most max_upload_mib may be (CLIPWISE_UPLOAD_MAX_BYTES).
+        usage:
+          $ref: '#/components/schemas/QuotaUsage'
+      required:
+      - max_render_frames_queued
+      - max_segments
+      - max_segments_per_upload
+      - max_upload_mib
+      - site_max_upload_mib
+      - usage
     QualityMetricEnum:
       enum:
       - agreement
@@ -2389,6 +2595,19 @@ components:
         * `agreement` - agreement
         * `loo_agreement` - loo_agreement
         * `honeypot` - honeypot
+    QuotaUsage:
+      type: object
+      description: What the project holds against its totals now.
+      properties:
+        segments:
+          type: integer
+          description: Segments in the project (against max_segments).
+        render_frames_queued:
+          type: integer
+          description: Video frames of clips pending or rendering (against max_render_frames_queued).
+      required:
+      - render_frames_queued
+      - segments
     Run:
       type: object
       description: 'A training run: its settings, progress, per-epoch metrics and,

@@ -2,6 +2,7 @@
 
 from django import forms
 
+from annotation.media.quotas import QUOTA_MAXIMA
 from annotation.models import Project
 from annotation.quality.project_settings import PROJECT_CREATE_ONLY_FIELDS, PROJECT_FORM_FIELDS
 
@@ -18,6 +19,11 @@ HELP = {
     "lease_minutes": "How long a served pair is held for one annotator before it goes back to the pool.",
     "price_per_comparison": "Paid per judgement by a person.",
     "currency": "Three-letter code, for example USD or EUR.",
+    "max_upload_mib": "Largest trajectory file one upload may send.",
+    "max_segments_per_upload": "Most segments (clips to render) one trajectory may make; a longer one is refused.",
+    "max_segments": "Most segments the project may hold in all.",
+    "max_render_frames_queued": "Most video frames waiting for the render workers at once (36,000 are 800 clips "
+    "of 1.5 s at 30 fps); uploads are refused until the queue drains.",
 }
 
 
@@ -38,6 +44,16 @@ class ProjectForm(forms.ModelForm):
     qualification_cooldown_minutes = forms.IntegerField(label="Cooldown between attempts (minutes)", min_value=0)
     qualification_max_attempts = forms.IntegerField(label="Attempts allowed", min_value=1, max_value=100)
     lease_minutes = forms.IntegerField(label="Lease time (minutes)", min_value=1, max_value=240)
+    max_upload_mib = forms.IntegerField(label="Largest upload (MiB)", min_value=1)
+    max_segments_per_upload = forms.IntegerField(
+        label="Segments per upload", min_value=1, max_value=QUOTA_MAXIMA["max_segments_per_upload"]
+    )
+    max_segments = forms.IntegerField(
+        label="Segments in the project", min_value=1, max_value=QUOTA_MAXIMA["max_segments"]
+    )
+    max_render_frames_queued = forms.IntegerField(
+        label="Frames queued for rendering", min_value=1, max_value=QUOTA_MAXIMA["max_render_frames_queued"]
+    )
     price_per_comparison = forms.DecimalField(
         label="Price per comparison", min_value=0, max_value=9999, decimal_places=4, max_digits=8
     )

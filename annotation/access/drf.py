@@ -92,6 +92,16 @@ class MlWrite(_MlApiPermission):
     scope = ApiToken.Scope.WRITE
 
 
+class PmWrite(MlWrite):
+    """A project manager (or superuser); a token needs the write scope. For a project's own settings."""
+
+    def has_permission(self, request, view) -> bool:
+        super().has_permission(request, view)
+        if not user_has_role(request.user, PROJECT_MANAGER):
+            raise exceptions.PermissionDenied("Only project managers may change a project's settings.")
+        return True
+
+
 class TokenRateThrottle(throttling.SimpleRateThrottle):
     """Requests per token (per user for session callers), rate from settings.CLIPWISE_API_TOKEN_RATE.
 

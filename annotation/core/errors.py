@@ -38,3 +38,31 @@ class NotFound(ClipwiseError):
 
     def __init__(self, message: str, *, code: str = "not_found") -> None:
         super().__init__(message, code=code)
+
+
+class QuotaExceeded(ClipwiseError):
+    """The request would go over one of the project's quotas; nothing was stored.
+
+    The answer names the limit (the project setting and its value), what the request asked for and
+    how to raise it; the API answers code ``quota_exceeded`` and adds ``quota`` ({"name", "limit",
+    "requested", "in_use", "unit"}) to its error body. ``status_code`` is 413 for a request too large by itself, 422 when the project's
+    total would go over, and 429 when queued work must drain first (``retry_after`` seconds).
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        name: str,
+        limit: int,
+        requested: int,
+        in_use: int | None = None,
+        unit: str,
+        status_code: int,
+        field: str | None = None,
+        retry_after: int | None = None,
+    ) -> None:
+        super().__init__(message, field=field, code="quota_exceeded")
+        self.status_code = status_code
+        self.quota = {"name": name, "limit": limit, "requested": requested, "in_use": in_use, "unit": unit}
+        self.retry_after = retry_after

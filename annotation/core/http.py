@@ -18,7 +18,7 @@ from rest_framework.response import Response
 from rest_framework.views import exception_handler as drf_exception_handler
 from rest_framework.views import set_rollback
 
-from annotation.core.errors import ClipwiseError
+from annotation.core.errors import ClipwiseError, QuotaExceeded
 
 logger = logging.getLogger(__name__)
 
@@ -61,14 +61,27 @@ def bad_request(request: HttpRequest, exception: Exception) -> HttpResponse:
 def exception_handler(exc, context):
     """Turn a ClipwiseError into a JSON error a client can show: {"detail", "code", "field"}."""
     if isinstance(exc, ClipwiseError):
-        body = {"detail": exc.message, "code": exc.code}
-        if exc.field:
-            body["field"] = exc.field
-        return Response(body, status=exc.status_code)
+        return Response(error_body(exc), status=exc.status_code, headers=error_headers(exc))
     response = drf_exception_handler(exc, context)
     if response is None:
         return unexpected_error_response(exc, context)
     return response
+
+
+def error_body(exc: ClipwiseError) -> dict:
+    """The uniform body of a refusal: {"detail", "code"}, "field" when one is at fault, "quota" for a quota."""
+    body = {"detail": exc.message, "code": exc.code}
+    if exc.field:
+        body["field"] = exc.field
+    if isinstance(exc, QuotaExceeded):
+        body["quota"] = dict(exc.quota)
+    return body
+
+
+def error_headers(exc: ClipwiseError) -> dict[str, str]:
+    """Headers of a refusal: Retry-After when the caller should wait for queued work to drain."""
+    retry_after = getattr(exc, "retry_after", None)
+    return {"Retry-After": str(retry_after)} if retry_after else {}
 
 
 def _first_error(detail, path: str = "") -> tuple[str, str, str]:
@@ -105,6 +118,21 @@ def uniform_exception_handler(exc, context):
     return response
 
 
+class QuotaSerializer(serializers.Serializer):
+    """Which quota a refused request would have gone over, and by how much."""
+
+    name = serializers.CharField(help_text="The project setting, e.g. max_segments_per_upload.")
+    limit = serializers.IntegerField(help_text="Its value: the most the project allows.")
+    requested = serializers.IntegerField(help_text="What this request asked for.")
+    in_use = serializers.IntegerField(
+        allow_null=True, help_text="What the project holds already (null for a per-upload limit)."
+    )
+    unit = serializers.CharField(help_text="What the numbers count: bytes, segments or frames.")
+
+    class Meta:
+        ref_name = "ApiQuota"
+
+
 class ErrorSerializer(serializers.Serializer):
     """The error body of every ML API refusal."""
 
@@ -113,6 +141,7 @@ class ErrorSerializer(serializers.Serializer):
         help_text="A stable machine-readable code, e.g. not_found, throttled, invalid_trajectory."
     )
     field = serializers.CharField(required=False, help_text="The input field at fault, when there is one.")
+    quota = QuotaSerializer(required=False, help_text="The limit that was reached (code quota_exceeded only).")
 
     class Meta:
         ref_name = "ApiError"
@@ -126,6 +155,8 @@ def error_responses(*codes: int, **descriptions: str) -> dict[int, OpenApiRespon
         403: "Authenticated, but this role or token scope may not do this.",
         404: "No such object.",
         409: "The object is not in a state that allows this (e.g. not ready yet).",
+        413: "Too large for the project's quota by itself (code quota_exceeded; `quota` names the limit).",
+        422: "The project's total would go over its quota (code quota_exceeded; `quota` names the limit).",
         429: "Too many requests for this token; retry after the Retry-After header's seconds.",
     }
     return {c: OpenApiResponse(ErrorSerializer, description=descriptions.get(f"e{c}", defaults[c])) for c in codes}

@@ -12,6 +12,7 @@ from django.core.files.base import ContentFile
 from django.db import IntegrityError, transaction
 
 from annotation.core.errors import ClipwiseError
+from annotation.media.quotas import quota_check_new_segments, quota_check_upload_bytes, upload_max_bytes
 from annotation.media.segments import segment_steps, segments_cut
 from annotation.models import Project, Trajectory
 from annotation.sim.envs import env_spec
@@ -109,8 +110,13 @@ def _store(
     training_step: int | None = None,
     metadata: dict | None = None,
     user=None,
+    quota_field: str = "file",
 ) -> Trajectory:
-    """Save the file and the rows in one step; on any failure neither is left behind."""
+    """Save the file and the rows in one step; on any failure neither is left behind.
+
+    The project's row is locked while its quotas are checked and the rows written, so two uploads
+    at once are counted one after the other (annotation.media.quotas).
+    """
     metadata = trajectory_metadata_check(metadata)
     training_step = trajectory_training_step_check(training_step)
     sha = hashlib.sha256(payload).hexdigest()
@@ -121,11 +127,12 @@ def _store(
             code="duplicate",
         )
     rewards = arrays.rewards
+    length = int(arrays.actions.shape[0])
     trajectory = Trajectory(
         project=project,
         source=source,
         sha256=sha,
-        length=int(arrays.actions.shape[0]),
+        length=length,
         obs_dim=int(arrays.observations.shape[1]),
         act_dim=int(arrays.actions.shape[1]),
         has_rewards=rewards is not None,
@@ -136,9 +143,14 @@ def _store(
         metadata=metadata or {},
         created_by=user if getattr(user, "is_authenticated", False) else None,
     )
+    seg_len = segment_steps(project)
     saved_name = None
     try:
         with transaction.atomic():
+            locked = Project.objects.select_for_update().get(pk=project.pk)
+            quota_check_new_segments(
+                project=locked, n_segments=length // seg_len, segment_length=seg_len, field=quota_field
+            )
             trajectory.data.save(f"{project.pk}/{sha[:16]}.npz", ContentFile(payload), save=False)
             saved_name = trajectory.data.name
             trajectory.save()
@@ -187,8 +199,8 @@ def trajectory_create_from_upload(
         raise ClipwiseError(
             f"source must be one of {', '.join(Trajectory.Source.values)}, not {source!r}.", field="source"
         )
-    max_bytes = settings.CLIPWISE_UPLOAD_MAX_BYTES
-    payload = _read_limited(fileobj, max_bytes)
+    max_bytes = upload_max_bytes(project=project)
+    payload = _read_limited(fileobj, max_bytes, project=project)
     try:
         arrays = validate_npz(
             io.BytesIO(payload), project.environment, max_bytes=max_bytes, max_steps=settings.CLIPWISE_UPLOAD_MAX_STEPS
@@ -229,7 +241,16 @@ def trajectory_create_from_upload(
     return trajectory
 
 
-def _read_limited(fileobj, max_bytes: int) -> bytes:
+def _read_limited(fileobj, max_bytes: int, *, project: Project) -> bytes:
+    """The upload's bytes, read no further than one byte past the project's limit (refused with 413 over it)."""
+    if isinstance(fileobj, (bytes, bytearray)):
+        size = len(fileobj)
+    elif isinstance(fileobj, (str, Path)):
+        size = Path(fileobj).stat().st_size
+    else:
+        size = getattr(fileobj, "size", None)  # Django's UploadedFile knows its size before it is read
+    if isinstance(size, int):
+        quota_check_upload_bytes(project=project, size=size)
     if isinstance(fileobj, (bytes, bytearray)):
         data = bytes(fileobj)
     elif isinstance(fileobj, (str, Path)):
@@ -237,13 +258,8 @@ def _read_limited(fileobj, max_bytes: int) -> bytes:
             data = fh.read(max_bytes + 1)
     else:
         data = fileobj.read(max_bytes + 1)
-    if len(data) > max_bytes:
-        raise ClipwiseError(
-            f"file: the upload is larger than the limit of {max_bytes // (1024 * 1024)} MiB; "
-            "split the trajectory into shorter ones.",
-            field="file",
-            code="too_large",
-        )
+    if len(data) > max_bytes:  # a stream whose size was not known beforehand
+        quota_check_upload_bytes(project=project, size=len(data), at_least=True)
     if not data:
         raise ClipwiseError("file: the upload is empty.", field="file", code="empty")
     return data
@@ -260,6 +276,8 @@ def trajectory_rollout(
 ) -> Trajectory:
     """Run a policy in the project's environment and store the trajectory it produced."""
     spec = env_spec(project.environment)
+    seg_len = segment_steps(project)  # refused before simulating: the locked check in _store is the one that counts
+    quota_check_new_segments(project=project, n_segments=steps // seg_len, segment_length=seg_len, field="steps")
     try:
         pol = make_policy(policy, spec, path=policy_path)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
@@ -280,4 +298,5 @@ def trajectory_rollout(
         policy_name=name,
         metadata={"seed": seed, "requested_steps": steps},
         user=user,
+        quota_field="steps",
     )

@@ -70,6 +70,28 @@ class Project(models.Model):
         "1366x768 screen (up to 620 on larger ones); 384 looks sharp there (bench/RESULTS.md#render_size).",
     )
     render_height = models.PositiveSmallIntegerField(default=384, help_text="Height in pixels of rendered clips.")
+    # Quotas (annotation.media.quotas): what one upload and the whole project may ask of storage and renders.
+    max_upload_mib = models.PositiveIntegerField(
+        "largest upload (MiB)",
+        default=50,
+        help_text="Largest trajectory file one upload may send, in MiB (the site's CLIPWISE_UPLOAD_MAX_BYTES caps it).",
+    )
+    max_segments_per_upload = models.PositiveIntegerField(
+        "segments per upload",
+        default=200,
+        help_text="Most segments (and clips to render) one trajectory may make; a longer one is refused.",
+    )
+    max_segments = models.PositiveIntegerField(
+        "segments in the project",
+        default=20_000,
+        help_text="Most segments the project may hold; an upload or rollout that would go over is refused.",
+    )
+    max_render_frames_queued = models.PositiveIntegerField(
+        "video frames queued for rendering",
+        default=36_000,
+        help_text="Most video frames the project's clips waiting for a render worker may add up to (36,000 frames "
+        "are 800 clips of 1.5 s at 30 fps); new work is refused until the queue drains.",
+    )
     votes_per_pair = models.PositiveSmallIntegerField(default=3)
     max_votes_per_pair = models.PositiveSmallIntegerField(
         default=5, help_text="Votes a split pair may collect before it is closed without a majority."
@@ -153,6 +175,13 @@ class Project(models.Model):
             models.CheckConstraint(condition=Q(max_live_leases__gte=1), name="project_max_live_leases_positive"),
             models.CheckConstraint(
                 condition=Q(too_fast_share__gte=0) & Q(too_fast_share__lte=1), name="project_too_fast_share_range"
+            ),
+            models.CheckConstraint(
+                condition=Q(max_upload_mib__gte=1)
+                & Q(max_segments_per_upload__gte=1)
+                & Q(max_segments__gte=1)
+                & Q(max_render_frames_queued__gte=1),
+                name="project_quotas_positive",
             ),
             models.CheckConstraint(
                 condition=Q(render_width__gte=16)

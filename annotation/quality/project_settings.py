@@ -8,6 +8,7 @@ from django.db import transaction
 
 from annotation.core.errors import ClipwiseError
 from annotation.labeling.aggregation import project_aggregation_apply
+from annotation.media.quotas import QUOTA_FIELDS, QUOTA_MAXIMA, site_max_upload_mib
 from annotation.models import AggregationMethod, Project
 from annotation.quality.snapshot import quality_refresh_soon
 
@@ -62,6 +63,7 @@ PROJECT_FORM_FIELDS = (
     "lease_minutes",
     "price_per_comparison",
     "currency",
+    *QUOTA_FIELDS,
 )
 #: Set only when the project is created: clips and segments already made depend on them.
 PROJECT_CREATE_ONLY_FIELDS = ("environment",)
@@ -90,6 +92,8 @@ def _apply(project: Project, values: dict[str, Any], allowed: tuple[str, ...]) -
             raise ClipwiseError(
                 "Write the currency as its three-letter code, for example USD or EUR.", field="currency"
             )
+    for name in set(values) & set(QUOTA_FIELDS):
+        _quota_check(name, getattr(project, name))
     if "name" in values and not project.name:
         raise ClipwiseError("Give the project a name.", field="name")
     if "name" in values and Project.objects.filter(name__iexact=project.name).exclude(pk=project.pk).exists():
@@ -100,6 +104,25 @@ def _apply(project: Project, values: dict[str, Any], allowed: tuple[str, ...]) -
         project.max_votes_per_pair = project.votes_per_pair
         changed.append("max_votes_per_pair")
     return changed
+
+
+def _quota_check(name: str, value: Any) -> None:
+    """A quota is a whole number from 1 to its maximum; the upload quota no larger than the site's limit."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ClipwiseError(f"{name} must be a whole number.", field=name)
+    if name == "max_upload_mib":
+        top, why = site_max_upload_mib(), " (the site's CLIPWISE_UPLOAD_MAX_BYTES; its operator can raise it)"
+    else:
+        top, why = QUOTA_MAXIMA[name], ""
+    if not 1 <= value <= top:
+        raise ClipwiseError(f"{name} must be between 1 and {top:,}{why}.", field=name)
+
+
+def project_quotas_update(*, project: Project, values: dict[str, Any]) -> Project:
+    """Change some of a project's quotas (annotation.media.quotas.QUOTA_FIELDS); they apply to the next upload."""
+    changed = _apply(project, values, QUOTA_FIELDS)
+    with transaction.atomic():
+        return _validated_save(project, fields=changed or None)
 
 
 def project_create(*, created_by, values: dict[str, Any]) -> Project:

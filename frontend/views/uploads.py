@@ -9,6 +9,8 @@ from django.http import HttpRequest, HttpResponse, JsonResponse
 from django.shortcuts import get_object_or_404, redirect, render
 
 from annotation.core.errors import ClipwiseError
+from annotation.core.http import error_body, error_headers
+from annotation.media.quotas import MIB, quota_usage, upload_max_bytes
 from annotation.media.trajectories import trajectory_create_from_upload
 from annotation.models import Project, Trajectory
 from frontend.permissions import pm_required
@@ -48,7 +50,7 @@ def upload(request: HttpRequest, pk: int) -> HttpResponse:
             )
         except ClipwiseError as exc:
             if _wants_json(request):
-                return JsonResponse({"detail": exc.message, "code": exc.code, "field": exc.field}, status=400)
+                return JsonResponse(error_body(exc), status=exc.status_code, headers=error_headers(exc))
             messages.error(request, exc.message)
             return redirect("upload", pk=pk)
         segments = trajectory.segments.count()
@@ -61,8 +63,18 @@ def upload(request: HttpRequest, pk: int) -> HttpResponse:
         messages.success(request, text)
         return redirect("upload", pk=pk)
     recent = Trajectory.objects.filter(project=project).order_by("-id")[:10]
+    limits = {
+        "mib": upload_max_bytes(project=project) // MIB,
+        "seconds_per_upload": project.max_segments_per_upload * project.segment_seconds,
+        **quota_usage(project=project),
+    }
     return render(
         request,
         "frontend/pm/upload.html",
-        {"project": project, "sources": [(s, Trajectory.Source(s).label) for s in UPLOAD_SOURCES], "recent": recent},
+        {
+            "project": project,
+            "sources": [(s, Trajectory.Source(s).label) for s in UPLOAD_SOURCES],
+            "recent": recent,
+            "limits": limits,
+        },
     )

@@ -106,6 +106,7 @@ def _upload_body(project):
 ENDPOINTS = [
     ("project list", "get", "/api/v1/projects", "read", 200, None),
     ("project detail", "get", "/api/v1/projects/{project}", "read", 200, None),
+    ("project quotas", "get", "/api/v1/projects/{project}/quotas", "read", 200, None),
     ("trajectory upload", "post", "/api/v1/projects/{project}/trajectories", "write", 201, _upload_body),
     ("trajectory status", "get", "/api/v1/trajectories/{trajectory}", "read", 200, None),
     ("segment list", "get", "/api/v1/projects/{project}/segments", "read", 200, None),

@@ -40,7 +40,9 @@ def test_every_ml_operation_documents_its_errors(fresh):
                 assert body == {"$ref": "#/components/schemas/ApiError"}, (method, path, code)
             assert {"tokenAuth": []} in op["security"], (method, path)
     assert checked >= 15
-    assert set(schema["components"]["schemas"]["ApiError"]["properties"]) == {"detail", "code", "field"}
+    error = schema["components"]["schemas"]["ApiError"]
+    assert set(error["properties"]) == {"detail", "code", "field", "quota"}  # quota: code quota_exceeded only
+    assert set(error["required"]) == {"detail", "code"}
 
 
 @pytest.mark.django_db

@@ -93,9 +93,10 @@ def test_pickled_object_array_is_refused():
 def test_oversize_upload_is_refused(settings):
     settings.CLIPWISE_UPLOAD_MAX_BYTES = 10_000
     project = make_project()
-    with pytest.raises(ClipwiseError, match="larger than the limit") as info:
+    with pytest.raises(ClipwiseError, match="this site accepts at most 10,000 bytes") as info:
         trajectory_create_from_upload(project=project, fileobj=npz_bytes(**trajectory_arrays(steps=200)))
-    assert info.value.field == "file"
+    assert info.value.field == "file" and info.value.status_code == 413
+    assert "CLIPWISE_UPLOAD_MAX_BYTES" in info.value.message
     assert Trajectory.objects.count() == 0
 
 

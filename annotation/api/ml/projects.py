@@ -3,13 +3,17 @@
 from django.shortcuts import get_object_or_404
 from drf_spectacular.utils import extend_schema
 from rest_framework import serializers
+from rest_framework.parsers import JSONParser
 from rest_framework.response import Response
 
-from annotation.api.base import READ_ERRORS, MlApi, MlListApi
+from annotation.access.drf import PmWrite
+from annotation.api.base import READ_ERRORS, MlApi, MlListApi, _project
 from annotation.core.http import error_responses
+from annotation.media.quotas import QUOTA_FIELDS, QUOTA_MAXIMA, quota_usage, site_max_upload_mib
 from annotation.media.segments import segment_steps
 from annotation.media.selectors import ml_projects
 from annotation.models import Project
+from annotation.quality.project_settings import project_quotas_update
 from annotation.sim.envs import env_spec
 
 # --- projects -------------------------------------------------------------------------
@@ -85,6 +89,87 @@ class ProjectDetailApi(MlApi):
     def get(self, request, project_id: int):
         project = get_object_or_404(ml_projects(), pk=project_id)
         return Response(ProjectSerializer(_project_data(project)).data)
+
+
+# --- quotas ---------------------------------------------------------------------------
+
+
+class QuotaUsageSerializer(serializers.Serializer):
+    """What the project holds against its totals now."""
+
+    segments = serializers.IntegerField(help_text="Segments in the project (against max_segments).")
+    render_frames_queued = serializers.IntegerField(
+        help_text="Video frames of clips pending or rendering (against max_render_frames_queued)."
+    )
+
+
+def _quota_field(name: str, **kwargs) -> serializers.IntegerField:
+    field = Project._meta.get_field(name)
+    return serializers.IntegerField(help_text=f"{field.help_text} Default {field.default:,}.", **kwargs)
+
+
+class ProjectQuotasSerializer(serializers.Serializer):
+    """A project's quotas, the site's upload limit and what the project uses now."""
+
+    max_upload_mib = _quota_field("max_upload_mib")
+    max_segments_per_upload = _quota_field("max_segments_per_upload")
+    max_segments = _quota_field("max_segments")
+    max_render_frames_queued = _quota_field("max_render_frames_queued")
+    site_max_upload_mib = serializers.IntegerField(
+        help_text="The most max_upload_mib may be (CLIPWISE_UPLOAD_MAX_BYTES)."
+    )
+    usage = QuotaUsageSerializer()
+
+
+def _quotas_data(project: Project) -> dict:
+    return {
+        **{name: getattr(project, name) for name in QUOTA_FIELDS},
+        "site_max_upload_mib": site_max_upload_mib(),
+        "usage": quota_usage(project=project),
+    }
+
+
+class ProjectQuotasApi(MlApi):
+    """A project's quotas: read them (PM or ML engineer; read scope), change them (PM; write scope)."""
+
+    parser_classes = [JSONParser]
+
+    class InputSerializer(serializers.Serializer):
+        max_upload_mib = serializers.IntegerField(required=False, min_value=1)
+        max_segments_per_upload = serializers.IntegerField(
+            required=False, min_value=1, max_value=QUOTA_MAXIMA["max_segments_per_upload"]
+        )
+        max_segments = serializers.IntegerField(required=False, min_value=1, max_value=QUOTA_MAXIMA["max_segments"])
+        max_render_frames_queued = serializers.IntegerField(
+            required=False, min_value=1, max_value=QUOTA_MAXIMA["max_render_frames_queued"]
+        )
+
+        def validate(self, attrs):
+            unknown = sorted(set(self.initial_data) - set(self.fields))
+            if unknown:
+                raise serializers.ValidationError(
+                    {unknown[0]: f"is not a quota; the quotas are {', '.join(QUOTA_FIELDS)}."}, code="invalid"
+                )
+            return attrs
+
+    def get_permissions(self):
+        return [PmWrite()] if self.request.method == "PATCH" else super().get_permissions()
+
+    @extend_schema(responses={200: ProjectQuotasSerializer, **error_responses(*READ_ERRORS)}, tags=["projects"])
+    def get(self, request, project_id: int):
+        return Response(ProjectQuotasSerializer(_quotas_data(_project(project_id))).data)
+
+    @extend_schema(
+        request=InputSerializer,
+        responses={200: ProjectQuotasSerializer, **error_responses(400, 401, 403, 404, 429)},
+        tags=["projects"],
+    )
+    def patch(self, request, project_id: int):
+        project = _project(project_id)
+        data = self.InputSerializer(data=request.data)
+        data.is_valid(raise_exception=True)
+        project_quotas_update(project=project, values=dict(data.validated_data))
+        return Response(ProjectQuotasSerializer(_quotas_data(project)).data)
 
 
 # --- trajectories ---------------------------------------------------------------------

@@ -124,9 +124,18 @@ class TrajectoryUploadApi(MlApi):
                 401,
                 403,
                 404,
+                413,
+                422,
                 429,
                 e400="The file was refused (field names the array or 'file'), a duplicate, or its states look "
                 "implausible (code implausible_states: send accept_warnings=true to store it anyway).",
+                e413="The file is larger than the project's max_upload_mib, or would make more segments than its "
+                "max_segments_per_upload (code quota_exceeded; `quota` names the limit). Nothing was stored.",
+                e422="The project would hold more segments than its max_segments (code quota_exceeded). "
+                "Nothing was stored.",
+                e429="Too many requests for this token (code throttled), or the project's clips waiting for "
+                "rendering would go over its max_render_frames_queued (code quota_exceeded): retry after the "
+                "Retry-After header's seconds. Nothing was stored.",
             ),
         },
         tags=["trajectories"],
