@@ -175,7 +175,16 @@ CELERY_BROKER_URL = env_required(
 # countdown (at most 60 s): a shorter one would hand a live task's message to a second worker.
 # Recovery from a killed worker does not wait for it: a claim whose heartbeat is older than its
 # expiry (below) is taken over by the outbox sweep within minutes. Hence 2.5 h, not more.
-CELERY_BROKER_TRANSPORT_OPTIONS = {"visibility_timeout": int(2.5 * 3600)}
+#: A broker that keeps its connections open but does not answer (a hung Redis, a route that drops
+#: packets) must not hold a request or a worker for good: a publish, connect or read waits at most
+#: this long, then fails (a publish is logged and the outbox sweep sends it later: annotation.core.jobs).
+#: Longer than the workers' BRPOP wait (kombu's brpop_timeout, 1 s), so an idle worker is never cut off.
+CLIPWISE_BROKER_SOCKET_TIMEOUT_S = env_int("CLIPWISE_BROKER_SOCKET_TIMEOUT_S", 5)
+CELERY_BROKER_TRANSPORT_OPTIONS = {
+    "visibility_timeout": int(2.5 * 3600),
+    "socket_timeout": CLIPWISE_BROKER_SOCKET_TIMEOUT_S,
+    "socket_connect_timeout": CLIPWISE_BROKER_SOCKET_TIMEOUT_S,
+}
 CELERY_TASK_IGNORE_RESULT = True
 #: Results are off by default (progress lives in the database); the tests read some back.
 CELERY_RESULT_BACKEND = os.environ.get("CELERY_RESULT_BACKEND") or None

@@ -1,12 +1,16 @@
 """The broker unreachable: votes are saved; uploads, exports and runs are accepted and complete once it is back."""
 
+import os
+import signal
+import threading
+import time
 import uuid
 
 import pytest
 from django.core.files.uploadedfile import SimpleUploadedFile
 from django.test import Client
 
-from annotation.access.roles import ANNOTATOR, ML_ENGINEER
+from annotation.access.roles import ANNOTATOR, ML_ENGINEER, PROJECT_MANAGER
 from annotation.access.tokens import token_create
 from annotation.labeling.pairs import pair_create
 from annotation.media.trajectories import trajectory_rollout
@@ -80,4 +84,85 @@ def test_with_the_broker_down_work_is_accepted_and_done_once_it_is_back(own_redi
         )
 
     wait_until(all_done, timeout=120, what=f"the sweep to publish the waiting work again\n{workers.logs()}")
+    assert RewardModelRun.objects.get(pk=run.json()["id"]).status == RewardModelRun.Status.SUCCEEDED
+
+
+def _within(seconds: float, call):
+    """call()'s answer and how long it took; fails the test when it does not answer within seconds."""
+    answer: list = []
+    started = time.monotonic()
+    thread = threading.Thread(target=lambda: answer.append(call()), daemon=True)
+    thread.start()
+    thread.join(timeout=seconds)
+    assert answer, f"no answer within {seconds:.0f} s: the request waits for the broker"
+    return answer[0], time.monotonic() - started
+
+
+def test_with_the_broker_frozen_uploads_exports_and_runs_answer_at_once_and_finish_after(own_redis, workers):
+    """A broker that keeps its TCP connections open but never answers (a hung Redis, a dropped route).
+
+    Publishing waits at most the transport's socket timeout (config.settings CELERY_BROKER_TRANSPORT_OPTIONS),
+    never forever: the rows are saved and the request answers; once the broker answers again the sweep
+    finds the waiting rows and the workers finish them.
+    """
+    workers.start()
+    project = make_project(name="Broker frozen")
+    trajectories = [trajectory_rollout(project=project, policy="random", steps=150, seed=s) for s in range(3)]
+    mark_clips_ready(trajectories)
+    make_oracle_preferences(project, 60)
+    _, secret = token_create(user=make_user("mle", role=ML_ENGINEER), name="ci", can_read=True, can_write=True)
+    api = Client(headers={"Authorization": f"Token {secret}"})
+    pm = Client()
+    pm.force_login(make_user("pm", role=PROJECT_MANAGER))
+    assert api.get(f"/api/v1/projects/{project.pk}").status_code == 200  # views loaded before the clock runs
+
+    os.kill(own_redis.proc.pid, signal.SIGSTOP)  # the broker's sockets stay open, and nothing answers
+    try:
+        upload, upload_s = _within(
+            60,
+            lambda: api.post(
+                f"/api/v1/projects/{project.pk}/trajectories",
+                {"file": SimpleUploadedFile("run.npz", npz_bytes(**trajectory_arrays(project.environment, 90, seed=3))),
+                 "source": "policy"},
+            ),
+        )  # fmt: skip
+        page_upload, _ = _within(
+            60,
+            lambda: pm.post(
+                f"/projects/{project.pk}/upload/",
+                {"file": SimpleUploadedFile("pm.npz", npz_bytes(**trajectory_arrays(project.environment, 60, seed=4))),
+                 "source": "upload"},
+                headers={"Accept": "application/json"},
+            ),
+        )  # fmt: skip
+        export, _ = _within(
+            60, lambda: api.post(f"/api/v1/projects/{project.pk}/exports/start", {}, content_type="application/json")
+        )
+        run, _ = _within(
+            60,
+            lambda: api.post(
+                f"/api/v1/projects/{project.pk}/runs/start",
+                {"ensemble_size": 1, "hyperparameters": {"max_epochs": 5}},
+                content_type="application/json",
+            ),
+        )
+    finally:
+        os.kill(own_redis.proc.pid, signal.SIGCONT)
+
+    assert upload.status_code == 201, upload.content
+    assert upload_s < 30, f"the upload took {upload_s:.1f} s"
+    assert page_upload.status_code == 201, page_upload.content
+    assert export.status_code == 202, export.content
+    assert run.status_code == 202, run.content
+    new_clips = Clip.objects.filter(segment__trajectory_id__in=[upload.json()["id"], page_upload.json()["trajectory"]])
+    assert new_clips.count() == 5 and {c.status for c in new_clips} == {Clip.Status.PENDING}
+
+    def all_done():
+        return (
+            all(c.status == Clip.Status.READY for c in new_clips.all())
+            and DatasetExport.objects.get(pk=export.json()["id"]).status == DatasetExport.Status.READY
+            and RewardModelRun.objects.get(pk=run.json()["id"]).finished
+        )
+
+    wait_until(all_done, timeout=180, what=f"the waiting work to finish once the broker answers\n{workers.logs()}")
     assert RewardModelRun.objects.get(pk=run.json()["id"]).status == RewardModelRun.Status.SUCCEEDED
