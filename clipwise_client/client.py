@@ -26,14 +26,20 @@ Progress = Callable[[dict], None]
 
 
 class ClipwiseApiError(Exception):
-    """A refusal from the server: HTTP status, the error's code, its message and the field at fault."""
+    """A refusal from the server: HTTP status, the error's code, its message and the field at fault.
 
-    def __init__(self, status: int, detail: str, code: str = "error", field: str | None = None) -> None:
+    ``quota`` is set for code ``quota_exceeded``: {"name", "limit", "requested", "in_use", "unit"}.
+    """
+
+    def __init__(
+        self, status: int, detail: str, code: str = "error", field: str | None = None, quota: dict | None = None
+    ) -> None:
         super().__init__(f"{status} {code}: {detail}")
         self.status = status
         self.detail = detail
         self.code = code
         self.field = field
+        self.quota = quota
 
 
 def trajectory_npz(*, qpos, qvel, observations, actions, rewards=None, successes=None) -> bytes:
@@ -57,7 +63,8 @@ class Client:
         base_url: the server, e.g. "https://clipwise.example" (default: $CLIPWISE_URL).
         token: an API token from the API tokens page (default: $CLIPWISE_TOKEN).
         timeout: seconds per HTTP request.
-        max_retries: how often a throttled (429) request is retried after its Retry-After.
+        max_retries: how often a 429 (throttled, or the project's render queue full) is retried after its
+            Retry-After.
     """
 
     def __init__(
@@ -344,8 +351,13 @@ def _api_error(exc: urllib.error.HTTPError) -> ClipwiseApiError:
         body = {}
     if not isinstance(body, dict):
         body = {}
+    quota = body.get("quota")
     return ClipwiseApiError(
-        exc.code, str(body.get("detail") or exc.reason), str(body.get("code") or "error"), body.get("field")
+        exc.code,
+        str(body.get("detail") or exc.reason),
+        str(body.get("code") or "error"),
+        body.get("field"),
+        quota if isinstance(quota, dict) else None,
     )
 
 

@@ -117,9 +117,9 @@ def quota_check_new_segments(*, project: Project, n_segments: int, segment_lengt
             max_render_frames_queued (with Retry-After: the queue drains as workers render).
     """
     if n_segments > project.max_segments_per_upload:
-        seconds = n_segments * segment_length * env_spec(project.environment).dt
+        seconds = f"{n_segments * segment_length * env_spec(project.environment).dt:,.1f}".removesuffix(".0")
         raise QuotaExceeded(
-            f"This trajectory would make {n_segments:,} segments ({seconds:,.0f} simulated seconds); project "
+            f"This trajectory would make {n_segments:,} segments ({seconds} simulated seconds); project "
             f"{project.name!r} takes at most {project.max_segments_per_upload:,} per upload "
             "(max_segments_per_upload). Upload it as shorter trajectories. "
             + _how_to_raise(project, "max_segments_per_upload"),

@@ -63,10 +63,13 @@ def upload(request: HttpRequest, pk: int) -> HttpResponse:
         messages.success(request, text)
         return redirect("upload", pk=pk)
     recent = Trajectory.objects.filter(project=project).order_by("-id")[:10]
-    limits = {
-        "mib": upload_max_bytes(project=project) // MIB,
-        "seconds_per_upload": project.max_segments_per_upload * project.segment_seconds,
-        **quota_usage(project=project),
+    usage = quota_usage(project=project)
+    limits = {  # numbers with thousands separators, as the refusals write them
+        "mib": f"{upload_max_bytes(project=project) // MIB:,}",
+        "segments_per_upload": f"{project.max_segments_per_upload:,}",
+        "seconds_per_upload": f"{project.max_segments_per_upload * project.segment_seconds:,.1f}".removesuffix(".0"),
+        "segments": f"{usage['segments']:,} of {project.max_segments:,}",
+        "frames": f"{usage['render_frames_queued']:,} of {project.max_render_frames_queued:,}",
     }
     return render(
         request,
