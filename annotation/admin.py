@@ -13,7 +13,7 @@ from annotation.access.memberships import membership_set_status
 from annotation.access.tokens import token_create, token_revoke
 from annotation.access.usernames import username_normalize
 from annotation.core.errors import ClipwiseError
-from annotation.core.jobs import enqueue_now
+from annotation.core.jobs import publish
 from annotation.media.trajectories import trajectory_create_from_upload
 from annotation.models import (
     ApiToken,
@@ -193,8 +193,8 @@ def rerender(modeladmin, request, queryset):
     """Reset the chosen clips to pending and queue their renders."""
     ids = list(queryset.exclude(status=Clip.Status.RENDERING).values_list("pk", flat=True))
     Clip.objects.filter(pk__in=ids).update(status=Clip.Status.PENDING, error="")
-    for clip_id in ids:
-        enqueue_now(TASK_CLIP_RENDER, clip_id)
+    for clip_id in ids:  # a broker that is down is logged; the pending clips are the outbox the sweep sends
+        publish(TASK_CLIP_RENDER, clip_id)
     messages.info(request, f"Queued {len(ids)} clips for rendering.")
 
 

@@ -16,7 +16,7 @@ from frontend.permissions import pm_required
 from frontend.presenters.runs import run_bundle_path, run_detail_context, runs_context, runs_status
 from reward_models.models import RewardModelRun, SyntheticAnnotator
 from reward_models.services.runs import run_cancel, run_start
-from reward_models.services.synthetic import TEACHER_PARAMS, synthetic_labeling_start
+from reward_models.services.synthetic import NOT_QUEUED, TEACHER_PARAMS, synthetic_labeling_start
 
 #: Form fields that become run hyperparameters.
 HP_FIELDS = ("lr", "max_epochs", "patience", "noise", "seed")
@@ -97,6 +97,9 @@ def project_synthetic_start(request: HttpRequest, pk: int) -> HttpResponse:
         messages.error(request, exc.message)
         return redirect(back)
     who = ", ".join(s.user.username for s in made)
+    if not all(s.busy for s in made):  # the broker did not take the task: the request was taken back
+        messages.error(request, f"{who}: {NOT_QUEUED}")
+        return redirect(back)
     messages.success(request, f"{who}: {n_labels} labels each are queued on the workers.")
     return redirect(back)
 

@@ -24,7 +24,7 @@ from django.utils import timezone
 
 from annotation.access.roles import SYNTHETIC_ANNOTATOR
 from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
-from annotation.core.jobs import enqueue_now
+from annotation.core.jobs import publish
 from annotation.labeling.judging import judgement_submit
 from annotation.labeling.leasing import pair_next_for
 from annotation.models import Clip, Membership, Pair, Project, Segment, Trajectory
@@ -125,9 +125,19 @@ def synthetic_labeling_start(
     return made
 
 
+#: The note of a labeling request the broker did not take (no sweep sends it later: the PM asks again).
+NOT_QUEUED = "The task queue could not be reached, so nothing was started; ask again once it is back."
+
+
 def _enqueue(ids: list[int], project_id: int, n: int) -> None:
+    """Publish each annotator's labeling task; a request the broker does not take is taken back, with a note.
+
+    Runs after the commit: raising here would answer 500 after the write, and leave the labels
+    counted as requested with no task to give them.
+    """
     for synthetic_id in ids:
-        enqueue_now(TASK_SYNTHETIC_LABEL, synthetic_id, project_id, n)
+        if not publish(TASK_SYNTHETIC_LABEL, synthetic_id, project_id, n):
+            _finish(SyntheticAnnotator(pk=synthetic_id), answered=0, n=n, note=NOT_QUEUED)
 
 
 def project_rewards_check(*, project: Project) -> None:

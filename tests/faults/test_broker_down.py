@@ -6,16 +6,19 @@ import threading
 import time
 import uuid
 
+import numpy as np
 import pytest
 from django.core.files.uploadedfile import SimpleUploadedFile
 from django.test import Client
 
 from annotation.access.roles import ANNOTATOR, ML_ENGINEER, PROJECT_MANAGER
 from annotation.access.tokens import token_create
-from annotation.labeling.pairs import pair_create
+from annotation.core import jobs
+from annotation.labeling.pairs import pair_create, pairs_sample
 from annotation.media.trajectories import trajectory_rollout
 from annotation.models import Clip, DatasetExport, Judgement
-from reward_models.models import RewardModelRun
+from reward_models.models import RewardModelRun, SyntheticAnnotator
+from reward_models.services.synthetic import NOT_QUEUED
 
 from factories import (
     make_oracle_preferences,
@@ -166,3 +169,33 @@ def test_with_the_broker_frozen_uploads_exports_and_runs_answer_at_once_and_fini
 
     wait_until(all_done, timeout=180, what=f"the waiting work to finish once the broker answers\n{workers.logs()}")
     assert RewardModelRun.objects.get(pk=run.json()["id"]).status == RewardModelRun.Status.SUCCEEDED
+
+
+def test_with_the_broker_down_synthetic_labeling_is_taken_back_with_a_note_not_a_500(own_redis, workers):
+    """A labeling request has no outbox row a sweep could send again: it is taken back, and asked for again later."""
+    workers.start()
+    project = make_project(name="Broker outage, synthetic")
+    trajectories = [trajectory_rollout(project=project, policy="random", steps=150, seed=s) for s in range(2)]
+    mark_clips_ready(trajectories)
+    pairs_sample(project=project, n=8, rng=np.random.default_rng(0))
+    pm = Client()
+    pm.force_login(make_user("pm", role=PROJECT_MANAGER))
+
+    own_redis.stop()
+    refused = pm.post(f"/projects/{project.pk}/runs/synthetic", {"teacher": "oracle", "n_labels": "5"}, follow=True)
+
+    assert refused.status_code == 200
+    assert NOT_QUEUED in " ".join(str(m) for m in refused.context["messages"])
+    synthetic = SyntheticAnnotator.objects.get()
+    assert not synthetic.busy and (synthetic.labels_requested, synthetic.labels_given) == (0, 0)
+    assert synthetic.note == f"Gave 0 of 5 labels. {NOT_QUEUED}"  # the runs page offers to ask again
+
+    own_redis.start()
+    time.sleep(jobs.BROKER_RETRY_SECONDS)  # this process skips the broker for a while after a failure
+    again = pm.post(f"/projects/{project.pk}/runs/synthetic", {"synthetic": synthetic.pk, "n_labels": "5"}, follow=True)
+    assert "5 labels each are queued" in " ".join(str(m) for m in again.context["messages"])
+    wait_until(
+        lambda: SyntheticAnnotator.objects.get(pk=synthetic.pk).labels_given == 5,
+        timeout=60,
+        what=f"the synthetic annotator to give its labels\n{workers.logs()}",
+    )
