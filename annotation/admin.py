@@ -85,6 +85,10 @@ class ProjectAdmin(admin.ModelAdmin):
                 )
             },
         ),
+        (
+            "Quotas (the site's CLIPWISE_UPLOAD_MAX_BYTES caps the upload size)",
+            {"fields": ("max_upload_mib", "max_segments_per_upload", "max_segments", "max_render_frames_queued")},
+        ),
     )
 
     def get_queryset(self, request):
