@@ -9,6 +9,7 @@ import uuid
 import numpy as np
 import pytest
 from django.core.files.uploadedfile import SimpleUploadedFile
+from django.db import connections
 from django.test import Client
 
 from annotation.access.roles import ANNOTATOR, ML_ENGINEER, PROJECT_MANAGER
@@ -94,7 +95,14 @@ def _within(seconds: float, call):
     """call()'s answer and how long it took; fails the test when it does not answer within seconds."""
     answer: list = []
     started = time.monotonic()
-    thread = threading.Thread(target=lambda: answer.append(call()), daemon=True)
+
+    def run() -> None:
+        try:
+            answer.append(call())
+        finally:
+            connections.close_all()  # this thread's database connection
+
+    thread = threading.Thread(target=run, daemon=True)
     thread.start()
     thread.join(timeout=seconds)
     assert answer, f"no answer within {seconds:.0f} s: the request waits for the broker"
