@@ -11,6 +11,8 @@ from django.http import HttpRequest, HttpResponse, JsonResponse
 from django.shortcuts import get_object_or_404, redirect, render
 
 from annotation.core.errors import ClipwiseError
+from annotation.core.http import error_body, error_headers
+from annotation.media.quotas import MIB, quota_usage, upload_max_bytes
 from annotation.media.trajectories import trajectory_create_from_upload
 from annotation.models import Clip, Project, Trajectory
 from frontend.permissions import pm_required
@@ -50,7 +52,7 @@ def upload(request: HttpRequest, pk: int) -> HttpResponse:
             )
         except ClipwiseError as exc:
             if _wants_json(request):
-                return JsonResponse({"detail": exc.message, "code": exc.code, "field": exc.field}, status=400)
+                return JsonResponse(error_body(exc), status=exc.status_code, headers=error_headers(exc))
             messages.error(request, exc.message)
             return redirect("upload", pk=pk)
         segments = trajectory.segments.count()
@@ -71,8 +73,21 @@ def upload(request: HttpRequest, pk: int) -> HttpResponse:
         )
         .order_by("-id")[:10]
     )
+    usage = quota_usage(project=project)
+    limits = {  # numbers with thousands separators, as the refusals write them
+        "mib": f"{upload_max_bytes(project=project) // MIB:,}",
+        "segments_per_upload": f"{project.max_segments_per_upload:,}",
+        "seconds_per_upload": f"{project.max_segments_per_upload * project.segment_seconds:,.1f}".removesuffix(".0"),
+        "segments": f"{usage['segments']:,} of {project.max_segments:,}",
+        "frames": f"{usage['render_frames_queued']:,} of {project.max_render_frames_queued:,}",
+    }
     return render(
         request,
         "frontend/pm/upload.html",
-        {"project": project, "sources": [(s, Trajectory.Source(s).label) for s in UPLOAD_SOURCES], "recent": recent},
+        {
+            "project": project,
+            "sources": [(s, Trajectory.Source(s).label) for s in UPLOAD_SOURCES],
+            "recent": recent,
+            "limits": limits,
+        },
     )
