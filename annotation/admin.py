@@ -1,4 +1,7 @@
-"""Django admin for annotation: projects, trajectories (with .npz upload), segments and clips; users."""
+"""Django admin for annotation: projects, trajectories (with .npz upload), segments and clips; users.
+
+Judgements, their voids and preferences are read-only here for everyone, superusers included.
+"""
 
 from django import forms
 from django.contrib import admin, messages
@@ -6,6 +9,7 @@ from django.contrib.auth.admin import UserAdmin
 from django.contrib.auth.forms import AdminUserCreationForm, UserChangeForm
 from django.contrib.auth.models import User
 from django.db.models import Count, Q
+from django.shortcuts import render
 from django.urls import reverse
 from django.utils.html import format_html
 
@@ -14,6 +18,7 @@ from annotation.access.tokens import token_create, token_revoke
 from annotation.access.usernames import username_normalize
 from annotation.core.errors import ClipwiseError
 from annotation.core.jobs import enqueue_now
+from annotation.labeling.voiding import MAX_REASON_CHARS, judgement_void
 from annotation.media.trajectories import trajectory_create_from_upload
 from annotation.models import (
     ApiToken,
@@ -22,6 +27,7 @@ from annotation.models import (
     DatasetExport,
     Invitation,
     Judgement,
+    JudgementVoid,
     Membership,
     Pair,
     Preference,
@@ -277,11 +283,28 @@ class InvitationAdmin(admin.ModelAdmin):
 
 
 class JudgementInline(admin.TabularInline):
+    """A pair's judgements, voided ones included (marked), read-only."""
+
     model = Judgement
     extra = 0
     can_delete = False
-    fields = ("annotator", "choice", "left_is_a", "decision_ms", "late", "flagged", "created_at")
+    fields = ("annotator", "choice", "left_is_a", "decision_ms", "late", "flagged", "voided", "created_at")
     readonly_fields = fields
+
+    def get_queryset(self, request):
+        return Judgement.with_voided.filter(pair__in=super().get_queryset(request).values("pair")).select_related(
+            "annotator", "void"
+        )
+
+    @admin.display(description="voided", boolean=True)
+    def voided(self, obj: Judgement) -> bool:
+        return hasattr(obj, "void")
+
+    def has_add_permission(self, request, obj=None):
+        return False
+
+    def has_change_permission(self, request, obj=None):
+        return False
 
 
 @admin.register(Pair)
@@ -295,23 +318,111 @@ class PairAdmin(admin.ModelAdmin):
     inlines = [JudgementInline]
 
 
+class VoidForm(forms.Form):
+    """The reason asked for by the admin's void action."""
+
+    reason = forms.CharField(
+        widget=forms.Textarea(attrs={"rows": 3, "cols": 80}),
+        max_length=MAX_REASON_CHARS,
+        help_text="Why these votes should no longer count. Kept with each void for good; the annotators do not see it.",
+    )
+
+
 @admin.register(Judgement)
 class JudgementAdmin(admin.ModelAdmin):
-    """Every answer, in segment terms, with its screen order."""
+    """Every answer, in segment terms, with its screen order: append-only, so read-only for everyone.
 
-    list_display = ("id", "pair", "annotator", "choice", "left_is_a", "decision_ms", "late", "flagged", "created_at")
-    list_filter = ("pair__project", "choice", "flagged", "late")
+    A wrong vote is voided (with a reason), never edited or deleted; voided ones stay listed.
+    """
+
+    list_display = (
+        "id", "pair", "annotator", "choice", "left_is_a", "decision_ms", "late", "flagged", "voided", "created_at",
+    )  # fmt: skip
+    list_filter = ("pair__project", "choice", "flagged", "late", ("void", admin.EmptyFieldListFilter))
     search_fields = ("annotator__username",)
     raw_id_fields = ("pair", "slot", "assignment", "annotator")
-    actions = ["clear_flag"]
+    list_select_related = ("annotator", "pair", "void")
+    actions = ["void", "clear_flag"]
+
+    def get_queryset(self, request):
+        return Judgement.with_voided.select_related("annotator", "pair", "void")
+
+    @admin.display(description="voided", boolean=True)
+    def voided(self, obj: Judgement) -> bool:
+        return hasattr(obj, "void")
 
     def has_add_permission(self, request):
         return False
 
-    @admin.action(description="Mark the chosen judgements reviewed (clear the flag)")
+    def has_change_permission(self, request, obj=None):
+        return False  # even for superusers: judgements are append-only
+
+    def has_delete_permission(self, request, obj=None):
+        return False
+
+    def has_void_permission(self, request) -> bool:
+        return request.user.has_perm("annotation.add_judgementvoid")
+
+    def has_review_permission(self, request) -> bool:
+        return request.user.has_perm("annotation.change_judgement")
+
+    @admin.action(
+        description="Void the chosen judgements (they stop counting; asks for a reason)", permissions=["void"]
+    )
+    def void(self, request, queryset):
+        form = VoidForm(request.POST if "apply" in request.POST else None)
+        if form.is_bound and form.is_valid():
+            done, refused = 0, []
+            for judgement_id in queryset.values_list("pk", flat=True):
+                try:
+                    judgement_void(judgement_id=judgement_id, author=request.user, reason=form.cleaned_data["reason"])
+                    done += 1
+                except ClipwiseError as exc:
+                    refused.append(f"judgement {judgement_id}: {exc.message}")
+            messages.info(request, f"Voided {done} judgements; their pairs are open for replacement votes.")
+            for line in refused:
+                messages.warning(request, line)
+            return None
+        return render(
+            request,
+            "admin/annotation/judgement/void_confirm.html",
+            {
+                **self.admin_site.each_context(request),
+                "title": "Void judgements",
+                "opts": self.model._meta,
+                "judgements": queryset,
+                "form": form,
+                "action_checkbox_name": admin.helpers.ACTION_CHECKBOX_NAME,
+            },
+        )
+
+    @admin.action(description="Mark the chosen judgements reviewed (clear the flag)", permissions=["review"])
     def clear_flag(self, request, queryset):
-        n = queryset.filter(flagged=True).update(flagged=False)
+        n = Judgement.with_voided.filter(pk__in=queryset.values("pk"), flagged=True).update(flagged=False)
         messages.info(request, f"{n} judgements marked reviewed.")
+
+
+@admin.register(JudgementVoid)
+class JudgementVoidAdmin(admin.ModelAdmin):
+    """Voids: who took which vote out and why. Made by the judgements' void action; never changed or deleted."""
+
+    list_display = ("judgement", "project", "author", "reason", "created_at")
+    list_filter = ("judgement__pair__project",)
+    search_fields = ("reason", "author__username", "judgement__annotator__username")
+    list_select_related = ("judgement__pair__project", "judgement__annotator", "author")
+
+    @admin.display(description="project")
+    def project(self, obj: JudgementVoid):
+        return obj.judgement.pair.project
+
+    def has_add_permission(self, request):
+        return False
+
+    def has_change_permission(self, request, obj=None):
+        return False
+
+    def has_delete_permission(self, request, obj=None):
+        return False
 
 
 @admin.register(Preference)
@@ -331,6 +442,16 @@ class PreferenceAdmin(admin.ModelAdmin):
     )
     list_filter = ("pair__project", "outcome", "method")
     raw_id_fields = ("pair",)
+
+    # Derived from the votes (annotation.labeling.aggregation): corrected by voiding a vote, not by hand.
+    def has_add_permission(self, request):
+        return False
+
+    def has_change_permission(self, request, obj=None):
+        return False
+
+    def has_delete_permission(self, request, obj=None):
+        return False
 
 
 @admin.register(Assignment)

@@ -13,7 +13,7 @@ from django.conf import settings
 from django.core.files import File
 from django.core.files.storage import default_storage
 from django.db import transaction
-from django.db.models import Q, QuerySet
+from django.db.models import Max, Q, QuerySet
 from django.utils import timezone
 
 from annotation.core.errors import ClipwiseError, Conflict
@@ -28,7 +28,7 @@ from annotation.datasets.selectors import (
 )
 from annotation.datasets.writer import dataset_write
 from annotation.media.arrays import segments_with_arrays
-from annotation.models import DatasetExport, Preference, Project, Segment
+from annotation.models import DatasetExport, ExportCounter, Preference, Project, Segment
 from config.celery import QUEUE_DEFAULT, TASK_DATASET_EXPORT_BUILD
 
 logger = logging.getLogger(__name__)
@@ -52,13 +52,9 @@ def export_create(
             f"format: must be one of {', '.join(DatasetExport.Format.values)}, not {fmt!r}.", field="format"
         )
     with transaction.atomic():
-        Project.objects.select_for_update().filter(pk=project.pk).first()  # serialises version numbers
-        last = (
-            DatasetExport.objects.filter(project=project).order_by("-version").values_list("version", flat=True).first()
-        )
         export = DatasetExport.objects.create(
             project=project,
-            version=(last or 0) + 1,
+            version=export_version_next(project=project),
             format=fmt,
             filters=filters.to_json(),
             snapshot_at=timezone.now(),
@@ -66,6 +62,21 @@ def export_create(
         )
         enqueue(TASK_DATASET_EXPORT_BUILD, export.pk)
     return export
+
+
+def export_version_next(*, project: Project) -> int:
+    """Take the project's next export version; call inside a transaction. Versions are never handed out twice.
+
+    The project's ExportCounter row is created once (from the highest version stored, for projects
+    that exported before it existed) and then locked FOR UPDATE, so racing exports take turns; a
+    deleted export's version stays used.
+    """
+    highest = DatasetExport.objects.filter(project=project).aggregate(v=Max("version"))["v"] or 0
+    ExportCounter.objects.bulk_create([ExportCounter(project=project, last_version=highest)], ignore_conflicts=True)
+    counter = ExportCounter.objects.select_for_update().get(project=project)
+    counter.last_version = max(counter.last_version, highest) + 1
+    counter.save(update_fields=["last_version"])
+    return counter.last_version
 
 
 def _claim(export_id: int) -> DatasetExport | None:

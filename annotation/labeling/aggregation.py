@@ -9,7 +9,7 @@ from collections import Counter
 from functools import partial
 
 from django.db import transaction
-from django.db.models import F, FloatField
+from django.db.models import F, FloatField, Max
 from django.db.models.functions import Cast, Greatest
 from django.utils import timezone
 
@@ -40,13 +40,15 @@ def pair_aggregate(*, pair: Pair) -> Preference | None:
         pair.state, pair.completed_at = Pair.State.COMPLETE, timezone.now()
         Pair.objects.filter(pk=pair.pk).update(state=pair.state, completed_at=pair.completed_at)
         return None
-    choices = list(Judgement.objects.filter(pair=pair).values_list("choice", flat=True))
+    choices = list(Judgement.objects.filter(pair=pair).values_list("choice", flat=True))  # voided ones do not count
     winner, top = majority(choices)
     if winner is None and pair.required_votes < vote_limit(pair):
         with transaction.atomic():
             pair.required_votes += 1
             Pair.objects.filter(pk=pair.pk).update(required_votes=pair.required_votes)
-            Slot.objects.create(pair=pair, number=pair.required_votes - 1)
+            # The next number, not required_votes - 1: a voided vote keeps its slot and its replacement has one more.
+            last = Slot.objects.filter(pair=pair).aggregate(n=Max("number"))["n"]
+            Slot.objects.create(pair=pair, number=(-1 if last is None else last) + 1)
         return None
     counts = Counter(choices)
     outcome = outcome_for(winner)

@@ -7,6 +7,7 @@ from django.db import connection
 from django.db.models import Exists, OuterRef, QuerySet
 
 from annotation.labeling.rules import SERVED_KINDS
+from annotation.labeling.sql import COUNTED
 from annotation.models import (
     Clip,
     Judgement,
@@ -21,12 +22,12 @@ def crowd_judgements(*, project: Project) -> tuple[np.ndarray, np.ndarray, np.nd
     Returns (pair_ids, annotator_ids, units, workers, labels): pair and annotator ids in unit and
     worker order, and per answer its unit index, worker index and value code. One query.
     """
-    sql = """
+    sql = f"""
         SELECT j.pair_id, j.annotator_id,
                CASE j.choice WHEN 'a' THEN 0 WHEN 'b' THEN 1 ELSE 2 END
         FROM annotation_judgement j JOIN annotation_pair p ON p.id = j.pair_id
         WHERE p.project_id = %s AND p.kind IN ('production', 'overlap') AND p.state = 'complete'
-          AND j.choice IN ('a', 'b', 'equal')
+          AND j.choice IN ('a', 'b', 'equal') AND {COUNTED.format(j="j")}
     """
     with connection.cursor() as cur:
         cur.execute(sql, [project.pk])

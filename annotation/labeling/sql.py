@@ -9,6 +9,9 @@ from django.contrib.auth import get_user_model
 from annotation.access.roles import SYNTHETIC_ANNOTATOR
 from annotation.labeling.rules import MU, WATCH_TOLERANCE
 
+#: The judgement `{j}` counts: no PM voided it (annotation.labeling.voiding). Every SQL read of votes has it.
+COUNTED = "NOT EXISTS (SELECT 1 FROM annotation_judgementvoid jv WHERE jv.judgement_id = {j}.id)"
+
 #: rules.MU as the branches of a SQL CASE on an outcome.
 MU_CASE = " ".join(f"WHEN '{outcome}' THEN {mu:.1f}" for outcome, mu in MU.items())
 
@@ -211,7 +214,7 @@ WITH a AS (
     -- The pair's earlier votes in this statement's snapshot (its own judgement is not visible yet).
     SELECT count(*) AS n, count(*) FILTER (WHERE t.choice = 'a') AS va, count(*) FILTER (WHERE t.choice = 'b') AS vb,
            count(*) FILTER (WHERE t.choice = 'equal') AS ve, count(*) FILTER (WHERE t.choice = 'cant_tell') AS vc
-    FROM annotation_judgement t WHERE t.pair_id = (SELECT pair_id FROM a)
+    FROM annotation_judgement t WHERE t.pair_id = (SELECT pair_id FROM a) AND {COUNTED.format(j="t")}
 ), v AS (
     SELECT j.pair_id, tally.n + 1 AS n,
            tally.va + (j.choice = 'a')::int AS va, tally.vb + (j.choice = 'b')::int AS vb,
@@ -242,7 +245,7 @@ WITH v AS (
     SELECT %(pair)s::bigint AS pair_id, count(*) AS n, count(*) FILTER (WHERE t.choice = 'a') AS va,
            count(*) FILTER (WHERE t.choice = 'b') AS vb, count(*) FILTER (WHERE t.choice = 'equal') AS ve,
            count(*) FILTER (WHERE t.choice = 'cant_tell') AS vc
-    FROM annotation_judgement t WHERE t.pair_id = %(pair)s
+    FROM annotation_judgement t WHERE t.pair_id = %(pair)s AND {COUNTED.format(j="t")}
 ), w AS (
     SELECT v.*, {PLURALITY} FROM v
 ), p AS (

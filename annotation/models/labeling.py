@@ -1,8 +1,14 @@
-"""Labeling: Pair, its Slots (one per required vote), Assignment (a lease), Judgement (a vote), Preference (the outcome)."""
+"""Labeling: Pair, its Slots (one per required vote), Assignment (a lease), Judgement (a vote), its void, Preference.
+
+Judgements are append-only: a saved one is never changed (but for its review flag) or deleted, by the
+ORM (JudgementQuerySet, Judgement.save/delete) or by SQL (the triggers of migration 0012). A wrong vote
+is corrected by a JudgementVoid beside it (annotation.labeling.voiding), which aggregation honours.
+"""
 
 import uuid
 
 from django.conf import settings
+from django.core.exceptions import FieldError
 from django.db import models
 from django.db.models import Q
 
@@ -84,6 +90,10 @@ class Pair(models.Model):
     def __str__(self) -> str:
         return f"pair {self.pk} ({self.kind}, {self.votes}/{self.required_votes})"
 
+    def get_additional_data(self) -> dict:
+        """The project, so its History page finds this row's audit entries (django-auditlog stores it)."""
+        return {"project_id": self.project_id}
+
 
 class Slot(models.Model):
     """One vote of a pair. A slot is held by at most one live lease or one judgement.
@@ -136,12 +146,48 @@ class Assignment(models.Model):
         return f"{self.annotator} on pair {self.pair_id} ({self.state})"
 
 
-class Judgement(models.Model):
-    """One annotator's answer on one pair, in segment terms, with how it was shown and how long it took."""
+#: The one column of a saved judgement that may change: the review flag (quality checks set it, a PM clears it).
+JUDGEMENT_MUTABLE_FIELDS = frozenset({"flagged"})
 
-    pair = models.ForeignKey(Pair, on_delete=models.CASCADE, related_name="judgements")
+
+class AppendOnlyError(FieldError):
+    """A saved judgement or void was about to be changed or deleted: history is not rewritten."""
+
+
+class JudgementQuerySet(models.QuerySet):
+    """Judgements: updates may set only the review flag, and nothing deletes them."""
+
+    def update(self, **kwargs):
+        if not set(kwargs) <= JUDGEMENT_MUTABLE_FIELDS:
+            raise AppendOnlyError(
+                "Judgements are append-only: only their review flag may change. Void a wrong one instead."
+            )
+        return super().update(**kwargs)
+
+    def delete(self):
+        raise AppendOnlyError("Judgements are never deleted. Void a wrong one instead (with a reason).")
+
+    delete.queryset_only = True
+
+
+class CountedJudgementManager(models.Manager.from_queryset(JudgementQuerySet)):
+    """The votes that count: every judgement that has not been voided."""
+
+    def get_queryset(self):
+        return super().get_queryset().filter(void__isnull=True)
+
+
+class Judgement(models.Model):
+    """One annotator's answer on one pair, in segment terms, with how it was shown and how long it took.
+
+    Append-only. ``Judgement.objects`` holds the judgements that count (not voided): every
+    ORM read (aggregation, quality figures, exports, the ML API, training data) leaves voided
+    ones out without saying so. ``Judgement.with_voided`` holds all of them (the admin, history).
+    """
+
+    pair = models.ForeignKey(Pair, on_delete=models.PROTECT, related_name="judgements")
     slot = models.OneToOneField(Slot, on_delete=models.PROTECT, related_name="judgement")
-    annotator = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="judgements")
+    annotator = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.PROTECT, related_name="judgements")
     assignment = models.OneToOneField(Assignment, on_delete=models.PROTECT, related_name="judgement")
     choice = models.CharField(max_length=16, choices=Choice.choices)
     left_is_a = models.BooleanField()
@@ -151,7 +197,11 @@ class Judgement(models.Model):
     flagged = models.BooleanField(default=False, help_text="Flagged for review (quality checks); kept, not deleted.")
     created_at = models.DateTimeField(auto_now_add=True, db_index=True)
 
+    objects = CountedJudgementManager()
+    with_voided = models.Manager.from_queryset(JudgementQuerySet)()
+
     class Meta:
+        base_manager_name = "with_voided"
         constraints = [
             models.UniqueConstraint(fields=["pair", "annotator"], name="judgement_once_per_annotator"),
             models.UniqueConstraint(fields=["annotator", "client_id"], name="judgement_client_id_once"),
@@ -163,6 +213,53 @@ class Judgement(models.Model):
 
     def __str__(self) -> str:
         return f"{self.annotator} on pair {self.pair_id}: {self.choice}"
+
+    def save(self, *args, **kwargs):
+        """Insert a new judgement; a saved one may only have its review flag saved (update_fields=["flagged"])."""
+        fields = kwargs.get("update_fields")
+        if not self._state.adding and not (fields and set(fields) <= JUDGEMENT_MUTABLE_FIELDS):
+            raise AppendOnlyError("Judgements are append-only: only their review flag may change (update_fields).")
+        super().save(*args, **kwargs)
+
+    def delete(self, *args, **kwargs):
+        raise AppendOnlyError("Judgements are never deleted. Void a wrong one instead (with a reason).")
+
+    @property
+    def voided(self) -> bool:
+        """Whether a PM voided this judgement (it no longer counts)."""
+        return JudgementVoid.objects.filter(judgement_id=self.pk).exists()
+
+
+class JudgementVoid(models.Model):
+    """A correction: this judgement no longer counts, with why, who said so and when. Append-only too.
+
+    Made by annotation.labeling.voiding.judgement_void, which takes the vote off its pair and
+    reopens it for a replacement vote. One per judgement (a second void is refused).
+    """
+
+    judgement = models.OneToOneField(Judgement, on_delete=models.PROTECT, related_name="void")
+    reason = models.TextField(help_text="Why this vote no longer counts; kept with it for good.")
+    author = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.PROTECT, related_name="+")
+    created_at = models.DateTimeField(auto_now_add=True)
+
+    class Meta:
+        constraints = [models.CheckConstraint(condition=~Q(reason=""), name="judgement_void_has_reason")]
+
+    def __str__(self) -> str:
+        return f"void of judgement {self.judgement_id}"
+
+    def save(self, *args, **kwargs):
+        if not self._state.adding:
+            raise AppendOnlyError("A void is never changed.")
+        super().save(*args, **kwargs)
+
+    def delete(self, *args, **kwargs):
+        raise AppendOnlyError("A void is never deleted: a voided vote stays voided.")
+
+    def get_additional_data(self) -> dict:
+        """The project, for the audit log's per-project history (django-auditlog calls this)."""
+        pair_id = Judgement.with_voided.filter(pk=self.judgement_id).values_list("pair_id", flat=True).first()
+        return {"project_id": Pair.objects.filter(pk=pair_id).values_list("project_id", flat=True).first()}
 
 
 class Preference(models.Model):

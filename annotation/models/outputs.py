@@ -58,6 +58,20 @@ class DatasetExport(models.Model):
         return f"{self.project} dataset v{self.version} ({self.status})"
 
 
+class ExportCounter(models.Model):
+    """The last export version handed out for a project: versions only go up, even when exports are deleted.
+
+    annotation.datasets.exports.export_create locks this row (select_for_update) to take the next
+    version, so two exports made at once get two versions and a deleted v2 is never made again.
+    """
+
+    project = models.OneToOneField(Project, on_delete=models.CASCADE, primary_key=True, related_name="+")
+    last_version = models.PositiveIntegerField(default=0)
+
+    def __str__(self) -> str:
+        return f"{self.project}: last export v{self.last_version}"
+
+
 class QualitySnapshot(models.Model):
     """A project's quality figures (agreement, annotator figures, throughput), computed together and reused.
 

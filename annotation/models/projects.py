@@ -166,6 +166,10 @@ class Project(models.Model):
     def __str__(self) -> str:
         return self.name
 
+    def get_additional_data(self) -> dict:
+        """The project, so its History page finds this row's audit entries (django-auditlog stores it)."""
+        return {"project_id": self.pk}
+
     def clean(self) -> None:
         """Refuse an MJCF model the render workers could not use for this environment's states."""
         super().clean()
@@ -210,6 +214,10 @@ class Membership(models.Model):
     def __str__(self) -> str:
         return f"{self.user} in {self.project} ({self.status})"
 
+    def get_additional_data(self) -> dict:
+        """The project, so its History page finds this row's audit entries (django-auditlog stores it)."""
+        return {"project_id": self.project_id}
+
     @property
     def may_work(self) -> bool:
         """Qualified and active: may be given production pairs."""
@@ -242,3 +250,7 @@ class Invitation(models.Model):
 
     def __str__(self) -> str:
         return f"invitation to {self.project}" + (f" for {self.email}" if self.email else " (open link)")
+
+    def get_additional_data(self) -> dict:
+        """The project, so its History page finds this row's audit entries (django-auditlog stores it)."""
+        return {"project_id": self.project_id}

@@ -12,6 +12,7 @@ from django.utils import timezone
 from annotation import crowd
 from annotation.labeling.rules import CODE
 from annotation.labeling.selectors import crowd_judgements
+from annotation.labeling.sql import COUNTED
 from annotation.models import Choice, Judgement, Pair, Preference, Project
 
 #: The layout of project_quality_compute's dict; a stored snapshot of another version is recomputed.
@@ -319,14 +320,14 @@ def _empty_activity() -> dict:
             "median_ms": None, "active_s": 0.0, "first_at": None, "last_at": None}  # fmt: skip
 
 
-_ACTIVITY_SQL = """
+_ACTIVITY_SQL = f"""
 WITH j AS (
     SELECT j.annotator_id AS uid, j.choice, j.left_is_a, j.decision_ms, j.created_at, c.duration_s,
            j.created_at - lag(j.created_at) OVER (PARTITION BY j.annotator_id ORDER BY j.created_at, j.id) AS gap
     FROM annotation_judgement j
     JOIN annotation_pair p ON p.id = j.pair_id
     LEFT JOIN annotation_clip c ON c.segment_id = p.segment_a_id
-    WHERE p.project_id = %(project)s AND p.kind = ANY(%(kinds)s)
+    WHERE p.project_id = %(project)s AND p.kind = ANY(%(kinds)s) AND {COUNTED.format(j="j")}
 )
 SELECT uid, count(*),
        count(*) FILTER (WHERE choice = 'a'), count(*) FILTER (WHERE choice = 'b'),
