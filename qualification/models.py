@@ -42,6 +42,10 @@ class GoldPair(models.Model):
     def __str__(self) -> str:
         return f"gold pair {self.pk} ({self.get_correct_display()}, {self.use})"
 
+    def get_additional_data(self) -> dict:
+        """The project, so its History page finds this row's audit entries (django-auditlog stores it)."""
+        return {"project_id": Pair.objects.filter(pk=self.pair_id).values_list("project_id", flat=True).first()}
+
 
 class GoldPoolSettings(models.Model):
     """A project's rules for its gold pools (one row per project; a project without one uses the defaults)."""
@@ -60,6 +64,10 @@ class GoldPoolSettings(models.Model):
 
     def __str__(self) -> str:
         return f"gold pool settings of {self.project}"
+
+    def get_additional_data(self) -> dict:
+        """The project, so its History page finds this row's audit entries (django-auditlog stores it)."""
+        return {"project_id": self.project_id}
 
 
 class QualificationAttempt(models.Model):

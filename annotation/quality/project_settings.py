@@ -121,6 +121,6 @@ def project_set_status(*, project: Project, status: str) -> Project:
     """Pause a project (no pairs are handed out; open leases run out) or make it active again."""
     if status not in (Project.Status.ACTIVE, Project.Status.PAUSED):
         raise ClipwiseError("A project can be paused or made active from this page.", field="status")
-    Project.objects.filter(pk=project.pk).update(status=status)
     project.status = status
+    project.save(update_fields=["status"])  # a save, not an UPDATE: the audit log records who paused it
     return project

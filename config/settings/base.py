@@ -65,6 +65,7 @@ INSTALLED_APPS = [
     "rest_framework",
     "drf_spectacular",
     "drf_spectacular_sidecar",
+    "auditlog",
     "annotation",
     "qualification",
     "reward_models",
@@ -78,6 +79,8 @@ MIDDLEWARE = [
     "django.middleware.common.CommonMiddleware",
     "django.middleware.csrf.CsrfViewMiddleware",
     "django.contrib.auth.middleware.AuthenticationMiddleware",
+    # Who made each audited change (the signed-in user, or the API token's once DRF has authenticated it).
+    "annotation.access.audit.AuditActorMiddleware",
     "django.contrib.messages.middleware.MessageMiddleware",
     "django.middleware.clickjacking.XFrameOptionsMiddleware",
     "csp.middleware.CSPMiddleware",
@@ -151,6 +154,29 @@ AUTHENTICATION_BACKENDS = [
 #: 10 failed sign-ins of one username from one address lock that pair out for 15 minutes;
 #: a failure during the lockout starts the 15 minutes again, a success clears the count.
 #: Attempts are kept in PostgreSQL (the database handler), so throttling needs no Redis.
+# --- Audit log (django-auditlog; docs/adr/0026-audit-log.md) -----------------------------------------
+# Every change of these rows through a model save or delete (the admin, the PM pages, the API,
+# services that save()) is logged with its old and new values, the actor and the project.
+AUDITLOG_INCLUDE_TRACKING_MODELS = (
+    {"model": "annotation.project"},
+    {"model": "annotation.membership"},
+    {"model": "annotation.invitation", "mask_fields": ["token"]},
+    {"model": "annotation.apitoken", "mask_fields": ["key_hash"], "exclude_fields": ["last_used_at"]},
+    {"model": "annotation.pair", "include_fields": ["kind", "required_votes", "priority", "state"]},
+    {"model": "annotation.judgementvoid"},
+    {"model": "qualification.goldpair"},
+    {"model": "qualification.goldpoolsettings"},
+    {"model": "reward_models.syntheticannotator", "exclude_fields": ["labels_given", "labels_requested", "note"]},
+    {
+        "model": "auth.user",
+        "mask_fields": ["password"],
+        "exclude_fields": ["last_login"],
+        "m2m_fields": ["groups", "user_permissions"],
+    },
+)
+#: A masked value (a password hash, a token) shows only that it changed.
+AUDITLOG_MASK_CALLABLE = "annotation.access.audit.mask"
+
 AXES_FAILURE_LIMIT = env_int("AXES_FAILURE_LIMIT", 10)
 AXES_COOLOFF_TIME = timedelta(minutes=env_int("AXES_COOLOFF_MINUTES", 15))
 AXES_LOCKOUT_PARAMETERS = [["username", "ip_address"]]

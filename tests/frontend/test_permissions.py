@@ -26,6 +26,7 @@ def _pm_pages(pk: int) -> list[str]:
         f"/projects/{pk}/upload/",
         f"/projects/{pk}/exports/",
         f"/projects/{pk}/exports/status.json",
+        f"/projects/{pk}/history/",
     ]
 
 

@@ -1,0 +1,16 @@
+"""A project's History page: the audit log of what project managers and administrators changed (read-only)."""
+
+from django.http import HttpRequest, HttpResponse
+from django.shortcuts import get_object_or_404, render
+
+from annotation.models import Project
+from frontend.permissions import pm_required
+from frontend.presenters.history import project_history
+
+
+@pm_required
+def history(request: HttpRequest, pk: int) -> HttpResponse:
+    """Who changed what on the project and when, with the old and new values; nothing here changes anything."""
+    project = get_object_or_404(Project, pk=pk)
+    page, rows = project_history(project=project, page=request.GET.get("page"))
+    return render(request, "frontend/pm/history.html", {"project": project, "page": page, "rows": rows})
