@@ -2,6 +2,7 @@
 
 import io
 import time
+from datetime import datetime
 
 import numpy as np
 import pytest
@@ -169,6 +170,27 @@ def make_judged_pairs(project, segments, votes: list[list[tuple]], *, kind: str 
     Judgement.objects.bulk_create(judgements, batch_size=5000)
     Preference.objects.bulk_create(preferences, batch_size=5000)
     return pairs
+
+
+def judgements_backdate(times: dict[int, datetime]) -> None:
+    """Test data only: set judgements' created_at (by id), which auto_now_add and the append-only rule forbid.
+
+    The application never does this: judgements are append-only (docs/adr/0027). The fixture writes
+    the times with plain SQL (past the ORM's guard) with this transaction's triggers off
+    (session_replication_role, a superuser's setting, as the test database's user is), then on again.
+    """
+    from django.db import connection, transaction
+
+    if not times:
+        return
+    with transaction.atomic(), connection.cursor() as cur:
+        if connection.vendor == "postgresql":
+            cur.execute("SET LOCAL session_replication_role = replica")
+        cur.executemany(
+            "UPDATE annotation_judgement SET created_at = %s WHERE id = %s", [(t, pk) for pk, t in times.items()]
+        )
+        if connection.vendor == "postgresql":
+            cur.execute("SET LOCAL session_replication_role = origin")
 
 
 def make_oracle_preferences(project, n: int, *, seed: int = 0, kind: str = "production"):

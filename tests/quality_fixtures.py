@@ -14,7 +14,7 @@ from annotation.models import Pair, Project
 from qualification.models import GoldPair, Honeypot
 from qualification.services import gold_pair_create
 
-from factories import make_project, make_qualified, make_ready_segments, make_user
+from factories import judgements_backdate, make_project, make_qualified, make_ready_segments, make_user
 
 ANSWERS = ("a", "b", "equal")
 
@@ -175,7 +175,7 @@ def spread_over_days(*, project: Project, days: int, rng: np.random.Generator) -
     offsets = np.sort(rng.uniform(0, span, size=len(judgements)))
     for j, offset in zip(judgements, offsets, strict=True):
         j.created_at = start + timedelta(seconds=float(offset))
-    Judgement.objects.bulk_update(judgements, ["created_at"])
+    judgements_backdate({j.pk: j.created_at for j in judgements})
     answers = list(HoneypotAnswer.objects.filter(project=project).select_related("judgement"))
     for a in answers:
         a.created_at = a.judgement.created_at

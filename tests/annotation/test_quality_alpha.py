@@ -16,7 +16,7 @@ from annotation.labeling.pairs import pair_create
 from annotation.models import Judgement, Pair
 from annotation.quality.figures import overlap_agreement
 
-from factories import make_project, make_qualified, make_ready_segments, make_user
+from factories import judgements_backdate, make_project, make_qualified, make_ready_segments, make_user
 
 NAN = np.nan
 
@@ -173,9 +173,11 @@ def test_alpha_over_time_is_windowed_by_each_pairs_last_answer_and_cumulative():
             )
     # Noon two days ago, so that the seconds added to keep the answers in order never cross midnight.
     day1 = (timezone.now() - timedelta(days=2)).replace(hour=12, minute=0, second=0, microsecond=0)
+    times = {}
     for k, j in enumerate(Judgement.objects.filter(pair__project=project).order_by("pk")):
         day = day1 if j.pair_id in (pairs[0].pk, pairs[1].pk) else day1 + timedelta(days=1)
-        Judgement.objects.filter(pk=j.pk).update(created_at=day + timedelta(seconds=k))
+        times[j.pk] = day + timedelta(seconds=k)
+    judgements_backdate(times)
     by_day = overlap_agreement(project=project)["by_day"]
     assert [p["label"] for p in by_day] == [day1.date().isoformat(), (day1 + timedelta(days=1)).date().isoformat()]
     assert by_day[0]["alpha"] == pytest.approx(1.0) and by_day[0]["units"] == 2
