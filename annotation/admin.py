@@ -328,6 +328,21 @@ class VoidForm(forms.Form):
     )
 
 
+class VoidedFilter(admin.SimpleListFilter):
+    """Judgements that count, or those a PM voided."""
+
+    title = "voided"
+    parameter_name = "voided"
+
+    def lookups(self, request, model_admin):
+        return (("no", "Counting"), ("yes", "Voided"))
+
+    def queryset(self, request, queryset):
+        if self.value() in ("yes", "no"):
+            return queryset.filter(void__isnull=self.value() == "no")
+        return queryset
+
+
 @admin.register(Judgement)
 class JudgementAdmin(admin.ModelAdmin):
     """Every answer, in segment terms, with its screen order: append-only, so read-only for everyone.
@@ -338,7 +353,7 @@ class JudgementAdmin(admin.ModelAdmin):
     list_display = (
         "id", "pair", "annotator", "choice", "left_is_a", "decision_ms", "late", "flagged", "voided", "created_at",
     )  # fmt: skip
-    list_filter = ("pair__project", "choice", "flagged", "late", ("void", admin.EmptyFieldListFilter))
+    list_filter = ("pair__project", VoidedFilter, "choice", "flagged", "late")
     search_fields = ("annotator__username",)
     raw_id_fields = ("pair", "slot", "assignment", "annotator")
     list_select_related = ("annotator", "pair", "void")

@@ -13,7 +13,7 @@ MASKED = "(secret, changed)"
 
 def mask(value: str) -> str:
     """AUDITLOG_MASK_CALLABLE: a secret's value is never written to the log, not even half of it."""
-    return MASKED if value else ""
+    return MASKED if value and value != "None" else ""  # the log passes values as text, an empty one as "None"
 
 
 class AuditActorMiddleware(AuditlogMiddleware):

@@ -176,6 +176,9 @@ AUDITLOG_INCLUDE_TRACKING_MODELS = (
 )
 #: A masked value (a password hash, a token) shows only that it changed.
 AUDITLOG_MASK_CALLABLE = "annotation.access.audit.mask"
+#: Rows named by an entry are read through the base manager: Judgement.objects hides voided judgements,
+#: and a void's entry must still name its judgement.
+AUDITLOG_USE_BASE_MANAGER = True
 
 AXES_FAILURE_LIMIT = env_int("AXES_FAILURE_LIMIT", 10)
 AXES_COOLOFF_TIME = timedelta(minutes=env_int("AXES_COOLOFF_MINUTES", 15))

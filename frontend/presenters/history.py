@@ -33,15 +33,35 @@ def _value(value) -> str:
     return "(secret)" if text == MASKED else text
 
 
+def _reverse_relations(entry: LogEntry) -> set[str]:
+    """Labels of the model's reverse relations, which django-auditlog lists (with no value) when a row is created."""
+    model = entry.content_type.model_class()
+    if model is None:
+        return set()
+    return {
+        str(getattr(f, "verbose_name", None) or f.name).replace("_", " ")
+        for f in model._meta.get_fields()
+        if f.auto_created and not f.concrete
+    } | {f.name for f in model._meta.get_fields() if f.auto_created and not f.concrete}
+
+
 def _changes(entry: LogEntry) -> list[Change]:
-    """The entry's fields as (label, old, new); many-to-many changes are shown as what was added or removed."""
+    """The entry's fields as (label, old, new); a new row shows its values only, m2m what was added or removed."""
     rows = []
+    created = entry.action == LogEntry.Action.CREATE
+    skip = _reverse_relations(entry) if created else set()
     for field, values in (entry.changes_display_dict or {}).items():
+        if field in skip:
+            continue
         if isinstance(values, dict):  # many-to-many: {"type": "m2m", "operation": "add", "objects": [...]}
             verb = values.get("operation", "change")
             rows.append(Change(field=field, old="", new=f"{verb}: {', '.join(map(str, values.get('objects', [])))}"))
             continue
         old, new = (list(values) + ["", ""])[:2]
+        if created:
+            if _value(new) != "—":
+                rows.append(Change(field=field, old="", new=_value(new)))
+            continue
         rows.append(Change(field=field, old=_value(old), new=_value(new)))
     return rows
 

@@ -104,10 +104,13 @@ def test_a_void_made_in_the_admin_is_on_history_and_judgements_stay_read_only(ju
     assert pair.votes == 2 and pair.state == Pair.State.OPEN
     # Still listed in the admin, marked voided.
     assert Judgement.with_voided.filter(pair=pair).count() == 3
-    assert f"{changelist}{target.pk}/change/" in client.get(f"{changelist}?void__isempty=0").content.decode()
+    assert f"{changelist}{target.pk}/change/" in client.get(f"{changelist}?voided=yes").content.decode()
+    assert f"{changelist}{target.pk}/change/" not in client.get(f"{changelist}?voided=no").content.decode()
 
-    html = client.get(f"/projects/{project.pk}/history/").content.decode()
+    html = client.get(f"/projects/{project.pk}/history/").content.decode().split("data-history", 1)[1]
     assert "judgement void" in html and "Shared account." in html and "root" in html
+    assert f"on pair {pair.pk}" in html and "Deleted" not in html  # the voided judgement is named, not "deleted"
+    assert "annotation.Judgement.None" not in html  # a new row lists its values, not its reverse relations
 
 
 def test_user_changes_by_an_admin_keep_old_and_new_values_and_secrets_are_masked():
