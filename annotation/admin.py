@@ -328,6 +328,19 @@ class VoidForm(forms.Form):
     )
 
 
+class ReadOnlyAdmin(admin.ModelAdmin):
+    """Rows nobody adds, changes or deletes in the admin, superusers included: history and what is derived from it."""
+
+    def has_add_permission(self, request):
+        return False
+
+    def has_change_permission(self, request, obj=None):
+        return False
+
+    def has_delete_permission(self, request, obj=None):
+        return False
+
+
 class VoidedFilter(admin.SimpleListFilter):
     """Judgements that count, or those a PM voided."""
 
@@ -344,7 +357,7 @@ class VoidedFilter(admin.SimpleListFilter):
 
 
 @admin.register(Judgement)
-class JudgementAdmin(admin.ModelAdmin):
+class JudgementAdmin(ReadOnlyAdmin):
     """Every answer, in segment terms, with its screen order: append-only, so read-only for everyone.
 
     A wrong vote is voided (with a reason), never edited or deleted; voided ones stay listed.
@@ -365,15 +378,6 @@ class JudgementAdmin(admin.ModelAdmin):
     @admin.display(description="voided", boolean=True)
     def voided(self, obj: Judgement) -> bool:
         return hasattr(obj, "void")
-
-    def has_add_permission(self, request):
-        return False
-
-    def has_change_permission(self, request, obj=None):
-        return False  # even for superusers: judgements are append-only
-
-    def has_delete_permission(self, request, obj=None):
-        return False
 
     def has_void_permission(self, request) -> bool:
         return request.user.has_perm("annotation.add_judgementvoid")
@@ -418,7 +422,7 @@ class JudgementAdmin(admin.ModelAdmin):
 
 
 @admin.register(JudgementVoid)
-class JudgementVoidAdmin(admin.ModelAdmin):
+class JudgementVoidAdmin(ReadOnlyAdmin):
     """Voids: who took which vote out and why. Made by the judgements' void action; never changed or deleted."""
 
     list_display = ("judgement", "project", "author", "reason", "created_at")
@@ -430,19 +434,10 @@ class JudgementVoidAdmin(admin.ModelAdmin):
     def project(self, obj: JudgementVoid):
         return obj.judgement.pair.project
 
-    def has_add_permission(self, request):
-        return False
-
-    def has_change_permission(self, request, obj=None):
-        return False
-
-    def has_delete_permission(self, request, obj=None):
-        return False
-
 
 @admin.register(Preference)
-class PreferenceAdmin(admin.ModelAdmin):
-    """Aggregated preferences."""
+class PreferenceAdmin(ReadOnlyAdmin):
+    """Aggregated preferences: derived from the votes (labeling.aggregation), corrected by voiding a vote."""
 
     list_display = (
         "pair",
@@ -457,16 +452,6 @@ class PreferenceAdmin(admin.ModelAdmin):
     )
     list_filter = ("pair__project", "outcome", "method")
     raw_id_fields = ("pair",)
-
-    # Derived from the votes (annotation.labeling.aggregation): corrected by voiding a vote, not by hand.
-    def has_add_permission(self, request):
-        return False
-
-    def has_change_permission(self, request, obj=None):
-        return False
-
-    def has_delete_permission(self, request, obj=None):
-        return False
 
 
 @admin.register(Assignment)

@@ -16,12 +16,13 @@ from annotation.access.roles import ANNOTATOR, PROJECT_MANAGER
 from annotation.core.errors import ClipwiseError, Conflict
 from annotation.datasets.filters import DatasetFilters
 from annotation.datasets.selectors import preference_rows, preference_values, preferences_filtered
-from annotation.labeling.judging import judgement_submit
+from annotation.labeling.judging import judgement_submit, pair_vote_follow_up
 from annotation.labeling.leasing import pair_next_for
 from annotation.labeling.pairs import pair_create
+from annotation.labeling.selectors import crowd_judgements
 from annotation.labeling.voiding import judgement_void
 from annotation.models import AppendOnlyError, Judgement, JudgementVoid, Pair, Preference, Slot
-from annotation.quality.figures import project_judgement_count
+from annotation.quality.figures import _annotator_activity, project_judgement_count
 
 from factories import make_judged_pairs, make_project, make_qualified, make_ready_segments, make_user
 
@@ -232,3 +233,73 @@ def test_two_pms_voiding_one_judgement_at_once_make_one_void():
     pair.refresh_from_db()
     assert pair.votes == 2 and Slot.objects.filter(pair=pair).count() == 4
     _consistent(pair)
+
+
+def test_quality_figures_leave_voided_votes_out(voted):
+    """The SQL reads (annotator activity, the crowd model's answers) skip voided votes like the ORM ones."""
+    project, pair, (a1, a2, b1), pm = voted
+    before_activity = _annotator_activity(project=project)
+    assert str(a1.annotator_id) in before_activity
+    pair_ids, annotator_ids, *_ = crowd_judgements(project=project)
+    assert a1.annotator_id in annotator_ids
+
+    judgement_void(judgement_id=a1.pk, author=pm, reason="Bot.")
+    _vote(project, pair, ["a"])  # the replacement completes the pair again
+    after_activity = _annotator_activity(project=project)
+    assert str(a1.annotator_id) not in after_activity
+    assert sum(f["judgements"] for f in after_activity.values()) == 3 == project_judgement_count(project=project)
+    pair_ids, annotator_ids, *_ = crowd_judgements(project=project)
+    assert a1.annotator_id not in annotator_ids and len(annotator_ids) == 3
+
+
+def _race_void_and_last_vote() -> Pair:
+    """A pair with votes a, b; at once a PM voids the a while a third annotator's answer (a) comes in."""
+    project = make_project(votes_per_pair=3)
+    segs = make_ready_segments(project, 2)
+    pair = pair_create(project=project, segment_a=segs[0], segment_b=segs[1])
+    first, _ = _vote(project, pair, ["a", "b"])
+    last = make_user(f"u{uuid.uuid4().hex[:8]}", role=ANNOTATOR)
+    make_qualified(last, project)
+    lease = pair_next_for(annotator=last, project=project)
+    pm = make_user(f"pm{uuid.uuid4().hex[:6]}", role=PROJECT_MANAGER)
+    barrier = threading.Barrier(2)
+    errors: list[BaseException] = []
+
+    def run(job):
+        try:
+            barrier.wait(timeout=10)
+            job()
+        except BaseException as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+        finally:
+            connection.close()
+
+    jobs = [
+        lambda: judgement_void(judgement_id=first.pk, author=pm, reason="Race."),
+        lambda: judgement_submit(
+            annotator=last,
+            assignment_token=lease.token,
+            choice="left" if lease.left_is_a else "right",
+            client_id=uuid.uuid4(),
+            decision_ms=1000,
+        ),  # fmt: skip
+    ]
+    threads = [threading.Thread(target=run, args=(job,)) for job in jobs]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30)
+    assert not errors, errors
+    pair_vote_follow_up(pair_id=pair.pk)  # what the beat sweep does for a vote whose follow-up was cut short
+    return pair
+
+
+@pytest.mark.django_db(transaction=True)
+def test_a_void_racing_the_last_vote_keeps_the_count_and_the_preference_true():
+    """Whichever lands first, the pair ends with the two votes that count, open for one more, and no preference."""
+    for _ in range(3):
+        pair = _race_void_and_last_vote()
+        pair.refresh_from_db()
+        assert pair.votes == 2 and pair.state == Pair.State.OPEN
+        _consistent(pair)
+        assert not Preference.objects.filter(pair=pair).exists()

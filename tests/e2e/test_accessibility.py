@@ -73,7 +73,7 @@ def test_the_main_pages_have_no_serious_or_critical_accessibility_violations(bro
 
     context, page = as_user("pm")
     for path in ("/", f"/projects/{project.pk}/", f"/projects/{project.pk}/dashboard/",
-                 f"/projects/{project.pk}/runs/", "/account/api-tokens/"):  # fmt: skip
+                 f"/projects/{project.pk}/runs/", f"/projects/{project.pk}/history/", "/account/api-tokens/"):  # fmt: skip
         check(page, path)
     context.close()
 
