@@ -1,5 +1,6 @@
 """App configuration for annotation."""
 
+from auditlog.signals import pre_log
 from django.apps import AppConfig
 from django.db.models.signals import post_migrate
 
@@ -12,6 +13,7 @@ class AnnotationConfig(AppConfig):
 
     def ready(self) -> None:
         # Inside ready(): these modules import models, which the app registry loads first.
+        from annotation.access.audit import audit_pre_log
         from annotation.access.auth_backends import connect_signals
         from annotation.access.roles import roles_ensure
         from annotation.core.signals import pair_aggregated
@@ -23,3 +25,4 @@ class AnnotationConfig(AppConfig):
         pair_aggregated.connect(pair_aggregated_receiver, dispatch_uid="clipwise-quality-refresh")
 
         post_migrate.connect(roles_ensure, dispatch_uid="clipwise-roles")
+        pre_log.connect(audit_pre_log, dispatch_uid="clipwise-audit-pre-log")

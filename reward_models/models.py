@@ -102,6 +102,10 @@ class RewardModelRun(models.Model):
     def __str__(self) -> str:
         return f"run {self.pk} on {self.project} ({self.architecture}, {self.status})"
 
+    def get_additional_data(self) -> dict:
+        """The project, so its History page finds this run's audit entries (django-auditlog stores it)."""
+        return {"project_id": self.project_id}
+
     @property
     def finished(self) -> bool:
         """Whether the run has stopped for good."""

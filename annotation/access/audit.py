@@ -5,7 +5,11 @@ why this library, in docs/adr/0026-audit-log.md.
 """
 
 from auditlog.middleware import AuditlogMiddleware
+from auditlog.models import LogEntry
+from celery import current_task
 from django.utils.functional import SimpleLazyObject
+
+from annotation.models import Pair
 
 #: What a masked field (a password hash, a token's hash) shows in the log: only that it changed.
 MASKED = "(secret, changed)"
@@ -27,3 +31,23 @@ class AuditActorMiddleware(AuditlogMiddleware):
     @staticmethod
     def _get_actor(request):
         return SimpleLazyObject(lambda: getattr(request, "user", None))
+
+
+#: Models whose new rows are not logged: the system makes them by the thousand (pairs are sampled and
+#: mixed in by tasks), and a PM's later change to one is what the log is for.
+CREATES_NOT_LOGGED = (Pair,)
+
+
+def audit_pre_log(sender, instance, action, **_kwargs) -> bool | None:
+    """Receiver of auditlog.signals.pre_log (connected in annotation.apps): False skips the entry.
+
+    Skipped: new rows of CREATES_NOT_LOGGED, and whatever a Celery task writes (a run's status, a
+    membership paused by a honeypot sweep): tasks act for nobody, and their rows record what they did
+    (status, heartbeat, reason). Changes from the web (pages, admin, API) and from commands and the
+    shell are logged.
+    """
+    if action == LogEntry.Action.CREATE and sender in CREATES_NOT_LOGGED:
+        return False
+    if current_task and current_task.request.id:  # a proxy: false outside a task
+        return False
+    return None

@@ -168,6 +168,22 @@ AUDITLOG_INCLUDE_TRACKING_MODELS = (
     {"model": "qualification.goldpoolsettings"},
     {"model": "reward_models.syntheticannotator", "exclude_fields": ["labels_given", "labels_requested", "note"]},
     {
+        "model": "reward_models.rewardmodelrun",
+        "include_fields": [
+            "status",
+            "cancel_requested",
+            "architecture",
+            "encoder_mode",
+            "ensemble_size",
+            "hyperparameters",
+            "label_filter",
+            "voters",
+            "base_run",
+            "init_from",
+            "created_by",
+        ],
+    },
+    {
         "model": "auth.user",
         "mask_fields": ["password"],
         "exclude_fields": ["last_login"],

@@ -79,7 +79,7 @@ def project_history(*, project: Project, page: str | int | None) -> tuple[Page, 
             "entry": entry,
             "what": f"{entry.content_type.name} · {entry.object_repr}",
             "action": ACTIONS.get(entry.action, str(entry.action)),
-            "who": entry.actor.get_username() if entry.actor else "system (a task or the command line)",
+            "who": entry.actor.get_username() if entry.actor else "system (a command or the shell)",
             "changes": _changes(entry),
         }
         for entry in shown

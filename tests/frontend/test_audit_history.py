@@ -12,8 +12,11 @@ from django.contrib.contenttypes.models import ContentType
 from django.test import Client
 
 from annotation.access.invitations import invitation_create
-from annotation.access.roles import ANNOTATOR, PROJECT_MANAGER
+from annotation.access.roles import ANNOTATOR, ML_ENGINEER, PROJECT_MANAGER
+from annotation.access.tokens import token_create
+from annotation.labeling.pairs import pair_create
 from annotation.models import ApiToken, Invitation, Judgement, JudgementVoid, Membership, Pair, Project
+from reward_models.models import RewardModelRun
 
 from factories import make_judged_pairs, make_project, make_qualified, make_ready_segments, make_user
 
@@ -157,3 +160,29 @@ def test_history_is_for_project_managers_only():
     assert Client().get(f"/projects/{project.pk}/history/").status_code == 302
     empty = _client(make_user("pm", role=PROJECT_MANAGER)).get(f"/projects/{project.pk}/history/")
     assert empty.status_code == 200 and "project" in empty.content.decode()
+
+
+def test_a_change_made_with_an_api_token_names_the_tokens_owner():
+    """The token is authenticated inside the DRF view, after the middleware ran: the actor is read when logging."""
+    project = make_project()
+    run = RewardModelRun.objects.create(project=project)
+    engineer = make_user("mle-dee", role=ML_ENGINEER)
+    _, secret = token_create(user=engineer, name="laptop", can_read=True, can_write=True)
+    response = Client(headers={"Authorization": f"Token {secret}"}).post(f"/api/v1/runs/{run.pk}/cancel")
+    assert response.status_code == 200, response.content
+    (cancel,) = [e for e in _entries(RewardModelRun, run.pk) if e.action == LogEntry.Action.UPDATE]
+    assert cancel.actor == engineer and cancel.changes_dict["status"] == ["queued", "cancelled"]
+    html = _client(make_user("pm", role=PROJECT_MANAGER)).get(f"/projects/{project.pk}/history/").content.decode()
+    assert "mle-dee" in html and "Cancelled" in html
+
+
+def test_new_pairs_are_not_logged_but_a_change_to_one_is():
+    """Tasks sample pairs by the thousand; the log keeps what a person changed on one."""
+    project = make_project()
+    segs = make_ready_segments(project, 2)
+    pair = pair_create(project=project, segment_a=segs[0], segment_b=segs[1])
+    assert _entries(Pair, pair.pk) == []
+    pair.priority = 3.0
+    pair.save()
+    (entry,) = _entries(Pair, pair.pk)
+    assert entry.action == LogEntry.Action.UPDATE and entry.changes_dict == {"priority": ["0.0", "3.0"]}
