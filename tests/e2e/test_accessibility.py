@@ -121,7 +121,7 @@ def test_the_main_pages_have_no_serious_or_critical_accessibility_violations(bro
     anonymous.close()
 
     context, page = as_user("pm")
-    for path in ("/", f"/projects/{project.pk}/runs/", "/account/api-tokens/"):
+    for path in ("/", f"/projects/{project.pk}/runs/", f"/projects/{project.pk}/history/", "/account/api-tokens/"):
         check(page, path)
     # The PM pages, the gold pool page included: axe, and every control reached by Tab.
     annotator_id = qp.annotators[0].user.pk
