@@ -67,6 +67,8 @@ def setup_database(n_pairs: int, n_users: int) -> tuple[int, list[tuple[str, str
     django.setup()
     from django.conf import settings
     from django.contrib.auth import get_user_model
+    from django.core.files.base import ContentFile
+    from django.core.files.storage import default_storage
     from django.core.management import call_command
     from django.db import transaction
     from django.utils import timezone
@@ -94,12 +96,11 @@ def setup_database(n_pairs: int, n_users: int) -> tuple[int, list[tuple[str, str
         ]
     )  # fmt: skip
     # Real files behind the clips (64 KiB of noise each), so the media checks send bytes as for a real clip.
-    clip_dir = Path(settings.MEDIA_ROOT) / "bench-clips"
-    clip_dir.mkdir(parents=True, exist_ok=True)
-    for i in range(200):
-        path = clip_dir / f"{i}.mp4"
-        if not path.exists() or path.stat().st_size != 65536:
-            path.write_bytes(os.urandom(65536))
+    for i in range(200):  # through the storage API: the file system or the object store, as configured
+        name = f"bench-clips/{i}.mp4"
+        if not default_storage.exists(name) or default_storage.size(name) != 65536:
+            default_storage.delete(name)
+            default_storage.save(name, ContentFile(os.urandom(65536)))
     rng = np.random.default_rng(0)
     with transaction.atomic():
         pairs = []

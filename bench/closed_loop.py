@@ -233,9 +233,8 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
 def _on_policy_accuracy(run, n_pairs: int = 300) -> float | None:
     """The run's accuracy (true-return order) on random pairs of the segments uploaded after it finished."""
     from annotation.models import Segment
-    from reward_models.ml.bundle import load_bundle
     from reward_models.selectors import segment_arrays
-    from reward_models.services.bundles import bundle_dir
+    from reward_models.services.bundles import bundle_load
 
     segments = list(
         Segment.objects.filter(project_id=run.project_id, trajectory__created_at__gte=run.finished_at,
@@ -244,7 +243,7 @@ def _on_policy_accuracy(run, n_pairs: int = 300) -> float | None:
     if len(segments) < 10:
         return None
     arrays = segment_arrays(segments=segments)
-    bundle = load_bundle(bundle_dir(run))
+    bundle = bundle_load(run)
     pred = np.array([bundle.reward(arrays[s.pk].observations, arrays[s.pk].actions).sum() for s in segments])
     true = np.array([s.true_return for s in segments])
     rng = np.random.default_rng(0)

@@ -25,6 +25,20 @@ RUN_DONE = ("succeeded", "failed", "cancelled")
 Progress = Callable[[dict], None]
 
 
+#: Redirect statuses a download may answer with (to a presigned URL on the object store).
+_REDIRECTS = (301, 302, 303, 307, 308)
+
+
+class _KeepRedirects(urllib.request.HTTPRedirectHandler):
+    """Hand redirects back to the caller instead of following them (with the token) elsewhere."""
+
+    def redirect_request(self, req, fp, code, msg, headers, newurl):  # noqa: ANN001, PLR0913
+        return None
+
+
+_NO_REDIRECTS = urllib.request.build_opener(_KeepRedirects)
+
+
 class ClipwiseApiError(Exception):
     """A refusal from the server: HTTP status, the error's code, its message and the field at fault."""
 
@@ -85,7 +99,15 @@ class Client:
             url += ("&" if "?" in url else "?") + urllib.parse.urlencode(clean)
         return url
 
-    def _open(self, method: str, url: str, *, body: bytes | None = None, content_type: str | None = None):
+    def _open(
+        self,
+        method: str,
+        url: str,
+        *,
+        body: bytes | None = None,
+        content_type: str | None = None,
+        follow_redirects: bool = True,
+    ):
         headers = {
             "Authorization": f"Token {self.token}",
             "Accept": "application/json",
@@ -96,8 +118,12 @@ class Client:
         for attempt in range(self.max_retries + 1):
             request = urllib.request.Request(url, data=body, method=method, headers=headers)
             try:
+                if not follow_redirects:
+                    return _NO_REDIRECTS.open(request, timeout=self.timeout)
                 return urllib.request.urlopen(request, timeout=self.timeout)  # noqa: S310 (the URL is the configured server)
             except urllib.error.HTTPError as exc:
+                if not follow_redirects and exc.code in _REDIRECTS:
+                    return exc  # the caller follows it (an HTTPError is a response: headers, read())
                 if exc.code == 429 and attempt < self.max_retries:
                     time.sleep(float(exc.headers.get("Retry-After") or 1))
                     continue
@@ -122,13 +148,28 @@ class Client:
             url = page["next"]
 
     def _download(self, path: str, dest: BinaryIO) -> tuple[str, str | None]:
-        """Stream a file endpoint into dest; returns (sha256 of what came, the server's X-Checksum-SHA256)."""
+        """Stream a file endpoint into dest; returns (sha256 of what came, the server's X-Checksum-SHA256).
+
+        A server on object storage answers with a redirect to a short-lived presigned URL: the
+        checksum rides on the redirect, and the file is fetched from the URL without the API token
+        (the object store must never see it, and refuses a request with two kinds of credentials).
+        """
         digest = hashlib.sha256()
-        with self._open("GET", self._url(path)) as resp:
-            expected = resp.headers.get("X-Checksum-SHA256")
-            while chunk := resp.read(1 << 20):
-                dest.write(chunk)
-                digest.update(chunk)
+        with self._open("GET", self._url(path), follow_redirects=False) as first:
+            expected = first.headers.get("X-Checksum-SHA256")
+            if first.status in _REDIRECTS:
+                location = urllib.parse.urljoin(first.url, first.headers["Location"])
+                request = urllib.request.Request(location, headers={"User-Agent": "clipwise-client/0.1"})
+                try:
+                    resp = urllib.request.urlopen(request, timeout=self.timeout)  # noqa: S310 (where the server sent us)
+                except urllib.error.HTTPError as exc:
+                    raise ClipwiseApiError(exc.code, f"the file's download URL answered {exc.code}", code="download")
+            else:
+                resp = first
+            with resp:
+                while chunk := resp.read(1 << 20):
+                    dest.write(chunk)
+                    digest.update(chunk)
         return digest.hexdigest(), expected
 
     # --- projects, trajectories, segments -------------------------------------------------

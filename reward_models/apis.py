@@ -5,7 +5,6 @@ annotation.ml_apis). Listing, status and bundles need the read scope; starting a
 cancelling need the write scope.
 """
 
-from django.http import FileResponse
 from django.shortcuts import get_object_or_404
 from drf_spectacular.types import OpenApiTypes
 from drf_spectacular.utils import OpenApiResponse, extend_schema
@@ -18,10 +17,11 @@ from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi
 from annotation.core.errors import Conflict
 from annotation.core.http import error_responses
 from annotation.datasets.filters import AGREEMENT_LEVELS, VOTER_KINDS
+from annotation.media.delivery import send_download
 from annotation.models import Project
 from reward_models.ml.thresholds import USABLE_ACCURACY
 from reward_models.models import RewardModelRun
-from reward_models.services.bundles import bundle_archive, file_sha256
+from reward_models.services.bundles import bundle_archive_name, bundle_sha256
 from reward_models.services.runs import RANGES, TUNABLE, run_cancel, run_start
 
 #: The largest id a path or body may name (PostgreSQL bigint).
@@ -217,14 +217,13 @@ class RunBundleApi(DownloadApi):
     )
     def get(self, request, run_id: int):
         run = get_object_or_404(RewardModelRun, pk=run_id)
-        path = bundle_archive(run)
-        if run.status != RewardModelRun.Status.SUCCEEDED or path is None or not path.is_file():
+        name = bundle_archive_name(run)
+        if name is None:
             raise Conflict(f"Run {run.pk} is {run.status}; only a succeeded run has a bundle.", code="no_bundle")
-        digest = file_sha256(path)
-        handle = open(path, "rb")  # noqa: SIM115 (FileResponse closes it)
-        response = FileResponse(
-            handle, as_attachment=True, filename=f"clipwise-run-{run.pk}-bundle.zip", content_type="application/zip"
+        digest = bundle_sha256(run, name)
+        return send_download(
+            name,
+            filename=f"clipwise-run-{run.pk}-bundle.zip",
+            content_type="application/zip",
+            headers={"X-Checksum-SHA256": digest, "ETag": f'"{digest}"'},
         )
-        response["X-Checksum-SHA256"] = digest
-        response["ETag"] = f'"{digest}"'
-        return response

@@ -74,8 +74,9 @@ class RewardModelRun(models.Model):
     rescored_at = models.DateTimeField(
         null=True, blank=True, help_text="When this run's ensemble re-scored the project's queue (active selection)."
     )
-    bundle_path = models.CharField(max_length=300, blank=True, help_text="Bundle directory under MEDIA_ROOT.")
-    bundle_archive = models.CharField(max_length=300, blank=True, help_text="Zip of the bundle under MEDIA_ROOT.")
+    bundle_path = models.CharField(max_length=300, blank=True, help_text="Storage prefix of the bundle's files.")
+    bundle_archive = models.CharField(max_length=300, blank=True, help_text="Storage name of the bundle's zip.")
+    bundle_sha256 = models.CharField(max_length=64, blank=True, help_text="SHA-256 of the bundle's zip.")
     error = models.TextField(blank=True)
     created_by = models.ForeignKey(
         settings.AUTH_USER_MODEL, null=True, blank=True, on_delete=models.SET_NULL, related_name="+"

@@ -211,6 +211,15 @@ def export_open(*, export: DatasetExport):
     Raises:
         Conflict: the export is not ready (pending, running or failed).
     """
+    return default_storage.open(export_stored_name(export=export), "rb")
+
+
+def export_stored_name(*, export: DatasetExport) -> str:
+    """The storage name of a ready export's file (to send it: annotation.media.delivery.send_download).
+
+    Raises:
+        Conflict: the export is not ready (pending, running or failed).
+    """
     if export.status != DatasetExport.Status.READY:
         hint = (
             f" It failed: {export.error}"
@@ -218,7 +227,7 @@ def export_open(*, export: DatasetExport):
             else " Poll its status until it is ready."
         )
         raise Conflict(f"Export v{export.version} is {export.status}, not ready.{hint}", code="not_ready")
-    return default_storage.open(export.file.name, "rb")
+    return export.file.name
 
 
 def dataset_segments(*, preferences: QuerySet[Preference]) -> QuerySet[Segment]:

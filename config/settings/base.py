@@ -3,6 +3,7 @@
 import os
 from datetime import timedelta
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import dj_database_url
 from csp.constants import NONE, SELF, UNSAFE_INLINE
@@ -45,6 +46,21 @@ def env_required(name: str, hint: str) -> str:
     if not value:
         raise ImproperlyConfigured(f"{name} must be set: {hint}")
     return value
+
+
+def media_origins(*, bucket: str, endpoint: str | None, region: str | None) -> list[str]:
+    """The origins a browser is redirected to for media: the object store's, as CSP source expressions.
+
+    Empty without a bucket (media come from this site). With an endpoint (MinIO, R2, moto): its
+    origin, and the bucket's virtual host on it. Without one: the bucket's AWS S3 hosts.
+    """
+    if not bucket:
+        return []
+    if endpoint:
+        url = urlsplit(endpoint)
+        return [f"{url.scheme}://{url.netloc}", f"{url.scheme}://{bucket}.{url.netloc}"]
+    hosts = [f"{bucket}.s3.amazonaws.com"] + ([f"{bucket}.s3.{region}.amazonaws.com"] if region else [])
+    return [f"https://{h}" for h in hosts]
 
 
 #: No built-in key: config.settings.production requires a strong one, dev and test set their own.
@@ -140,6 +156,42 @@ STORAGES = {
     "default": {"BACKEND": "django.core.files.storage.FileSystemStorage"},
     "staticfiles": {"BACKEND": "django.contrib.staticfiles.storage.StaticFilesStorage"},
 }
+
+# --- Media storage (docs/adr/0028-object-storage.md) ------------------------------------
+#: Every file (clips, posters, frames, trajectories, MJCF models, exports, bundles) goes through
+#: Django's storage API. Without a bucket: files under MEDIA_ROOT (the demo, one machine). With
+#: AWS_STORAGE_BUCKET_NAME: django-storages' S3 backend (AWS S3, MinIO, R2, any S3-compatible
+#: store), a private bucket that web and workers share instead of a disk. Credentials come from
+#: AWS_ACCESS_KEY_ID / AWS_SECRET_ACCESS_KEY (or the host's role), read by boto3.
+AWS_STORAGE_BUCKET_NAME = os.environ.get("AWS_STORAGE_BUCKET_NAME", "")
+#: The store's API address as web and workers reach it (empty: AWS S3 itself).
+AWS_S3_ENDPOINT_URL = os.environ.get("AWS_S3_ENDPOINT_URL", "") or None
+#: The address browsers reach the store at, when it differs (compose: http://minio:9000 inside,
+#: https://media.example.org outside): presigned URLs are signed for this host.
+CLIPWISE_MEDIA_PUBLIC_ENDPOINT_URL = os.environ.get("CLIPWISE_MEDIA_PUBLIC_ENDPOINT_URL", "") or AWS_S3_ENDPOINT_URL
+#: Seconds a presigned media URL stays valid. Django checks who asks on every request and then
+#: redirects; the browser follows at once, so the URL need only outlive one clip's download.
+CLIPWISE_MEDIA_URL_EXPIRY_S = env_int("CLIPWISE_MEDIA_URL_EXPIRY_S", 120)
+if AWS_STORAGE_BUCKET_NAME:
+    _S3_OPTIONS = {
+        "bucket_name": AWS_STORAGE_BUCKET_NAME,
+        "endpoint_url": AWS_S3_ENDPOINT_URL,
+        "region_name": os.environ.get("AWS_S3_REGION_NAME") or None,
+        "addressing_style": os.environ.get("AWS_S3_ADDRESSING_STYLE") or None,  # "path" for MinIO
+        "signature_version": "s3v4",
+        "default_acl": None,  # the bucket's own (private) policy; no object is ever public-read
+        "querystring_auth": True,  # url() is a presigned GET ...
+        "querystring_expire": CLIPWISE_MEDIA_URL_EXPIRY_S,  # ... valid this long
+        "file_overwrite": False,  # a name in use gets a suffix, as on the file system
+        "location": os.environ.get("AWS_LOCATION", ""),  # a prefix inside the bucket
+    }
+    STORAGES["default"] = {"BACKEND": "storages.backends.s3.S3Storage", "OPTIONS": _S3_OPTIONS}
+    if CLIPWISE_MEDIA_PUBLIC_ENDPOINT_URL != AWS_S3_ENDPOINT_URL:
+        #: Signs URLs for the browser-facing host; never used to read or write (signing is offline).
+        STORAGES["media_urls"] = {
+            "BACKEND": "storages.backends.s3.S3Storage",
+            "OPTIONS": {**_S3_OPTIONS, "endpoint_url": CLIPWISE_MEDIA_PUBLIC_ENDPOINT_URL},
+        }
 
 #: django-axes first (it refuses a locked-out sign-in), then ModelBackend with the user row cached
 #: between requests (annotation.access.auth_backends).
@@ -300,14 +352,20 @@ CLIPWISE_MEDIA_ACCEL_PREFIX = os.environ.get("CLIPWISE_MEDIA_ACCEL_PREFIX", "")
 #: style-src-attr allows style="" attributes (progress bars' widths; they cannot run code), not
 #: <style> elements. The API docs pages add 'unsafe-inline' styles for Swagger UI and Redoc
 #: (config.api_urls). CSP_REPORT_ONLY=1 sends it as Content-Security-Policy-Report-Only.
+#: Where checked media redirect browsers to (the object store's presigned URLs), if anywhere.
+CLIPWISE_MEDIA_ORIGINS = media_origins(
+    bucket=AWS_STORAGE_BUCKET_NAME,
+    endpoint=CLIPWISE_MEDIA_PUBLIC_ENDPOINT_URL,
+    region=os.environ.get("AWS_S3_REGION_NAME"),
+)
 CONTENT_SECURITY_POLICY = {
     "DIRECTIVES": {
         "default-src": [SELF],
         "script-src": [SELF],
         "style-src": [SELF],
         "style-src-attr": [UNSAFE_INLINE],
-        "img-src": [SELF, "data:"],
-        "media-src": [SELF],
+        "img-src": [SELF, "data:", *CLIPWISE_MEDIA_ORIGINS],
+        "media-src": [SELF, *CLIPWISE_MEDIA_ORIGINS],
         "font-src": [SELF],
         "connect-src": [SELF],
         "object-src": [NONE],

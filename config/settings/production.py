@@ -46,10 +46,8 @@ SECURE_HSTS_PRELOAD = env_bool("SECURE_HSTS_PRELOAD", True)
 SESSION_COOKIE_SECURE = True
 CSRF_COOKIE_SECURE = True
 
-STORAGES = {
-    "default": {"BACKEND": "django.core.files.storage.FileSystemStorage"},
-    "staticfiles": {"BACKEND": "whitenoise.storage.CompressedManifestStaticFilesStorage"},
-}
+#: Media: the S3 backend when AWS_STORAGE_BUCKET_NAME is set (config.settings.base), else MEDIA_ROOT.
+STORAGES = {**STORAGES, "staticfiles": {"BACKEND": "whitenoise.storage.CompressedManifestStaticFilesStorage"}}  # noqa: F405
 #: gunicorn sits behind nginx: login throttling reads the client from nginx's X-Forwarded-For hop.
 CLIPWISE_BEHIND_PROXY = env_bool("CLIPWISE_BEHIND_PROXY", True)
 #: nginx sends checked media from its internal location (deploy/nginx/clipwise.conf).

@@ -2,8 +2,8 @@
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
+from django.core.files.storage import default_storage
 from django.utils import timezone
 
 from annotation.models import Membership, Pair, Project
@@ -12,7 +12,7 @@ from frontend.charts import ERR, MUTED, OK, Series, line_chart, nice_step
 from reward_models.ml.thresholds import USABLE_ACCURACY
 from reward_models.models import RewardModelRun, SyntheticAnnotator
 from reward_models.selectors import project_in_random_phase
-from reward_models.services.bundles import bundle_archive
+from reward_models.services.bundles import bundle_archive_name
 from reward_models.services.runs import MIN_PREFERENCES, usable_preference_count
 from reward_models.services.synthetic import TEACHER_PARAMS, synthetic_last_task
 
@@ -77,10 +77,9 @@ def duration(seconds: float | None) -> str | None:
     return f"{minutes} min {rest} s" if minutes < 60 else f"{minutes // 60} h {minutes % 60} min"
 
 
-def run_bundle_path(run: RewardModelRun) -> Path | None:
-    """The run's bundle zip on disk, or None when it has none (not finished, or failed)."""
-    path = bundle_archive(run)
-    return path if path is not None and path.is_file() else None
+def run_bundle_name(run: RewardModelRun) -> str | None:
+    """The storage name of the run's bundle zip, or None when it has none (not finished, or failed)."""
+    return bundle_archive_name(run)
 
 
 def project_synthetic(*, project: Project) -> list[SyntheticAnnotator]:
@@ -166,7 +165,7 @@ def run_detail_context(*, run: RewardModelRun) -> dict:
     to_go = (refit["epochs"] - refit["epoch"]) if refit else (run.max_epochs - run.epoch)
     elapsed = None if run.started_at is None else ((run.finished_at or timezone.now()) - run.started_at).total_seconds()
     shown = [(k, metrics[k]) for k in sorted(metrics) if k.startswith(("eval/", "val/", "train/", "data/"))]
-    bundle = run_bundle_path(run)
+    bundle = run_bundle_name(run)
     return {
         "run": run,
         "charts": run_charts(run=run, history=history),
@@ -185,7 +184,7 @@ def run_detail_context(*, run: RewardModelRun) -> dict:
         "eval": {k.split("/", 1)[1]: metrics.get(k) for k in metrics if k.startswith("eval/")},
         "hyperparameters": [(HP_NAMES.get(k, k), v) for k, v in sorted(run.hyperparameters.items())],
         "elapsed": duration(elapsed),
-        "bundle_size": bundle.stat().st_size if bundle else None,
+        "bundle_size": default_storage.size(bundle) if bundle else None,
         "traces": sorted(run.traces or [], key=lambda t: -t["predicted_return"]),
     }
 

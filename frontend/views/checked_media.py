@@ -14,10 +14,10 @@ from django.http import Http404, HttpRequest, HttpResponse
 from django.shortcuts import get_object_or_404
 from django.views.decorators.http import require_safe
 
+from annotation.media.delivery import send_media
 from annotation.media.presentations import FILES, ITEM, LEASE, lease_media_name, media_grant_read
 from annotation.models import Clip
 from frontend.permissions import pm_or_ml_required
-from frontend.views.media import send_media
 from qualification.selectors import item_media_name
 
 #: The one Content-Type of each kind of file.

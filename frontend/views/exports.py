@@ -5,13 +5,14 @@ exports through ``annotation.datasets.exports``.
 """
 
 from django.contrib import messages
-from django.http import FileResponse, Http404, HttpRequest, HttpResponse, JsonResponse
+from django.http import Http404, HttpRequest, HttpResponse, JsonResponse
 from django.shortcuts import get_object_or_404, redirect, render
 from django.views.decorators.http import require_GET
 
 from annotation.core.errors import ClipwiseError
-from annotation.datasets.exports import export_create, export_filename, export_open
+from annotation.datasets.exports import export_create, export_filename, export_stored_name
 from annotation.datasets.filters import AGREEMENT_LEVELS, VOTER_KINDS, dataset_filters_from_query, quality_metrics
+from annotation.media.delivery import send_download
 from annotation.models import DatasetExport, Project
 from frontend.permissions import pm_required
 
@@ -71,14 +72,11 @@ def exports_status(request: HttpRequest, pk: int) -> JsonResponse:
 
 @require_GET
 @pm_required
-def export_download(request: HttpRequest, pk: int, export_id: int) -> FileResponse:
+def export_download(request: HttpRequest, pk: int, export_id: int) -> HttpResponse:
     """A ready export's file, streamed from storage as an attachment."""
     export = get_object_or_404(DatasetExport, pk=export_id, project_id=pk)
     try:
-        fh = export_open(export=export)
+        name = export_stored_name(export=export)
     except ClipwiseError as exc:
         raise Http404(exc.message) from exc
-    response = FileResponse(fh, as_attachment=True, filename=export_filename(export), content_type="application/zip")
-    if export.size_bytes:
-        response["Content-Length"] = str(export.size_bytes)
-    return response
+    return send_download(name, filename=export_filename(export), content_type="application/zip")

@@ -5,15 +5,16 @@ Only project managers get in (``frontend.permissions.pm_required``); the pages' 
 """
 
 from django.contrib import messages
-from django.http import FileResponse, Http404, HttpRequest, HttpResponse, JsonResponse
+from django.http import Http404, HttpRequest, HttpResponse, JsonResponse
 from django.shortcuts import get_object_or_404, redirect, render
 from django.urls import reverse
 from django.views.decorators.http import require_GET, require_POST
 
 from annotation.core.errors import ClipwiseError
+from annotation.media.delivery import send_download
 from annotation.models import Project
 from frontend.permissions import pm_required
-from frontend.presenters.runs import run_bundle_path, run_detail_context, runs_context, runs_status
+from frontend.presenters.runs import run_bundle_name, run_detail_context, runs_context, runs_status
 from reward_models.models import RewardModelRun, SyntheticAnnotator
 from reward_models.services.runs import run_cancel, run_start
 from reward_models.services.synthetic import TEACHER_PARAMS, synthetic_labeling_start
@@ -130,10 +131,10 @@ def run_cancel_view(request: HttpRequest, pk: int) -> HttpResponse:
 
 @require_GET
 @pm_required
-def run_bundle(request: HttpRequest, pk: int) -> FileResponse:
-    """Download a finished run's bundle as a zip."""
+def run_bundle(request: HttpRequest, pk: int) -> HttpResponse:
+    """Download a finished run's bundle as a zip (streamed, or a presigned redirect to the object store)."""
     run = get_object_or_404(RewardModelRun, pk=pk)
-    path = run_bundle_path(run)
-    if path is None:
+    name = run_bundle_name(run)
+    if name is None:
         raise Http404("This run has no bundle (it has not finished, or it failed).")
-    return FileResponse(open(path, "rb"), as_attachment=True, filename=f"clipwise-run-{run.pk}.zip")  # noqa: SIM115
+    return send_download(name, filename=f"clipwise-run-{run.pk}.zip", content_type="application/zip")

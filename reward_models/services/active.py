@@ -30,7 +30,7 @@ from annotation.media.clips import clip_frames
 from annotation.models import Clip, Pair, Project, Segment
 from reward_models.models import RewardModelRun
 from reward_models.selectors import project_in_random_phase, segment_arrays
-from reward_models.services.bundles import bundle_dir
+from reward_models.services.bundles import bundle_load
 
 if TYPE_CHECKING:
     import torch
@@ -119,7 +119,6 @@ def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, ne
         segment_features,
         select_queries,
     )
-    from reward_models.ml.bundle import load_bundle  # torch: lazy, as above
 
     segments = newest_segments(project=project, limit=newest)
     if segments:  # candidates must stack: keep the project's usual segment length
@@ -132,7 +131,7 @@ def _rescore(*, run: RewardModelRun, project: Project, pool: int, batch: int, ne
     index = {sid: i for i, sid in enumerate(ids)}
     obs = torch.as_tensor(np.stack([arrays[s].observations for s in ids]))
     act = torch.as_tensor(np.stack([arrays[s].actions for s in ids]))
-    bundle = load_bundle(bundle_dir(run))
+    bundle = bundle_load(run)
     returns = _member_returns(bundle, segments=segments, obs=obs, act=act)  # (K, S): each segment once
     noise = float(run.hyperparameters.get("noise", 0.1))
 

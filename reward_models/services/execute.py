@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import logging
 import os
+import tempfile
 import time
 from dataclasses import dataclass
 from datetime import timedelta
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -25,7 +27,7 @@ from annotation.models import Clip, Segment
 from config.celery import TASK_PROJECT_RESCORE
 from reward_models.models import RewardModelRun
 from reward_models.selectors import project_agreement, project_segments, segment_arrays, training_preferences
-from reward_models.services.bundles import bundle_archive_write, bundle_dir, bundle_dir_new, bundle_fields
+from reward_models.services.bundles import bundle_load, bundle_store
 
 if TYPE_CHECKING:
     from reward_models.ml.bundle import RewardBundle
@@ -205,7 +207,6 @@ class _Prepared:
 
 def _build_data(run: RewardModelRun) -> _Prepared:
     """Select the run's preferences and load its segments' inputs (arrays, or embedded or raw clip frames)."""
-    from reward_models.ml.bundle import load_bundle  # torch: lazy so the web never loads it
     from reward_models.ml.data import preference_data_from_pairs  # torch: lazy so the web never loads it
 
     triples = training_preferences(project=run.project, label_filter=run.label_filter, voters=run.voters)
@@ -213,8 +214,8 @@ def _build_data(run: RewardModelRun) -> _Prepared:
     segments = list(project_segments(project=run.project, ready_only=run.architecture == "resnet18"))
     true_returns = {s.pk: s.true_return for s in segments if s.true_return is not None}
     successes = {s.pk: float(s.success) for s in segments if s.success is not None}
-    base_bundle = load_bundle(bundle_dir(run.base_run)) if run.base_run_id else None
-    start_bundle = load_bundle(bundle_dir(run.init_from)) if run.init_from_id else None
+    base_bundle = bundle_load(run.base_run) if run.base_run_id else None
+    start_bundle = bundle_load(run.init_from) if run.init_from_id else None
     inputs, encoder = _model_inputs(run, segments=segments, sources=(start_bundle, base_bundle))
     if run.architecture != RewardModelRun.Architecture.MLP:
         # Pairs whose clips are not rendered (yet) cannot train a vision model.
@@ -371,31 +372,31 @@ def _write_bundle(
     normalization: RewardNormalization,
     history: list[dict[str, Any]],
 ) -> dict[str, Any]:
-    """Save the bundle in a fresh directory and zip it; returns the run fields that record it."""
+    """Save the bundle in a temporary directory, zip it and upload both to storage; returns the run fields that record it."""
     from reward_models.ml.bundle import save_bundle  # torch: lazy so the web never loads it
     from reward_models.ml.data import data_hash, label_counts  # torch: lazy, as above
 
     project, data = run.project, prepared.data
     counts, digest = label_counts(data), data_hash(data)
-    directory = bundle_dir_new(run)
-    save_bundle(
-        directory,
-        model=result.model,
-        normalization=normalization,
-        config={"train": config.to_dict(), "run": run.pk, "project": project.name, "environment": project.environment,
-                "label_filter": run.label_filter, "voters": run.voters, "base_run": run.base_run_id, "init_from": run.init_from_id},
-        metrics=metrics,
-        label_counts=counts,
-        data_hash=digest,
-        agreement=project_agreement(project=project),
-        segment_length=int(data.segment_length),
-        noise=config.noise,
-        encoder=prepared.encoder,
-        history=history,
-        name=f"Clipwise reward model: {project.name}, run {run.pk}",
-    )  # fmt: skip
-    archive = bundle_archive_write(run=run, directory=directory)
-    return {"label_counts": counts, "data_hash": digest, **bundle_fields(directory=directory, archive=archive)}
+    with tempfile.TemporaryDirectory(prefix="clipwise-bundle-") as tmp:  # staged here, then uploaded
+        directory = save_bundle(
+            Path(tmp) / "bundle",
+            model=result.model,
+            normalization=normalization,
+            config={"train": config.to_dict(), "run": run.pk, "project": project.name, "environment": project.environment,
+                    "label_filter": run.label_filter, "voters": run.voters, "base_run": run.base_run_id, "init_from": run.init_from_id},
+            metrics=metrics,
+            label_counts=counts,
+            data_hash=digest,
+            agreement=project_agreement(project=project),
+            segment_length=int(data.segment_length),
+            noise=config.noise,
+            encoder=prepared.encoder,
+            history=history,
+            name=f"Clipwise reward model: {project.name}, run {run.pk}",
+        )  # fmt: skip
+        stored = bundle_store(run=run, directory=directory)
+    return {"label_counts": counts, "data_hash": digest, **stored}
 
 
 # -- record -------------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ import logging
 from annotation.media.arrays import trajectory_arrays_load
 from annotation.models import Trajectory
 from reward_models.models import RewardModelRun, RolloutScore
-from reward_models.services.bundles import bundle_dir
+from reward_models.services.bundles import bundle_load
 
 logger = logging.getLogger(__name__)
 
@@ -35,9 +35,8 @@ def rollouts_score(*, run: RewardModelRun) -> int:
     )
     if not todo:
         return 0
-    from reward_models.ml.bundle import load_bundle  # torch: lazy so the web never loads it
 
-    bundle = load_bundle(bundle_dir(run))
+    bundle = bundle_load(run)
     if bundle.config["input_kind"] != "state":
         logger.info("run %s reads %s: rollouts are not scored", run.pk, bundle.config["input_kind"])
         return 0

@@ -1,9 +1,9 @@
 """The ML engineers' REST API: every endpoint for every role, allowed and refused, and its error bodies."""
 
+import io
 import itertools
 import zipfile
 from datetime import timedelta
-from pathlib import Path
 
 import pytest
 from django.test import Client, override_settings
@@ -26,14 +26,14 @@ _seeds = itertools.count(1000)
 
 
 def _fake_bundle_archive(run) -> str:
-    """A small zip where a run's bundle would be (the bundle endpoint streams whatever file is there)."""
-    from django.conf import settings
+    """A small zip stored where a run's bundle would be (the bundle endpoint sends whatever file is there)."""
+    from django.core.files.base import ContentFile
+    from django.core.files.storage import default_storage
 
-    path = Path(settings.MEDIA_ROOT) / "bundles" / f"run-{run.pk}.zip"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(path, "w") as zf:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
         zf.writestr(f"run-{run.pk}/config.json", "{}")
-    return str(path.relative_to(settings.MEDIA_ROOT))
+    return default_storage.save(f"bundles/run-{run.pk}.zip", ContentFile(buf.getvalue()))
 
 
 @pytest.fixture

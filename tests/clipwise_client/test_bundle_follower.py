@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
 import gymnasium
 import pytest
 from bundle_factory import train_bundle
-from django.conf import settings
 from django.utils import timezone
 
 from annotation.access.roles import ML_ENGINEER
@@ -18,6 +16,7 @@ from clipwise_client.bundle import load_bundle
 from clipwise_client.follow import BundleFollower
 from clipwise_client.gym import LearnedRewardWrapper
 from reward_models.models import RewardModelRun
+from reward_models.services.bundles import bundle_store
 
 from factories import make_project, make_user
 
@@ -28,12 +27,8 @@ def _finished_run(project, tmp_path: Path, *, seed: int, usable: bool = True) ->
     """A succeeded run whose bundle (a real, tiny training run) is served by the API."""
     run = RewardModelRun.objects.create(project=project, status=RewardModelRun.Status.SUCCEEDED, usable=usable)
     directory, _ = train_bundle(tmp_path / f"src-{run.pk}", run=run.pk, seed=seed)
-    archive = Path(settings.MEDIA_ROOT) / "bundles" / f"follower-test-run-{run.pk}.zip"
-    archive.parent.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(archive, "w") as zf:
-        for path in sorted(directory.iterdir()):
-            zf.write(path, arcname=f"run-{run.pk}/{path.name}")
-    run.bundle_archive = str(archive.relative_to(settings.MEDIA_ROOT))
+    for field, value in bundle_store(run=run, directory=directory).items():
+        setattr(run, field, value)
     run.finished_at = timezone.now()
     run.save()
     return run

@@ -2,12 +2,12 @@
 
 import io
 import secrets
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from django.conf import settings
 from django.utils import timezone
 
 from annotation.labeling.leasing import pair_next_for
@@ -21,6 +21,7 @@ from reward_models.ml.normalize import RewardNormalization
 from reward_models.models import RewardModelRun
 from reward_models.selectors import project_in_random_phase
 from reward_models.services.active import project_rescore
+from reward_models.services.bundles import bundle_store
 from reward_models.services.retrain import projects_due_for_retraining, retrain_due_projects
 
 from factories import make_oracle_preferences, make_project, make_qualified, make_user, mark_clips_ready, npz_bytes
@@ -65,14 +66,15 @@ def _disagreeing_run(project, *, ensemble_size: int = 2) -> RewardModelRun:
             m.head.weight[0, 0] = 0.1 * sign
             m.head.weight[0, 1] = 0.1
         members.append(m)
-    rel = Path("bundles") / f"test-active-{secrets.token_hex(4)}"
-    save_bundle(
-        Path(settings.MEDIA_ROOT) / rel, model=Ensemble(members), normalization=RewardNormalization(0.0, 1.0, 1)
-    )
-    return RewardModelRun.objects.create(
-        project=project, ensemble_size=ensemble_size, status=RewardModelRun.Status.SUCCEEDED, bundle_path=str(rel),
+    run = RewardModelRun.objects.create(
+        project=project, ensemble_size=ensemble_size, status=RewardModelRun.Status.SUCCEEDED,
         finished_at=timezone.now(), usable=True,
     )  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        directory = save_bundle(Path(tmp), model=Ensemble(members), normalization=RewardNormalization(0.0, 1.0, 1))
+        RewardModelRun.objects.filter(pk=run.pk).update(**bundle_store(run=run, directory=directory))
+    run.refresh_from_db()
+    return run
 
 
 def _prefer(project, a, b):
@@ -309,15 +311,16 @@ def _vision_run(project, segments) -> tuple[RewardModelRun, dict]:
         frames[seg.pk] = f
     torch.manual_seed(5)
     encoder, members = ResNetEncoder().eval(), [VisionHead(hidden=16), VisionHead(hidden=16)]
-    rel = Path("bundles") / f"test-active-vision-{secrets.token_hex(4)}"
-    save_bundle(
-        Path(settings.MEDIA_ROOT) / rel, model=Ensemble(members), normalization=RewardNormalization(0.0, 1.0, 1),
-        encoder=encoder,
-    )  # fmt: skip
     run = RewardModelRun.objects.create(
         project=project, architecture="resnet18", encoder_mode="frozen", ensemble_size=2,
-        status=RewardModelRun.Status.SUCCEEDED, bundle_path=str(rel), finished_at=timezone.now(), usable=True,
+        status=RewardModelRun.Status.SUCCEEDED, finished_at=timezone.now(), usable=True,
     )  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        directory = save_bundle(
+            Path(tmp), model=Ensemble(members), normalization=RewardNormalization(0.0, 1.0, 1), encoder=encoder
+        )
+        RewardModelRun.objects.filter(pk=run.pk).update(**bundle_store(run=run, directory=directory))
+    run.refresh_from_db()
     with torch.no_grad():
         returns = {pk: [float(m(encoder(torch.as_tensor(f))).sum()) for m in members] for pk, f in frames.items()}
     return run, returns

@@ -1,17 +1,14 @@
 """Runs that start from finished runs, through run_start and the train worker: head-only fine-tuning and composite rewards."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
-from django.conf import settings
 from safetensors.torch import load_file
 
 from annotation.core.errors import ClipwiseError
 from annotation.media.trajectories import trajectory_rollout
-from reward_models.ml.bundle import load_bundle
 from reward_models.models import RewardModelRun
+from reward_models.services.bundles import bundle_load, bundle_staged
 from reward_models.services.runs import run_start
 
 from factories import make_oracle_preferences, make_project, wait_until
@@ -30,7 +27,8 @@ def _done(run: RewardModelRun) -> RewardModelRun:
 
 
 def _tensors(run: RewardModelRun) -> dict[str, torch.Tensor]:
-    return load_file(str(Path(settings.MEDIA_ROOT) / run.bundle_path / "model.safetensors"))
+    with bundle_staged(run) as directory:
+        return load_file(str(directory / "model.safetensors"))
 
 
 def test_fine_tune_changes_only_the_heads_and_a_composite_adds_its_frozen_base(celery_worker):
@@ -62,8 +60,7 @@ def test_fine_tune_changes_only_the_heads_and_a_composite_adds_its_frozen_base(c
     assert base_keys and {k.removeprefix("base.") for k in base_keys} == set(before)
     for key in base_keys:
         assert torch.equal(weights[key], before[key.removeprefix("base.")]), f"{key}: the base changed"
-    bundle = load_bundle(Path(settings.MEDIA_ROOT) / composite.bundle_path)
-    base_bundle = load_bundle(Path(settings.MEDIA_ROOT) / start.bundle_path)
+    bundle, base_bundle = bundle_load(composite), bundle_load(start)
     assert bundle.config["composite_base"] is True
     rng = np.random.default_rng(0)
     obs = torch.as_tensor(rng.normal(size=(32, 17)).astype(np.float32))

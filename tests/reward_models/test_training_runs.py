@@ -1,19 +1,20 @@
 """Training runs through the real train worker: start, progress, evaluation, bundle, cancel, one at a time."""
 
+import hashlib
+import io
 import re
 import threading
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
-from django.conf import settings
+from django.core.files.storage import default_storage
 from django.db import connection
 
 from annotation.core.errors import ClipwiseError, Conflict
 from annotation.media.trajectories import trajectory_rollout
 from reward_models.models import RewardModelRun
-from reward_models.services.bundles import bundle_archive, bundle_dir
+from reward_models.services.bundles import bundle_archive_name, bundle_staged
 from reward_models.services.runs import run_cancel, run_start
 
 from factories import make_oracle_preferences, make_project, wait_until
@@ -49,20 +50,23 @@ def test_a_run_trains_evaluates_and_exports_a_bundle(celery_worker, project):
     assert run.metrics["eval/accuracy"] > 0.75 and run.usable
     assert run.metrics["eval/return_pearson"] > 0.5  # the trajectories carry true rewards
     assert len(run.traces) == 20 and all(len(t["rewards"]) == 30 for t in run.traces)
-    directory = Path(settings.MEDIA_ROOT) / run.bundle_path
-    assert {"model.safetensors", "config.json", "reward.onnx", "README.md"} <= {p.name for p in directory.iterdir()}
     from reward_models.ml.bundle import load_bundle
 
-    bundle = load_bundle(directory)
+    # Where downloads look (in storage): bundles/run-<id>-<random>/ and its zip beside it, files under run-<id>/.
+    assert re.fullmatch(rf"bundles/run-{run.pk}-[0-9a-f]{{8}}", run.bundle_path)
+    assert run.bundle_archive == run.bundle_path + ".zip" and bundle_archive_name(run) == run.bundle_archive
+    assert default_storage.size(run.bundle_archive) > 1000
+    with default_storage.open(run.bundle_archive, "rb") as fh:
+        data = fh.read()
+    assert hashlib.sha256(data).hexdigest() == run.bundle_sha256
+    with bundle_staged(run) as directory:
+        names = {p.name for p in directory.iterdir()}
+        assert {"model.safetensors", "config.json", "reward.onnx", "README.md"} <= names
+        bundle = load_bundle(directory)
     obs = np.zeros((4, 17), np.float32)
     assert bundle.reward(obs, np.zeros((4, 6), np.float32)).shape == (4,)
-    assert (Path(settings.MEDIA_ROOT) / run.bundle_archive).stat().st_size > 1000
-    # Where downloads look: bundles/run-<id>-<random>/ and its zip beside it, files under run-<id>/.
-    assert re.fullmatch(rf"bundles/run-{run.pk}-[0-9a-f]{{8}}", run.bundle_path)
-    assert run.bundle_archive == run.bundle_path + ".zip"
-    assert bundle_dir(run) == directory and bundle_archive(run) == Path(settings.MEDIA_ROOT) / run.bundle_archive
-    with zipfile.ZipFile(bundle_archive(run)) as zf:
-        assert {f"run-{run.pk}/{p.name}" for p in directory.iterdir()} == set(zf.namelist())
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        assert {f"run-{run.pk}/{name}" for name in names} == set(zf.namelist())
 
 
 def test_cancel_stops_a_running_run(celery_worker, project):

@@ -6,7 +6,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from django.conf import settings
 from safetensors.torch import load_file
 
 from annotation.core.errors import ClipwiseError
@@ -15,6 +14,7 @@ from annotation.media.trajectories import trajectory_rollout
 from annotation.models import Clip, Pair
 from reward_models.ml.bundle import load_bundle
 from reward_models.models import RewardModelRun
+from reward_models.services.bundles import bundle_staged
 from reward_models.services.runs import run_start
 
 from factories import make_oracle_preferences, make_project, wait_until
@@ -63,22 +63,22 @@ def test_a_frozen_resnet18_trains_on_rendered_frames_and_exports_weights_and_con
     assert run.n_preferences == 40 and 0.0 <= run.metrics["eval/accuracy"] <= 1.0
     assert len(run.traces) == 12 and all(len(t["rewards"]) == 10 for t in run.traces)  # one reward per frame
 
-    directory = Path(settings.MEDIA_ROOT) / run.bundle_path
-    assert {"model.safetensors", "config.json", "README.md"} <= {p.name for p in directory.iterdir()}
-    assert not (directory / "reward.onnx").exists()  # vision bundles: weights and config only
-    config = json.loads((directory / "config.json").read_text())
-    assert config["input_kind"] == "embeddings" and config["inputs"]["frames_via_encoder"]
-    assert config["ensemble_size"] == 2 and config["segment_length"] == 10
-    assert config["train_config"]["train"]["model"]["pretrained_path"] == str(weights)
-    # The bundle's frozen encoder is the file's ResNet-18 (fc dropped), not a fresh random one.
-    tensors = load_file(str(directory / "model.safetensors"))
-    given = torch.load(weights, weights_only=True)
-    for key in ("conv1.weight", "layer4.1.bn2.running_var", "layer2.0.downsample.0.weight"):
-        assert torch.equal(tensors[f"encoder.backbone.{key}"], given[key]), key
-    assert not any(k.startswith("encoder.backbone.fc") for k in tensors)
-    assert any(k.startswith("members.1.") for k in tensors)
-    # It scores frames straight from a clip.
-    bundle = load_bundle(directory)
+    with bundle_staged(run) as directory:  # the worker's bundle, copied down from storage
+        assert {"model.safetensors", "config.json", "README.md"} <= {p.name for p in directory.iterdir()}
+        assert not (directory / "reward.onnx").exists()  # vision bundles: weights and config only
+        config = json.loads((directory / "config.json").read_text())
+        assert config["input_kind"] == "embeddings" and config["inputs"]["frames_via_encoder"]
+        assert config["ensemble_size"] == 2 and config["segment_length"] == 10
+        assert config["train_config"]["train"]["model"]["pretrained_path"] == str(weights)
+        # The bundle's frozen encoder is the file's ResNet-18 (fc dropped), not a fresh random one.
+        tensors = load_file(str(directory / "model.safetensors"))
+        given = torch.load(weights, weights_only=True)
+        for key in ("conv1.weight", "layer4.1.bn2.running_var", "layer2.0.downsample.0.weight"):
+            assert torch.equal(tensors[f"encoder.backbone.{key}"], given[key]), key
+        assert not any(k.startswith("encoder.backbone.fc") for k in tensors)
+        assert any(k.startswith("members.1.") for k in tensors)
+        # It scores frames straight from a clip.
+        bundle = load_bundle(directory)
     frames = clip_frames(clip=Clip.objects.filter(segment__project=project).first())
     rewards = bundle.reward_frames(frames)
     assert rewards.shape == (10,) and np.isfinite(rewards).all()

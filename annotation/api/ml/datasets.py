@@ -1,6 +1,5 @@
 """ML API: dataset exports (list, start, detail, download)."""
 
-from django.http import FileResponse
 from django.shortcuts import get_object_or_404
 from drf_spectacular.types import OpenApiTypes
 from drf_spectacular.utils import OpenApiResponse, extend_schema
@@ -12,8 +11,9 @@ from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi, _pro
 from annotation.api.ml.labels import DatasetFilterSerializer
 from annotation.core.errors import ClipwiseError
 from annotation.core.http import error_responses
-from annotation.datasets.exports import export_create, export_filename, export_open
+from annotation.datasets.exports import export_create, export_filename, export_stored_name
 from annotation.datasets.filters import dataset_filters_parse
+from annotation.media.delivery import send_download
 from annotation.models import DatasetExport
 
 # --- dataset exports ------------------------------------------------------------------
@@ -117,12 +117,9 @@ class ExportDownloadApi(DownloadApi):
     )
     def get(self, request, export_id: int):
         export = get_object_or_404(DatasetExport, pk=export_id)
-        response = FileResponse(
-            export_open(export=export),
-            as_attachment=True,
+        return send_download(
+            export_stored_name(export=export),
             filename=export_filename(export),
             content_type="application/zip",
+            headers={"X-Checksum-SHA256": export.sha256, "ETag": f'"{export.sha256}"'},
         )
-        response["X-Checksum-SHA256"] = export.sha256
-        response["ETag"] = f'"{export.sha256}"'
-        return response

@@ -1,7 +1,5 @@
 """ML API: segments and clips."""
 
-from django.core.files.storage import default_storage
-from django.http import FileResponse
 from django.shortcuts import get_object_or_404
 from drf_spectacular.types import OpenApiTypes
 from drf_spectacular.utils import OpenApiResponse, extend_schema
@@ -11,6 +9,7 @@ from rest_framework.response import Response
 from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi, _clip_file_url, _project
 from annotation.core.errors import NotFound
 from annotation.core.http import error_responses
+from annotation.media.delivery import send_download
 from annotation.media.selectors import segments_of
 from annotation.models import Clip, Segment
 
@@ -139,9 +138,4 @@ class ClipFileApi(DownloadApi):
         name = getattr(clip, file).name if file in CLIP_FILES else ""
         if not name:
             raise NotFound(f"A clip has no file {file!r}; ask for one of {', '.join(CLIP_FILES)}.", code="no_such_file")
-        return FileResponse(
-            default_storage.open(name, "rb"),
-            as_attachment=True,
-            filename=f"clip-{clip.pk}-{file}.{_EXTENSIONS[file]}",
-            content_type=CLIP_FILES[file],
-        )
+        return send_download(name, filename=f"clip-{clip.pk}-{file}.{_EXTENSIONS[file]}", content_type=CLIP_FILES[file])

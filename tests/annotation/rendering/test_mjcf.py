@@ -137,7 +137,7 @@ def test_a_model_uploaded_as_html_is_stored_as_xml_and_never_served(client):
 
 @pytest.mark.django_db
 def test_a_checked_clip_is_sent_inline_and_anything_else_as_an_attachment_never_sniffed(rf, settings, tmp_path):
-    from frontend.views.media import send_media
+    from annotation.media.delivery import send_media
 
     settings.MEDIA_ROOT = tmp_path
     (tmp_path / "clips" / "ab").mkdir(parents=True)
