@@ -132,8 +132,10 @@ def _drain_worker_after_test(request):
 
 
 def pytest_collection_modifyitems(session, config, items) -> None:
-    """Run tests/faults/ last: they point this process's Celery app at a Redis of their own and stop it,
+    """Run tests/storage/, then tests/faults/ last: they point this process's Celery app at a Redis of their own and stop it,
     and a test after them that publishes work through the suite's worker found nothing delivered."""
     faults = [item for item in items if "/tests/faults/" in str(item.path)]
-    if faults:
-        items[:] = [item for item in items if item not in faults] + faults
+    # tests/storage/ points this process's Celery app at a Redis of its own too (then back): before the faults.
+    own_broker = [item for item in items if "/tests/storage/" in str(item.path)]
+    if faults or own_broker:
+        items[:] = [item for item in items if item not in faults and item not in own_broker] + own_broker + faults

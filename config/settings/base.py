@@ -63,6 +63,43 @@ def media_origins(*, bucket: str, endpoint: str | None, region: str | None) -> l
     return [f"https://{h}" for h in hosts]
 
 
+def s3_media_storages(environ) -> dict:
+    """The STORAGES entries for media on an S3-compatible object store, read from environ; {} without a bucket.
+
+    ``default``: django-storages' S3 backend on a private bucket (no object ACL, so the bucket's
+    own private policy holds), unique names as on the file system, and presigned GET URLs valid
+    CLIPWISE_MEDIA_URL_EXPIRY_S seconds. ``media_urls``, when browsers reach the store at another
+    address (CLIPWISE_MEDIA_PUBLIC_ENDPOINT_URL): the same bucket, used only to sign URLs for it.
+    """
+    bucket = environ.get("AWS_STORAGE_BUCKET_NAME", "")
+    if not bucket:
+        return {}
+    endpoint = environ.get("AWS_S3_ENDPOINT_URL") or None
+    options = {
+        "bucket_name": bucket,
+        "endpoint_url": endpoint,
+        # None: boto3's own chain (an instance or pod role) finds them.
+        "access_key": environ.get("AWS_ACCESS_KEY_ID") or None,
+        "secret_key": environ.get("AWS_SECRET_ACCESS_KEY") or None,
+        "region_name": environ.get("AWS_S3_REGION_NAME") or None,
+        "addressing_style": environ.get("AWS_S3_ADDRESSING_STYLE") or None,  # "path" for MinIO
+        "signature_version": "s3v4",
+        "default_acl": None,
+        "querystring_auth": True,
+        "querystring_expire": int(environ.get("CLIPWISE_MEDIA_URL_EXPIRY_S") or 120),
+        "file_overwrite": False,
+        "location": environ.get("AWS_LOCATION", ""),  # a prefix inside the bucket
+    }
+    entries = {"default": {"BACKEND": "storages.backends.s3.S3Storage", "OPTIONS": options}}
+    public = environ.get("CLIPWISE_MEDIA_PUBLIC_ENDPOINT_URL") or endpoint
+    if public != endpoint:
+        entries["media_urls"] = {
+            "BACKEND": "storages.backends.s3.S3Storage",
+            "OPTIONS": {**options, "endpoint_url": public},
+        }
+    return entries
+
+
 #: No built-in key: config.settings.production requires a strong one, dev and test set their own.
 #: Left empty, Django refuses to sign anything ("The SECRET_KEY setting must not be empty").
 SECRET_KEY = os.environ.get("SECRET_KEY", "")
@@ -172,26 +209,7 @@ CLIPWISE_MEDIA_PUBLIC_ENDPOINT_URL = os.environ.get("CLIPWISE_MEDIA_PUBLIC_ENDPO
 #: Seconds a presigned media URL stays valid. Django checks who asks on every request and then
 #: redirects; the browser follows at once, so the URL need only outlive one clip's download.
 CLIPWISE_MEDIA_URL_EXPIRY_S = env_int("CLIPWISE_MEDIA_URL_EXPIRY_S", 120)
-if AWS_STORAGE_BUCKET_NAME:
-    _S3_OPTIONS = {
-        "bucket_name": AWS_STORAGE_BUCKET_NAME,
-        "endpoint_url": AWS_S3_ENDPOINT_URL,
-        "region_name": os.environ.get("AWS_S3_REGION_NAME") or None,
-        "addressing_style": os.environ.get("AWS_S3_ADDRESSING_STYLE") or None,  # "path" for MinIO
-        "signature_version": "s3v4",
-        "default_acl": None,  # the bucket's own (private) policy; no object is ever public-read
-        "querystring_auth": True,  # url() is a presigned GET ...
-        "querystring_expire": CLIPWISE_MEDIA_URL_EXPIRY_S,  # ... valid this long
-        "file_overwrite": False,  # a name in use gets a suffix, as on the file system
-        "location": os.environ.get("AWS_LOCATION", ""),  # a prefix inside the bucket
-    }
-    STORAGES["default"] = {"BACKEND": "storages.backends.s3.S3Storage", "OPTIONS": _S3_OPTIONS}
-    if CLIPWISE_MEDIA_PUBLIC_ENDPOINT_URL != AWS_S3_ENDPOINT_URL:
-        #: Signs URLs for the browser-facing host; never used to read or write (signing is offline).
-        STORAGES["media_urls"] = {
-            "BACKEND": "storages.backends.s3.S3Storage",
-            "OPTIONS": {**_S3_OPTIONS, "endpoint_url": CLIPWISE_MEDIA_PUBLIC_ENDPOINT_URL},
-        }
+STORAGES.update(s3_media_storages(os.environ))
 
 #: django-axes first (it refuses a locked-out sign-in), then ModelBackend with the user row cached
 #: between requests (annotation.access.auth_backends).

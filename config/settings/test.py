@@ -1,6 +1,7 @@
 """Test settings: PostgreSQL and Redis from the environment, defaulting to 127.0.0.1; a fixed test key."""
 
 import os
+from pathlib import Path
 
 os.environ.setdefault("DATABASE_URL", "postgres://postgres@127.0.0.1:5432/clipwise")
 os.environ.setdefault("CELERY_BROKER_URL", "redis://127.0.0.1:6379/15")
@@ -16,7 +17,8 @@ CLIPWISE_ANONYMISATION_KEY = os.environ.get("CLIPWISE_ANONYMISATION_KEY") or SEC
 ALLOWED_HOSTS = env_list("ALLOWED_HOSTS", ["127.0.0.1", "localhost"])
 
 PASSWORD_HASHERS = ["django.contrib.auth.hashers.MD5PasswordHasher"]
-MEDIA_ROOT = VAR_DIR / "test-media"
+#: A process a test starts as another host gets an empty directory of its own (tests/storage/).
+MEDIA_ROOT = Path(os.environ.get("CLIPWISE_TEST_MEDIA_ROOT") or VAR_DIR / "test-media")
 (VAR_DIR / "static").mkdir(parents=True, exist_ok=True)
 # Throttle counters of one run must not meet another run's (ids restart with each test database);
 # the web processes a test starts share the test run's prefix through CLIPWISE_TEST_CACHE_PREFIX.

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from own_services import OwnRedis, free_port, point_app_at
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 
@@ -28,65 +29,17 @@ FAULT_ENV = {
 }
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class OwnRedis:
-    """A redis-server of our own (no persistence), stopped and started by the test."""
-
-    def __init__(self, port: int) -> None:
-        self.port = port
-        self.url = f"redis://127.0.0.1:{port}/0"
-        self.proc: subprocess.Popen | None = None
-
-    def start(self) -> None:
-        self.proc = subprocess.Popen(
-            ["redis-server", "--port", str(self.port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
-        )  # fmt: skip
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline:
-            try:
-                socket.create_connection(("127.0.0.1", self.port), timeout=0.2).close()
-                return
-            except OSError:
-                time.sleep(0.05)
-        raise RuntimeError(f"our redis-server on port {self.port} did not start")
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(timeout=10)
-        self.proc = None
-
-
-def _point_app_at(url: str) -> None:
-    """Make this process's Celery app publish to url (drops its pooled connections)."""
-    from config.celery import app
-
-    os.environ["CELERY_BROKER_URL"] = url  # Celery reads the variable before its settings
-    app.conf.broker_url = url
-    if app._pool is not None:
-        app._pool.force_close_all()
-    app._pool = None
-    if "amqp" in app.__dict__:  # created on first publish
-        app.__dict__["amqp"]._producer_pool = None
-
-
 @pytest.fixture(scope="module")
 def own_redis(django_db_setup):
     """Our own Redis, and this process's Celery app publishing to it (put back afterwards)."""
     from django.conf import settings
 
-    redis = OwnRedis(_free_port())
+    redis = OwnRedis(free_port())
     redis.start()
-    _point_app_at(redis.url)
+    point_app_at(redis.url)
     yield redis
     redis.stop()
-    _point_app_at(settings.CELERY_BROKER_URL)
+    point_app_at(settings.CELERY_BROKER_URL)
 
 
 class Workers:

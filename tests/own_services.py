@@ -1,0 +1,132 @@
+"""Servers a test starts for itself: a Redis broker, an S3-compatible object store (moto), and pointing Celery at them.
+
+The machine's Redis and PostgreSQL are shared and never stopped; a test that must own its broker
+(to stop it, or so that no other worker takes its messages) starts a redis-server of its own on a
+free port. moto's standalone server (``moto_server``, from moto[server]) speaks the S3 API over
+HTTP: real signatures, real presigned URLs, real uploads, kept in the server's memory.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_for_port(port: int, *, what: str, proc: subprocess.Popen | None = None, timeout: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"{what} on port {port} exited at start (status {proc.returncode})")
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            return
+        except OSError:
+            time.sleep(0.05)
+    raise RuntimeError(f"{what} on port {port} did not start within {timeout:.0f} s")
+
+
+class OwnRedis:
+    """A redis-server of our own (no persistence), stopped and started by the test."""
+
+    def __init__(self, port: int) -> None:
+        self.port = port
+        self.url = f"redis://127.0.0.1:{port}/0"
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> None:
+        self.proc = subprocess.Popen(
+            ["redis-server", "--port", str(self.port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+        )  # fmt: skip
+        _wait_for_port(self.port, what="our redis-server", proc=self.proc, timeout=10)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+        self.proc = None
+
+
+def point_app_at(url: str) -> None:
+    """Make this process's Celery app publish to url (drops its pooled connections)."""
+    from config.celery import app
+
+    os.environ["CELERY_BROKER_URL"] = url  # Celery reads the variable before its settings
+    app.conf.broker_url = url
+    if app._pool is not None:
+        app._pool.force_close_all()
+    app._pool = None
+    if "amqp" in app.__dict__:  # created on first publish
+        app.__dict__["amqp"]._producer_pool = None
+
+
+class MotoS3:
+    """moto's standalone S3-compatible server on a free port, with one private bucket.
+
+    ``env`` is what a Clipwise process needs to use it as its media storage
+    (config.settings.base reads AWS_STORAGE_BUCKET_NAME and the rest).
+    """
+
+    BUCKET = "clipwise-test-media"
+
+    def __init__(self) -> None:
+        self.port = free_port()
+        self.endpoint = f"http://127.0.0.1:{self.port}"
+        self.proc: subprocess.Popen | None = None
+        self.env = {
+            "AWS_STORAGE_BUCKET_NAME": self.BUCKET,
+            "AWS_S3_ENDPOINT_URL": self.endpoint,
+            "AWS_S3_REGION_NAME": "us-east-1",
+            "AWS_S3_ADDRESSING_STYLE": "path",
+            "AWS_ACCESS_KEY_ID": "clipwise-test",
+            "AWS_SECRET_ACCESS_KEY": "clipwise-test-secret",
+        }
+
+    def start(self) -> None:
+        exe = shutil.which("moto_server", path=str(Path(sys.executable).parent)) or shutil.which("moto_server")
+        if exe is None:
+            raise RuntimeError("moto_server is not installed: pip install 'moto[server]' (requirements.lock)")
+        self.proc = subprocess.Popen(
+            [exe, "-H", "127.0.0.1", "-p", str(self.port)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+        )  # fmt: skip
+        _wait_for_port(self.port, what="moto_server", proc=self.proc)
+        self.client().create_bucket(Bucket=self.BUCKET)
+
+    def client(self):
+        """A boto3 S3 client on the server (to look behind Clipwise's back)."""
+        import boto3
+
+        return boto3.client(
+            "s3",
+            endpoint_url=self.endpoint,
+            region_name=self.env["AWS_S3_REGION_NAME"],
+            aws_access_key_id=self.env["AWS_ACCESS_KEY_ID"],
+            aws_secret_access_key=self.env["AWS_SECRET_ACCESS_KEY"],
+        )
+
+    def keys(self, prefix: str = "") -> list[str]:
+        """Every object name in the bucket under prefix."""
+        pages = self.client().get_paginator("list_objects_v2").paginate(Bucket=self.BUCKET, Prefix=prefix)
+        return [obj["Key"] for page in pages for obj in page.get("Contents", [])]
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        self.proc = None
