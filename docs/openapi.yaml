@@ -81,6 +81,11 @@ paths:
                 type: string
                 format: binary
           description: The file.
+        '302':
+          description: 'On object storage: a redirect to a presigned URL of the file,
+            valid for a short time (CLIPWISE_MEDIA_URL_EXPIRY_S). Follow it without
+            the Authorization header; X-Checksum-SHA256, where the endpoint sends
+            one, is on this answer.'
         '401':
           content:
             application/json:
@@ -178,6 +183,11 @@ paths:
                 type: string
                 format: binary
           description: The dataset zip (see docs/API.md).
+        '302':
+          description: 'On object storage: a redirect to a presigned URL of the file,
+            valid for a short time (CLIPWISE_MEDIA_URL_EXPIRY_S). Follow it without
+            the Authorization header; X-Checksum-SHA256, where the endpoint sends
+            one, is on this answer.'
         '401':
           content:
             application/json:
@@ -1359,6 +1369,11 @@ paths:
                 type: string
                 format: binary
           description: The bundle zip; load it with load_bundle().
+        '302':
+          description: 'On object storage: a redirect to a presigned URL of the file,
+            valid for a short time (CLIPWISE_MEDIA_URL_EXPIRY_S). Follow it without
+            the Authorization header; X-Checksum-SHA256, where the endpoint sends
+            one, is on this answer.'
         '401':
           content:
             application/json:

@@ -13,7 +13,7 @@ from rest_framework.parsers import JSONParser
 from rest_framework.response import Response
 
 from annotation.access.drf import MlWrite
-from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi
+from annotation.api.base import PRESIGNED_REDIRECT, READ_ERRORS, DownloadApi, MlApi, MlListApi
 from annotation.core.errors import Conflict
 from annotation.core.http import error_responses
 from annotation.datasets.filters import AGREEMENT_LEVELS, VOTER_KINDS
@@ -211,6 +211,7 @@ class RunBundleApi(DownloadApi):
             (200, "application/zip"): OpenApiResponse(
                 OpenApiTypes.BINARY, description="The bundle zip; load it with load_bundle()."
             ),
+            **PRESIGNED_REDIRECT,
             **error_responses(*READ_ERRORS, 409, e409="The run has not succeeded (no bundle)."),
         },
         tags=["runs"],

@@ -2,6 +2,7 @@
 
 from django.shortcuts import get_object_or_404
 from django.urls import reverse
+from drf_spectacular.utils import OpenApiResponse
 from rest_framework.authentication import SessionAuthentication
 from rest_framework.pagination import LimitOffsetPagination
 from rest_framework.response import Response
@@ -53,6 +54,16 @@ def _clip_file_url(request, clip, file: str) -> str | None:
     if not getattr(clip, file).name:
         return None
     return request.build_absolute_uri(reverse("api-clip-file", args=[clip.pk, file]))
+
+
+#: The answer of a download endpoint when media live on an object store (docs/adr/0028-object-storage.md).
+PRESIGNED_REDIRECT = {
+    302: OpenApiResponse(
+        description="On object storage: a redirect to a presigned URL of the file, valid for a short time "
+        "(CLIPWISE_MEDIA_URL_EXPIRY_S). Follow it without the Authorization header; X-Checksum-SHA256, "
+        "where the endpoint sends one, is on this answer."
+    )
+}
 
 
 class DownloadApi(MlApi):

@@ -35,7 +35,9 @@ def test_every_ml_operation_documents_its_errors(fresh):
             assert {"401", "403", "429"} <= codes, (method, path, codes)
             if "{" in path:
                 assert "404" in codes, (method, path)
-            for code in codes - {"200", "201", "202"}:
+            if "302" in codes:  # a download's presigned redirect (object storage) carries no body
+                assert "content" not in op["responses"]["302"], (method, path)
+            for code in codes - {"200", "201", "202", "302"}:
                 body = op["responses"][code]["content"]["application/json"]["schema"]
                 assert body == {"$ref": "#/components/schemas/ApiError"}, (method, path, code)
             assert {"tokenAuth": []} in op["security"], (method, path)

@@ -7,7 +7,7 @@ from rest_framework import serializers, status
 from rest_framework.parsers import JSONParser
 from rest_framework.response import Response
 
-from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi, _project
+from annotation.api.base import PRESIGNED_REDIRECT, READ_ERRORS, DownloadApi, MlApi, MlListApi, _project
 from annotation.api.ml.labels import DatasetFilterSerializer
 from annotation.core.errors import ClipwiseError
 from annotation.core.http import error_responses
@@ -111,6 +111,7 @@ class ExportDownloadApi(DownloadApi):
             (200, "application/zip"): OpenApiResponse(
                 OpenApiTypes.BINARY, description="The dataset zip (see docs/API.md)."
             ),
+            **PRESIGNED_REDIRECT,
             **error_responses(*READ_ERRORS, 409, e409="The export is pending, running or failed."),
         },
         tags=["datasets"],

@@ -6,7 +6,7 @@ from drf_spectacular.utils import OpenApiResponse, extend_schema
 from rest_framework import serializers
 from rest_framework.response import Response
 
-from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi, _clip_file_url, _project
+from annotation.api.base import PRESIGNED_REDIRECT, READ_ERRORS, DownloadApi, MlApi, MlListApi, _clip_file_url, _project
 from annotation.core.errors import NotFound
 from annotation.core.http import error_responses
 from annotation.media.delivery import send_download
@@ -128,6 +128,7 @@ class ClipFileApi(DownloadApi):
     @extend_schema(
         responses={
             (200, "application/octet-stream"): OpenApiResponse(OpenApiTypes.BINARY, description="The file."),
+            **PRESIGNED_REDIRECT,
             **error_responses(*READ_ERRORS),
         },
         operation_id="clips_file_retrieve",
