@@ -31,7 +31,7 @@ def test_no_password_or_secret_is_written_in_the_compose_file(compose):
         environment = service.get("environment") or {}
         keys = environment if isinstance(environment, dict) else [e.split("=")[0] for e in environment]
         assert not [k for k in keys if re.search("PASSWORD|SECRET|_URL", k)], name
-    for name in ("db", "redis", "web", "render", "train", "default", "quality", "beat"):
+    for name in ("db", "redis", "minio", "minio-bucket", "web", "render", "train", "default", "quality", "beat"):
         assert compose["services"][name]["env_file"] == "clipwise.env", name
 
 
@@ -64,7 +64,7 @@ def test_nginx_proxies_to_the_web_service_which_is_not_published(compose):
     assert "upstream" not in re.sub(r"#.*", "", site)  # defined once, beside the site
     assert "ports" not in compose["services"]["web"]
     assert "--bind 0.0.0.0:8000" in compose["services"]["web"]["command"]
-    assert set(nginx["ports"]) == {"80:80", "443:443"}
+    assert set(nginx["ports"]) == {"80:80", "443:443", "8443:8443"}  # 8443: the object store for browsers
 
 
 def test_certificates_are_mounted_read_only_where_nginx_reads_them(compose):
@@ -104,3 +104,20 @@ def test_the_real_env_file_is_kept_out_of_git_and_out_of_the_image():
     assert "clipwise.env" in (DEPLOY / ".gitignore").read_text().split()
     assert "deploy/clipwise.env" in (DEPLOY / "Dockerfile.dockerignore").read_text().split()
     assert "COPY . ." in (DEPLOY / "Dockerfile").read_text()  # so the ignore file above is what keeps it out
+
+
+def test_the_roles_share_no_disk_only_the_object_store_whose_keys_are_in_the_env_file(compose):
+    roles = ("web", "render", "train", "default", "quality", "beat")
+    for name in roles:
+        assert "media" not in _mounts(compose["services"][name]).values(), f"{name} mounts a shared media volume"
+        assert "minio-bucket" in compose["services"][name]["depends_on"], name
+    assert "media" not in compose["volumes"] and _mounts(compose["services"]["minio"])["/data"] == "miniodata"
+    assert "ports" not in compose["services"]["minio"]  # browsers reach it through nginx (TLS), not directly
+    example = env_example()
+    assert example["AWS_STORAGE_BUCKET_NAME"] and example["AWS_S3_ENDPOINT_URL"] == "http://minio:9000"
+    assert example["AWS_SECRET_ACCESS_KEY"] == example["MINIO_ROOT_PASSWORD"]
+    assert example["AWS_ACCESS_KEY_ID"] == example["MINIO_ROOT_USER"]
+    media = (DEPLOY / _mounts(compose["services"]["nginx"])["/etc/nginx/conf.d/clipwise-media.conf"]).read_text()
+    assert "proxy_pass http://minio:9000;" in media and "listen 8443 ssl" in media
+    for header in ("ETag", "Last-Modified", "x-amz-checksum-crc32"):  # they tell clips apart (issue 15)
+        assert f"proxy_hide_header {header};" in media

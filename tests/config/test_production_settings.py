@@ -1,5 +1,6 @@
 """Production settings refuse to start unsafely, say what to set, and pass `check --deploy`."""
 
+import json
 import subprocess
 
 import pytest
@@ -83,3 +84,41 @@ def test_hsts_options_come_from_the_environment():
     result = run_python(code, env)
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.split() == ["3600", "False", "False"]
+
+
+def test_with_the_env_example_media_live_in_the_private_bucket_and_urls_are_signed_for_the_browsers_host():
+    code = """
+import django; django.setup()
+import json
+from django.conf import settings
+from django.core.files.storage import default_storage, storages
+from annotation.media.storage import storage_presigned_url, storage_presigns
+csp = settings.CONTENT_SECURITY_POLICY["DIRECTIVES"]
+print(json.dumps({
+    "backend": type(storages["default"]).__name__,
+    "presigns": storage_presigns(),
+    "url": storage_presigned_url("clips/ab/x/clip.mp4", content_type="video/mp4"),
+    "media_src": csp["media-src"], "img_src": csp["img-src"], "default_acl": default_storage.default_acl,
+}))
+"""
+    env = {**env_example(), "SECRET_KEY": GOOD["SECRET_KEY"]}
+    result = run_python(code, env)  # signing needs no request: nothing listens on minio:9000 here
+    assert result.returncode == 0, result.stderr[-3000:]
+    got = json.loads(result.stdout.strip().splitlines()[-1])
+    assert got["backend"] == "S3Storage" and got["presigns"] and got["default_acl"] is None
+    assert got["url"].startswith("https://clipwise.example.org:8443/clipwise-media/clips/ab/x/clip.mp4?")
+    assert "X-Amz-Expires=120" in got["url"] and "response-content-type=video%2Fmp4" in got["url"]
+    assert (
+        "https://clipwise.example.org:8443" in got["media_src"]
+        and "https://clipwise.example.org:8443" in got["img_src"]
+    )
+
+
+def test_without_a_bucket_production_keeps_media_on_the_file_system_and_the_csp_on_this_site():
+    code = (
+        "import django; django.setup(); from django.conf import settings; "
+        "print(settings.STORAGES['default']['BACKEND'], settings.CONTENT_SECURITY_POLICY['DIRECTIVES']['media-src'])"
+    )
+    result = run_python(code, GOOD)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.strip().endswith("django.core.files.storage.FileSystemStorage [\"'self'\"]")
