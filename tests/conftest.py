@@ -103,6 +103,24 @@ def celery_worker(django_db_setup, django_db_blocker):
     log.close()
 
 
+@pytest.fixture(scope="module")
+def own_redis(django_db_setup):
+    """A Redis of our own as the broker, and this process's Celery app publishing to it (put back afterwards).
+
+    For tests that stop the broker (tests/faults/) or whose workers must take no other test's tasks
+    (tests/storage/); the suite's own worker never sees these messages.
+    """
+    from django.conf import settings
+    from own_services import OwnRedis, free_port, point_app_at
+
+    redis = OwnRedis(free_port())
+    redis.start()
+    point_app_at(redis.url)
+    yield redis
+    redis.stop()
+    point_app_at(settings.CELERY_BROKER_URL)
+
+
 @pytest.fixture(autouse=True)
 def _drain_worker_after_test(request):
     """After a test that used the worker: drop its queued, scheduled and running leftovers.

@@ -1,4 +1,4 @@
-"""Servers a test starts for itself: a Redis broker, an S3-compatible object store (moto), and pointing Celery at them.
+"""Servers a test starts for itself (a Redis broker, an S3-compatible object store), pointing Celery at them, and signing in to them.
 
 The machine's Redis and PostgreSQL are shared and never stopped; a test that must own its broker
 (to stop it, or so that no other worker takes its messages) starts a redis-server of its own on a
@@ -130,3 +130,18 @@ class MotoS3:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
         self.proc = None
+
+
+def signed_in_http(user):
+    """A requests session signed in as user on any web process of the test database (session cookie and CSRF)."""
+    import requests
+    from django.conf import settings
+    from django.test import Client
+
+    client = Client()
+    client.force_login(user)
+    http = requests.Session()
+    http.cookies.set(settings.SESSION_COOKIE_NAME, client.cookies[settings.SESSION_COOKIE_NAME].value)
+    http.cookies.set(settings.CSRF_COOKIE_NAME, "x" * 32)
+    http.headers.update({"X-CSRFToken": "x" * 32})
+    return http

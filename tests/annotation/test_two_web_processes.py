@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import requests
 from django.conf import settings
-from django.test import Client
+from own_services import signed_in_http
 
 from annotation.access.memberships import membership_set_status
 from annotation.access.roles import ANNOTATOR
@@ -79,7 +79,7 @@ def two_web_processes():
                 try:
                     requests.get(f"http://127.0.0.1:{port}/accounts/login/", timeout=5)
                     break
-                except requests.ConnectionError:
+                except (requests.ConnectionError, requests.Timeout):  # not up yet, or busy starting
                     assert time.monotonic() < deadline, "a web process did not start"
                     time.sleep(0.3)
         yield [f"http://127.0.0.1:{port}" for port in ports]
@@ -90,12 +90,8 @@ def two_web_processes():
 
 
 def _signed_in_session(user) -> requests.Session:
-    client = Client()
-    client.force_login(user)
-    http = requests.Session()
-    http.cookies.set(settings.SESSION_COOKIE_NAME, client.cookies[settings.SESSION_COOKIE_NAME].value)
-    http.cookies.set(settings.CSRF_COOKIE_NAME, "x" * 32)
-    http.headers.update({"X-CSRFToken": "x" * 32, "Content-Type": "application/json"})
+    http = signed_in_http(user)
+    http.headers["Content-Type"] = "application/json"
     return http
 
 

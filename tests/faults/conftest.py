@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from own_services import OwnRedis, free_port, point_app_at
+from own_services import OwnRedis
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 
@@ -27,19 +27,6 @@ FAULT_ENV = {
     "CLIPWISE_RUN_CLAIM_EXPIRY_S": "4",
     "CLIPWISE_HEARTBEAT_S": "1",
 }
-
-
-@pytest.fixture(scope="module")
-def own_redis(django_db_setup):
-    """Our own Redis, and this process's Celery app publishing to it (put back afterwards)."""
-    from django.conf import settings
-
-    redis = OwnRedis(free_port())
-    redis.start()
-    point_app_at(redis.url)
-    yield redis
-    redis.stop()
-    point_app_at(settings.CELERY_BROKER_URL)
 
 
 class Workers:

@@ -22,8 +22,7 @@ from urllib.parse import urlsplit
 import pytest
 import requests
 from django.conf import settings
-from django.test import Client
-from own_services import MotoS3, OwnRedis, free_port, point_app_at
+from own_services import MotoS3, OwnRedis, free_port, signed_in_http
 
 from annotation.access.roles import ANNOTATOR, ML_ENGINEER, PROJECT_MANAGER
 from annotation.access.tokens import token_create
@@ -50,17 +49,6 @@ def s3():
     server.start()
     yield server
     server.stop()
-
-
-@pytest.fixture(scope="module")
-def broker(django_db_setup):
-    """A Redis of our own as the broker, so that no other worker of the suite takes these tasks."""
-    redis = OwnRedis(free_port())
-    redis.start()
-    point_app_at(redis.url)
-    yield redis
-    point_app_at(settings.CELERY_BROKER_URL)
-    redis.stop()
 
 
 class Hosts:
@@ -117,7 +105,7 @@ class Hosts:
             try:
                 requests.get(f"{self.web}/accounts/login/", timeout=5)
                 break
-            except requests.ConnectionError:
+            except (requests.ConnectionError, requests.Timeout):  # not up yet, or busy starting
                 time.sleep(0.3)
 
     def logs(self) -> str:
@@ -149,8 +137,8 @@ class Hosts:
 
 
 @pytest.fixture(scope="module")
-def hosts(s3, broker, tmp_path_factory):
-    pool = Hosts(s3, broker, tmp_path_factory.mktemp("hosts"))
+def hosts(s3, own_redis, tmp_path_factory):
+    pool = Hosts(s3, own_redis, tmp_path_factory.mktemp("hosts"))
     try:
         pool.start()
         yield pool
@@ -168,17 +156,6 @@ def on_s3(s3, hosts, settings, tmp_path):
     yield hosts
     hosts.idle()
     assert hosts.files_on_disk() == {role: [] for role in hosts.media}, "a host wrote to its own disk"
-
-
-def _session(user) -> requests.Session:
-    """A signed-in browser session for user (the cookie of a real sign-in, made here)."""
-    client = Client()
-    client.force_login(user)
-    http = requests.Session()
-    http.cookies.set(settings.SESSION_COOKIE_NAME, client.cookies[settings.SESSION_COOKIE_NAME].value)
-    http.cookies.set(settings.CSRF_COOKIE_NAME, "x" * 32)
-    http.headers.update({"X-CSRFToken": "x" * 32})
-    return http
 
 
 def _presigned(s3: MotoS3, response: requests.Response) -> str:
@@ -214,7 +191,7 @@ def test_a_clip_rendered_on_the_render_host_is_served_by_the_web_host_to_its_ann
     holder, other = make_user("s3-holder", role=ANNOTATOR), make_user("s3-other", role=ANNOTATOR)
     for user in (holder, other):
         make_qualified(user, project)
-    browser = _session(holder)
+    browser = signed_in_http(holder)
     lease = browser.post(f"{on_s3.web}/api/v1/projects/{project.pk}/next-pair", timeout=30)
     assert lease.status_code == 200, lease.text
     sides = lease.json()
@@ -230,7 +207,7 @@ def test_a_clip_rendered_on_the_render_host_is_served_by_the_web_host_to_its_ann
     poster = browser.get(on_s3.web + sides["left"]["poster"], timeout=30)  # followed, as the <img> does
     assert poster.status_code == 200 and poster.headers["Content-Type"] == "image/jpeg"
 
-    for who, http in {"anonymous": requests.Session(), "another annotator": _session(other)}.items():
+    for who, http in {"anonymous": requests.Session(), "another annotator": signed_in_http(other)}.items():
         answer = http.get(video_url, allow_redirects=False, timeout=30)
         assert answer.status_code == 404 and "Location" not in answer.headers, who
     # The bucket is private: the object without the signature opens for nobody.
@@ -263,15 +240,17 @@ def test_an_export_built_on_the_worker_host_downloads_through_the_web_host_for_p
     assert export.file.name in s3.keys("exports/")
     api_url = f"{on_s3.web}/api/v1/exports/{export.pk}/download"
     page_url = f"{on_s3.web}/projects/{project.pk}/exports/{export.pk}/download"
-    for http, url in ((_session(ml), api_url), (_session(pm), page_url)):
+    for http, url in ((signed_in_http(ml), api_url), (signed_in_http(pm), page_url)):
         redirect = http.get(url, allow_redirects=False, timeout=30)
         location = _presigned(s3, redirect)
         got = requests.get(location, timeout=30)
         assert got.status_code == 200 and got.content[:2] == b"PK"
         assert hashlib.sha256(got.content).hexdigest() == export.sha256
         assert got.headers["Content-Disposition"] == f'attachment; filename="clipwise-project-{project.pk}-v1.zip"'
-    assert _session(ml).get(api_url, allow_redirects=False, timeout=30).headers["X-Checksum-SHA256"] == export.sha256
-    for who, http in {"anonymous": requests.Session(), "an annotator": _session(annotator)}.items():
+    assert (
+        signed_in_http(ml).get(api_url, allow_redirects=False, timeout=30).headers["X-Checksum-SHA256"] == export.sha256
+    )
+    for who, http in {"anonymous": requests.Session(), "an annotator": signed_in_http(annotator)}.items():
         for url in (api_url, page_url):
             assert _refused(http.get(url, allow_redirects=False, timeout=30)), f"{who} got {url}"
 
@@ -292,13 +271,13 @@ def test_a_bundle_trained_on_the_train_host_downloads_through_the_web_host_for_p
 
     api_url = f"{on_s3.web}/api/v1/runs/{run.pk}/bundle"
     page_url = f"{on_s3.web}/runs/{run.pk}/bundle.zip"
-    for http, url in ((_session(ml), api_url), (_session(pm), page_url)):
+    for http, url in ((signed_in_http(ml), api_url), (signed_in_http(pm), page_url)):
         got = requests.get(_presigned(s3, http.get(url, allow_redirects=False, timeout=30)), timeout=30)
         assert got.status_code == 200 and hashlib.sha256(got.content).hexdigest() == run.bundle_sha256
     # The Python client follows the redirect without its token and checks the checksum on the 302.
     _, secret = token_create(user=ml, name="s3 test")
     directory = ApiClient(on_s3.web, secret).download_bundle(run.pk, tmp_path / "bundle")
     assert (directory / "config.json").is_file() and (directory / "model.safetensors").is_file()
-    for who, http in {"anonymous": requests.Session(), "an annotator": _session(annotator)}.items():
+    for who, http in {"anonymous": requests.Session(), "an annotator": signed_in_http(annotator)}.items():
         for url in (api_url, page_url):
             assert _refused(http.get(url, allow_redirects=False, timeout=30)), f"{who} got {url}"
