@@ -71,6 +71,9 @@ def bundle_staged(run: RewardModelRun) -> Iterator[Path]:
 def bundle_load(run: RewardModelRun) -> RewardBundle:
     """Load a finished run's bundle from storage (weights in memory, on CPU).
 
+    The staged files are gone when this returns (the bundle's ``directory`` and ``onnx_path`` name
+    nothing): to use the files themselves, read them inside ``bundle_staged``.
+
     Raises:
         FileNotFoundError: the run has no bundle in storage.
     """

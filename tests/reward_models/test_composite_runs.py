@@ -75,7 +75,9 @@ def test_fine_tune_changes_only_the_heads_and_a_composite_adds_its_frozen_base(c
     np.testing.assert_allclose(bundle.reward(obs.numpy(), act.numpy()), expected, rtol=1e-4, atol=1e-4)
     import onnxruntime
 
-    onnx = onnxruntime.InferenceSession(str(bundle.onnx_path)).run(None, {"obs": obs.numpy(), "action": act.numpy()})[0]
+    with bundle_staged(composite) as directory:  # bundle_load keeps the weights in memory, not the files
+        session = onnxruntime.InferenceSession(str(directory / bundle.config["files"]["onnx"]))
+    onnx = session.run(None, {"obs": obs.numpy(), "action": act.numpy()})[0]
     np.testing.assert_allclose(onnx, expected, rtol=1e-3, atol=1e-3)
 
 

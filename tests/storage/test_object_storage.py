@@ -19,6 +19,7 @@ import uuid
 from pathlib import Path
 from urllib.parse import urlsplit
 
+import numpy as np
 import pytest
 import requests
 from django.conf import settings
@@ -28,7 +29,7 @@ from annotation.access.roles import ANNOTATOR, ML_ENGINEER, PROJECT_MANAGER
 from annotation.access.tokens import token_create
 from annotation.datasets.exports import export_create
 from annotation.datasets.filters import DatasetFilters
-from annotation.labeling.pairs import pair_create
+from annotation.labeling.pairs import pair_create, pairs_sample
 from annotation.media.trajectories import trajectory_rollout
 from annotation.models import Clip, DatasetExport, Segment
 from clipwise_client import Client as ApiClient
@@ -39,6 +40,7 @@ from reward_models.services.runs import run_start
 from factories import make_oracle_preferences, make_project, make_qualified, make_user, mark_clips_ready, wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
+ARTIFACTS = Path(os.environ.get("TEST_ARTIFACTS", ROOT / "test-artifacts"))
 pytestmark = [pytest.mark.django_db(transaction=True), pytest.mark.slow]
 
 
@@ -93,6 +95,11 @@ class Hosts:
             names[role] = f"s3{role}-{os.getpid()}"
             self._start(role, ["celery", "-A", "config", "worker", "-Q", queues, "-c", "1", "--loglevel", "INFO",
                                "-n", f"{names[role]}@%h", "--without-mingle", "--without-gossip"])  # fmt: skip
+        # The web host serves its own static files (whitenoise, as in production) from a collected copy.
+        static = self.tmp / "web-static"
+        subprocess.run([sys.executable, "manage.py", "collectstatic", "--noinput", "-v", "0"], cwd=ROOT,
+                       env={**self.env, "STATIC_ROOT": str(static)}, check=True, capture_output=True)  # fmt: skip
+        self.env["STATIC_ROOT"] = str(static)
         port = free_port()
         web = self._start("web", ["gunicorn", "config.wsgi", "-w", "1", "-b", f"127.0.0.1:{port}"])
         self.web = f"http://127.0.0.1:{port}"
@@ -281,3 +288,47 @@ def test_a_bundle_trained_on_the_train_host_downloads_through_the_web_host_for_p
     for who, http in {"anonymous": requests.Session(), "an annotator": signed_in_http(annotator)}.items():
         for url in (api_url, page_url):
             assert _refused(http.get(url, allow_redirects=False, timeout=30)), f"{who} got {url}"
+
+
+@pytest.mark.browser
+def test_in_chromium_the_label_page_plays_its_clips_from_the_object_store_under_the_csp(on_s3, s3, monkeypatch):
+    from playwright.sync_api import sync_playwright
+
+    monkeypatch.setenv("DJANGO_ALLOW_ASYNC_UNSAFE", "true")  # ORM calls beside Playwright's event loop
+    project = make_project(name="Object storage label page", render_width=64, render_height=64)
+    for policy, seed in (("gait", 0), ("random", 1)):
+        trajectory_rollout(project=project, policy=policy, steps=60, seed=seed)
+    wait_until(
+        lambda: Clip.objects.filter(segment__project=project, status=Clip.Status.READY).count() == 4,
+        timeout=240, what=f"the render worker to render 4 clips\n{on_s3.logs()}",
+    )  # fmt: skip
+    pairs_sample(project=project, n=2, rng=np.random.default_rng(0))
+    make_qualified(make_user("s3-viewer", role=ANNOTATOR), project)
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(
+            executable_path=os.environ.get("CHROMIUM", "/usr/bin/chromium"), headless=True,
+            args=["--no-sandbox", "--disable-gpu", "--autoplay-policy=no-user-gesture-required"],
+        )  # fmt: skip
+        page = browser.new_page(viewport={"width": 1280, "height": 900})
+        blocked, from_store = [], []
+        page.on("console", lambda m: blocked.append(m.text) if "Content Security Policy" in m.text else None)
+        page.on("response", lambda r: from_store.append(r.status) if r.url.startswith(s3.endpoint) else None)
+        page.goto(f"{on_s3.web}/accounts/login/")
+        page.fill("input[name=username]", "s3-viewer")
+        page.fill("input[name=password]", "test-pass-123")
+        with page.expect_navigation():
+            page.click("button[type=submit]")
+        page.goto(f"{on_s3.web}/projects/{project.pk}/label/")
+        page.wait_for_selector("[data-pair-player][data-state=ready]", timeout=30_000)
+        page.wait_for_function(
+            "() => [...document.querySelectorAll('[data-pair-player] video')].every(v => v.currentTime > 0.3)",
+            timeout=20_000,
+        )
+        srcs = page.locator("[data-pair-player] video").evaluate_all("vs => vs.map(v => v.currentSrc)")
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "object_storage_label.png"))
+        browser.close()
+    assert all(urlsplit(s).path.startswith("/m/") for s in srcs), srcs  # the page holds only checked URLs
+    assert from_store and all(status in (200, 206) for status in from_store), from_store  # bytes came from the store
+    assert not blocked, blocked
