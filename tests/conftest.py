@@ -103,6 +103,24 @@ def celery_worker(django_db_setup, django_db_blocker):
     log.close()
 
 
+@pytest.fixture(scope="module")
+def own_redis(django_db_setup):
+    """A Redis of our own as the broker, and this process's Celery app publishing to it (put back afterwards).
+
+    For tests that stop the broker (tests/faults/) or whose workers must take no other test's tasks
+    (tests/storage/); the suite's own worker never sees these messages.
+    """
+    from django.conf import settings
+    from own_services import OwnRedis, free_port, point_app_at
+
+    redis = OwnRedis(free_port())
+    redis.start()
+    point_app_at(redis.url)
+    yield redis
+    redis.stop()
+    point_app_at(settings.CELERY_BROKER_URL)
+
+
 @pytest.fixture(autouse=True)
 def _drain_worker_after_test(request):
     """After a test that used the worker: drop its queued, scheduled and running leftovers.
@@ -132,9 +150,11 @@ def _drain_worker_after_test(request):
 
 
 def pytest_collection_modifyitems(session, config, items) -> None:
-    """Run tests/faults/ last: they point this process's Celery app at a Redis of their own, stop it and
-    kill workers; whatever they leave behind (the kombu pool leak was one, fixed in
-    tests/faults/conftest.py ``_point_app_at``) then cannot reach the tests that need the suite's worker."""
+    """Run tests/storage/, then tests/faults/ last: they point this process's Celery app at a Redis of their
+    own (tests/own_services.py ``point_app_at``), stop it and kill workers; whatever they leave behind (the
+    kombu pool leak was one) then cannot reach the tests that need the suite's worker."""
     faults = [item for item in items if "/tests/faults/" in str(item.path)]
-    if faults:
-        items[:] = [item for item in items if item not in faults] + faults
+    # tests/storage/ points this process's Celery app at a Redis of its own too (then back): before the faults.
+    own_broker = [item for item in items if "/tests/storage/" in str(item.path)]
+    if faults or own_broker:
+        items[:] = [item for item in items if item not in faults and item not in own_broker] + own_broker + faults

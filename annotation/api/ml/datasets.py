@@ -1,6 +1,5 @@
 """ML API: dataset exports (list, start, detail, download)."""
 
-from django.http import FileResponse
 from django.shortcuts import get_object_or_404
 from drf_spectacular.types import OpenApiTypes
 from drf_spectacular.utils import OpenApiResponse, extend_schema
@@ -8,12 +7,13 @@ from rest_framework import serializers, status
 from rest_framework.parsers import JSONParser
 from rest_framework.response import Response
 
-from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi, _project
+from annotation.api.base import PRESIGNED_REDIRECT, READ_ERRORS, DownloadApi, MlApi, MlListApi, _project
 from annotation.api.ml.labels import DatasetFilterSerializer
 from annotation.core.errors import ClipwiseError
 from annotation.core.http import error_responses
-from annotation.datasets.exports import export_create, export_filename, export_open
+from annotation.datasets.exports import export_create, export_filename, export_stored_name
 from annotation.datasets.filters import dataset_filters_parse
+from annotation.media.delivery import send_download
 from annotation.models import DatasetExport
 
 # --- dataset exports ------------------------------------------------------------------
@@ -111,18 +111,16 @@ class ExportDownloadApi(DownloadApi):
             (200, "application/zip"): OpenApiResponse(
                 OpenApiTypes.BINARY, description="The dataset zip (see docs/API.md)."
             ),
+            **PRESIGNED_REDIRECT,
             **error_responses(*READ_ERRORS, 409, e409="The export is pending, running or failed."),
         },
         tags=["datasets"],
     )
     def get(self, request, export_id: int):
         export = get_object_or_404(DatasetExport, pk=export_id)
-        response = FileResponse(
-            export_open(export=export),
-            as_attachment=True,
+        return send_download(
+            export_stored_name(export=export),
             filename=export_filename(export),
             content_type="application/zip",
+            headers={"X-Checksum-SHA256": export.sha256, "ETag": f'"{export.sha256}"'},
         )
-        response["X-Checksum-SHA256"] = export.sha256
-        response["ETag"] = f'"{export.sha256}"'
-        return response
