@@ -13,7 +13,7 @@ from annotation.datasets.exports import export_create
 from annotation.datasets.filters import DatasetFilters
 from annotation.models import DatasetExport, ExportCounter
 from reward_models.models import RewardModelRun
-from reward_models.services.bundles import bundle_dir_new
+from reward_models.services.bundles import bundle_store
 
 from factories import make_project
 
@@ -67,12 +67,13 @@ def test_exports_made_at_once_get_distinct_versions():
     assert ExportCounter.objects.get(project=project).last_version == 5
 
 
-def test_run_ids_and_bundle_directories_are_not_reused(db):
-    """Runs are numbered by PostgreSQL's sequence and bundles live in a directory with a random part."""
+def test_run_ids_and_bundle_directories_are_not_reused(db, tmp_path):
+    """Runs are numbered by PostgreSQL's sequence and each stored bundle gets a prefix with a random part."""
+    (tmp_path / "card.json").write_text("{}")
     project = make_project()
     first = RewardModelRun.objects.create(project=project)
-    first_id, first_dir = first.pk, bundle_dir_new(first)
+    first_id, first_prefix = first.pk, bundle_store(run=first, directory=tmp_path)["bundle_path"]
     first.delete()
     second = RewardModelRun.objects.create(project=project)
     assert second.pk > first_id
-    assert bundle_dir_new(second) != first_dir
+    assert bundle_store(run=second, directory=tmp_path)["bundle_path"] != first_prefix
