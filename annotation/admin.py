@@ -9,7 +9,9 @@ from django.db.models import Count, Q
 from django.urls import reverse
 from django.utils.html import format_html
 
+from annotation.access.admin_scope import ProjectScopedAdmin
 from annotation.access.memberships import membership_set_status
+from annotation.access.tenancy import PM, project_role_grant, scope_to_projects
 from annotation.access.tokens import token_create, token_revoke
 from annotation.access.usernames import username_normalize
 from annotation.core.errors import ClipwiseError
@@ -33,8 +35,10 @@ from config.celery import TASK_CLIP_RENDER
 
 
 @admin.register(Project)
-class ProjectAdmin(admin.ModelAdmin):
+class ProjectAdmin(ProjectScopedAdmin):
     """Projects with their clip progress."""
+
+    project_field = "pk"
 
     list_display = ("name", "environment", "status", "segment_seconds", "votes_per_pair", "clips_ready", "created_at")
     list_filter = ("status", "environment")
@@ -105,6 +109,8 @@ class ProjectAdmin(admin.ModelAdmin):
         if not change:
             obj.created_by = request.user
         super().save_model(request, obj, form, change)
+        if not change:  # its creator is its PM
+            project_role_grant(project=obj, user=request.user, role=Membership.Role.PM)
 
 
 class TrajectoryUploadForm(forms.ModelForm):
@@ -144,7 +150,7 @@ class TrajectoryUploadForm(forms.ModelForm):
 
 
 @admin.register(Trajectory)
-class TrajectoryAdmin(admin.ModelAdmin):
+class TrajectoryAdmin(ProjectScopedAdmin):
     """Trajectories; adding one uploads and validates an .npz."""
 
     list_display = ("id", "project", "source", "policy_name", "length", "true_return", "created_at")
@@ -180,7 +186,7 @@ class TrajectoryAdmin(admin.ModelAdmin):
 
 
 @admin.register(Segment)
-class SegmentAdmin(admin.ModelAdmin):
+class SegmentAdmin(ProjectScopedAdmin):
     """Segments of trajectories."""
 
     list_display = ("id", "project", "trajectory", "start", "length", "true_return", "success")
@@ -204,8 +210,10 @@ def _clip_file_url(clip: Clip, file: str) -> str:
 
 
 @admin.register(Clip)
-class ClipAdmin(admin.ModelAdmin):
+class ClipAdmin(ProjectScopedAdmin):
     """Rendered clips with a preview, their status and errors."""
+
+    project_field = "segment__project"
 
     list_display = ("id", "segment", "status", "attempts", "render_seconds", "preview", "updated_at")
     list_filter = ("status", "segment__project")
@@ -228,7 +236,7 @@ class ClipAdmin(admin.ModelAdmin):
 
 
 @admin.register(Membership)
-class MembershipAdmin(admin.ModelAdmin):
+class MembershipAdmin(ProjectScopedAdmin):
     """Who is admitted where; pause, resume or remove annotators."""
 
     list_display = ("user", "project", "status", "status_reason", "qualified_at", "admitted_at")
@@ -255,7 +263,7 @@ class MembershipAdmin(admin.ModelAdmin):
 
 
 @admin.register(Invitation)
-class InvitationAdmin(admin.ModelAdmin):
+class InvitationAdmin(ProjectScopedAdmin):
     """Sign-up links; the link to send is shown on each row."""
 
     list_display = ("project", "email", "uses", "max_uses", "expires_at", "link")
@@ -285,7 +293,7 @@ class JudgementInline(admin.TabularInline):
 
 
 @admin.register(Pair)
-class PairAdmin(admin.ModelAdmin):
+class PairAdmin(ProjectScopedAdmin):
     """Pairs with their votes and judgements."""
 
     list_display = ("id", "project", "kind", "votes", "required_votes", "priority", "state", "created_at")
@@ -296,8 +304,10 @@ class PairAdmin(admin.ModelAdmin):
 
 
 @admin.register(Judgement)
-class JudgementAdmin(admin.ModelAdmin):
+class JudgementAdmin(ProjectScopedAdmin):
     """Every answer, in segment terms, with its screen order."""
+
+    project_field = "pair__project"
 
     list_display = ("id", "pair", "annotator", "choice", "left_is_a", "decision_ms", "late", "flagged", "created_at")
     list_filter = ("pair__project", "choice", "flagged", "late")
@@ -315,8 +325,10 @@ class JudgementAdmin(admin.ModelAdmin):
 
 
 @admin.register(Preference)
-class PreferenceAdmin(admin.ModelAdmin):
+class PreferenceAdmin(ProjectScopedAdmin):
     """Aggregated preferences."""
+
+    project_field = "pair__project"
 
     list_display = (
         "pair",
@@ -334,8 +346,10 @@ class PreferenceAdmin(admin.ModelAdmin):
 
 
 @admin.register(Assignment)
-class AssignmentAdmin(admin.ModelAdmin):
+class AssignmentAdmin(ProjectScopedAdmin):
     """Leases."""
+
+    project_field = "pair__project"
 
     list_display = ("id", "pair", "annotator", "state", "left_is_a", "leased_at", "expires_at")
     list_filter = ("pair__project", "state")
@@ -404,6 +418,21 @@ class ApiTokenAdmin(admin.ModelAdmin):
     )
     actions = [revoke_tokens]
 
+    @staticmethod
+    def _people(request):
+        """A non-superuser's own account and the people on the projects they manage."""
+        on_their_projects = scope_to_projects(Membership.objects.all(), user=request.user, roles=(PM,))
+        return User.objects.filter(Q(pk=request.user.pk) | Q(pk__in=on_their_projects.values("user_id")))
+
+    def get_queryset(self, request):
+        queryset = super().get_queryset(request)
+        return queryset if request.user.is_superuser else queryset.filter(user__in=self._people(request))
+
+    def formfield_for_foreignkey(self, db_field, request, **kwargs):
+        if db_field.name == "user" and not request.user.is_superuser:
+            kwargs["queryset"] = self._people(request)
+        return super().formfield_for_foreignkey(db_field, request, **kwargs)
+
     def get_form(self, request, obj=None, change=False, **kwargs):
         if obj is None:
             kwargs["form"] = ApiTokenAddForm
@@ -425,7 +454,7 @@ class ApiTokenAdmin(admin.ModelAdmin):
 
 
 @admin.register(DatasetExport)
-class DatasetExportAdmin(admin.ModelAdmin):
+class DatasetExportAdmin(ProjectScopedAdmin):
     """Dataset exports: immutable snapshots, built by a worker."""
 
     list_display = ("project", "version", "format", "status", "progress", "size_bytes", "created_by", "created_at")

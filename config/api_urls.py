@@ -6,6 +6,7 @@ from drf_spectacular.views import SpectacularAPIView, SpectacularRedocView, Spec
 
 from annotation.api.annotator import JudgementSubmitApi, LeaseReleaseApi, PairNextApi
 from annotation.api.ml import datasets, labels, projects, segments, trajectories
+from frontend.permissions import pm_or_ml_required
 from qualification.apis import ItemAnswerApi, ItemNextApi
 from reward_models import apis as run_apis
 
@@ -24,10 +25,17 @@ urlpatterns = [
     path("qualification/attempts/<int:attempt_id>/next", ItemNextApi.as_view(), name="api-qualification-next"),
     path("qualification/items/<uuid:token>/answer", ItemAnswerApi.as_view(), name="api-qualification-answer"),
     path("schema", SpectacularAPIView.as_view(), name="api-schema"),
-    path("docs", _DOCS_CSP(SpectacularSwaggerSplitView.as_view(url_name="api-schema")), name="api-docs"),
+    # The reference pages send visitors to the sign-in page first (the schema itself answers 401/403 JSON).
+    path(
+        "docs",
+        pm_or_ml_required(_DOCS_CSP(SpectacularSwaggerSplitView.as_view(url_name="api-schema"))),
+        name="api-docs",
+    ),
     path(
         "redoc",
-        _REDOC_CSP(SpectacularRedocView.as_view(url_name="api-schema", template_name="api_docs/redoc.html")),
+        pm_or_ml_required(
+            _REDOC_CSP(SpectacularRedocView.as_view(url_name="api-schema", template_name="api_docs/redoc.html"))
+        ),
         name="api-redoc",
     ),
 ]

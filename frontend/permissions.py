@@ -4,11 +4,13 @@ from collections.abc import Callable
 from functools import wraps
 
 from django.contrib.auth.views import redirect_to_login
+from django.db.models import Model, QuerySet
 from django.http import Http404, HttpRequest, HttpResponse
-from django.shortcuts import render
+from django.shortcuts import get_object_or_404, render
 
 from annotation.access.drf import user_may_use_ml_api
 from annotation.access.roles import PROJECT_MANAGER, user_has_role
+from annotation.access.tenancy import ML_API_ROLES, PM, projects_of, scope_to_projects
 from annotation.models import Membership, Project
 
 View = Callable[..., HttpResponse]
@@ -63,8 +65,35 @@ pm_or_ml_required = _gate(
 
 
 def membership_or_404(*, user, project: Project) -> Membership:
-    """The user's membership of the project, unless there is none or it was removed (then 404)."""
-    membership = Membership.objects.filter(project=project, user=user).exclude(status=Membership.Status.REMOVED).first()
+    """The user's annotator membership of the project, unless there is none or it was removed (then 404)."""
+    membership = (
+        Membership.objects.filter(project=project, user=user, role=Membership.Role.ANNOTATOR)
+        .exclude(status=Membership.Status.REMOVED)
+        .first()
+    )
     if membership is None:
         raise Http404("You are not admitted to this project.")
     return membership
+
+
+# --- Tenancy: a project the caller is not on answers 404, like one that does not exist ------------------
+
+
+def managed_projects(request: HttpRequest) -> QuerySet[Project]:
+    """The projects the signed-in user manages (is PM of); every project for a superuser."""
+    return projects_of(user=request.user, roles=(PM,))
+
+
+def managed_project_or_404(request: HttpRequest, pk: int) -> Project:
+    """A project the user manages, else 404 (whether it exists or not)."""
+    return get_object_or_404(managed_projects(request), pk=pk)
+
+
+def managed_or_404(request: HttpRequest, queryset: QuerySet, *, field: str = "project", **lookup) -> Model:
+    """One row of a project the user manages (its project reached by `field`), else 404."""
+    return get_object_or_404(scope_to_projects(queryset, user=request.user, roles=(PM,), field=field), **lookup)
+
+
+def ml_project_or_404(request: HttpRequest, pk: int) -> Project:
+    """A project the user is PM or ML engineer of, else 404."""
+    return get_object_or_404(projects_of(user=request.user, roles=ML_API_ROLES), pk=pk)

@@ -2,6 +2,7 @@
 
 from django.contrib import admin
 
+from annotation.access.admin_scope import ProjectScopedAdmin
 from qualification.models import (
     GoldPair,
     GoldPoolSettings,
@@ -13,8 +14,10 @@ from qualification.models import (
 
 
 @admin.register(GoldPair)
-class GoldPairAdmin(admin.ModelAdmin):
+class GoldPairAdmin(ProjectScopedAdmin):
     """Pairs with a known answer."""
+
+    project_field = "pair__project"
 
     list_display = ("id", "pair", "use", "correct", "explanation", "active", "created_at")
     list_filter = ("pair__project", "use", "active", "correct")
@@ -22,7 +25,7 @@ class GoldPairAdmin(admin.ModelAdmin):
 
 
 @admin.register(GoldPoolSettings)
-class GoldPoolSettingsAdmin(admin.ModelAdmin):
+class GoldPoolSettingsAdmin(ProjectScopedAdmin):
     """How many gold pairs one clip of a project may appear in."""
 
     list_display = ("project", "gold_clip_reuse")
@@ -37,7 +40,7 @@ class ItemInline(admin.TabularInline):
 
 
 @admin.register(QualificationAttempt)
-class QualificationAttemptAdmin(admin.ModelAdmin):
+class QualificationAttemptAdmin(ProjectScopedAdmin):
     """Every attempt with its items and score."""
 
     list_display = ("annotator", "project", "number", "correct_count", "total", "passed", "started_at", "submitted_at")
@@ -58,8 +61,10 @@ class QualificationAttemptAdmin(admin.ModelAdmin):
 
 
 @admin.register(Honeypot)
-class HoneypotAdmin(admin.ModelAdmin):
+class HoneypotAdmin(ProjectScopedAdmin):
     """Gold pairs served as production work."""
+
+    project_field = "pair__project"
 
     list_display = ("id", "pair", "gold")
     list_filter = ("pair__project",)
@@ -67,7 +72,7 @@ class HoneypotAdmin(admin.ModelAdmin):
 
 
 @admin.register(HoneypotAnswer)
-class HoneypotAnswerAdmin(admin.ModelAdmin):
+class HoneypotAnswerAdmin(ProjectScopedAdmin):
     """Every honeypot answer, right or wrong."""
 
     list_display = ("annotator", "project", "honeypot", "correct", "created_at")

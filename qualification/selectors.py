@@ -68,7 +68,7 @@ def qualification_figures(*, project: Project) -> dict[str, int]:
         n_first_tries_passed=Count("id", filter=Q(number=1, passed=True)),
     )
     attempts = {key.removeprefix("n_"): value for key, value in rows.items()}
-    members = Membership.objects.filter(project=project).aggregate(
+    members = Membership.objects.filter(project=project, role=Membership.Role.ANNOTATOR).aggregate(
         admitted=Count("id"), qualified=Count("id", filter=Q(qualified_at__isnull=False))
     )
     return {**attempts, **members}

@@ -86,7 +86,7 @@ class QualificationStatus:
 
 def qualification_status(*, annotator, project: Project) -> QualificationStatus:
     """Whether the annotator is qualified, mid-test, may start, or must wait."""
-    membership = Membership.objects.filter(project=project, user=annotator).first()
+    membership = Membership.objects.filter(project=project, user=annotator, role=Membership.Role.ANNOTATOR).first()
     attempts = list(QualificationAttempt.objects.filter(project=project, annotator=annotator).order_by("-number"))
     used = len([a for a in attempts if a.submitted_at])
     common = {
@@ -297,7 +297,7 @@ def attempt_submit(*, annotator, attempt: QualificationAttempt) -> Qualification
         attempt.submitted_at = timezone.now()
         attempt.save(update_fields=["correct_count", "accuracy", "passed", "submitted_at"])
         if attempt.passed:
-            Membership.objects.filter(project=attempt.project, user=annotator, qualified_at__isnull=True).update(
-                qualified_at=attempt.submitted_at
-            )
+            Membership.objects.filter(
+                project=attempt.project, user=annotator, role=Membership.Role.ANNOTATOR, qualified_at__isnull=True
+            ).update(qualified_at=attempt.submitted_at)
     return attempt

@@ -5,6 +5,7 @@ from django.http import HttpResponseRedirect
 from django.urls import reverse
 from django.utils.html import format_html
 
+from annotation.access.admin_scope import ProjectScopedAdmin
 from annotation.core.errors import ClipwiseError
 from reward_models.models import RewardModelRun, SyntheticAnnotator
 from reward_models.services.runs import run_cancel, run_start
@@ -12,7 +13,7 @@ from reward_models.services.synthetic import synthetic_labeling_start, synthetic
 
 
 @admin.register(RewardModelRun)
-class RewardModelRunAdmin(admin.ModelAdmin):
+class RewardModelRunAdmin(ProjectScopedAdmin):
     """Runs with progress; adding one starts it through the training service."""
 
     list_display = ("id", "project", "architecture", "status", "progress", "accuracy", "usable", "created_at", "page")
@@ -68,8 +69,10 @@ class RewardModelRunAdmin(admin.ModelAdmin):
 
 
 @admin.register(SyntheticAnnotator)
-class SyntheticAnnotatorAdmin(admin.ModelAdmin):
+class SyntheticAnnotatorAdmin(ProjectScopedAdmin):
     """Scripted teachers with accounts of their own; PMs start them on a project's reward-model page."""
+
+    project_field = "user__memberships__project"
 
     list_display = ("user", "teacher", "params", "labels_given", "labels_requested", "note", "created_at")
     list_filter = ("teacher",)

@@ -14,11 +14,10 @@ from rest_framework.parsers import JSONParser
 from rest_framework.response import Response
 
 from annotation.access.drf import MlWrite
-from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi
+from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi, _project, _scoped
 from annotation.core.errors import Conflict
 from annotation.core.http import error_responses
 from annotation.datasets.filters import AGREEMENT_LEVELS, VOTER_KINDS
-from annotation.models import Project
 from reward_models.ml.thresholds import USABLE_ACCURACY
 from reward_models.models import RewardModelRun
 from reward_models.services.bundles import bundle_archive, file_sha256
@@ -105,7 +104,7 @@ class RunListApi(MlListApi):
 
     @extend_schema(responses={200: RunSerializer(many=True), **error_responses(*READ_ERRORS)}, tags=["runs"])
     def get(self, request, project_id: int):
-        project = get_object_or_404(Project, pk=project_id)
+        project = _project(request, project_id)
         qs = RewardModelRun.objects.filter(project=project).order_by("-created_at", "-id")
         return self.paginate(qs, lambda rows: RunSerializer([_run_data(request, r) for r in rows], many=True).data)
 
@@ -168,13 +167,15 @@ class RunStartApi(MlApi):
         tags=["runs"],
     )
     def post(self, request, project_id: int):
-        project = get_object_or_404(Project, pk=project_id)
+        project = _project(request, project_id)
         data = self.InputSerializer(data=request.data)
         data.is_valid(raise_exception=True)
         values = dict(data.validated_data)
         for key in ("base_run", "init_from"):
             run_id = values.pop(key, None)
-            values[key] = get_object_or_404(RewardModelRun, pk=run_id) if run_id else None
+            values[key] = (
+                get_object_or_404(_scoped(request, RewardModelRun.objects.all()), pk=run_id) if run_id else None
+            )
         run = run_start(project=project, user=request.user, **values)
         return Response(RunSerializer(_run_data(request, run)).data, status=status.HTTP_202_ACCEPTED)
 
@@ -184,7 +185,7 @@ class RunDetailApi(MlApi):
 
     @extend_schema(responses={200: RunSerializer, **error_responses(*READ_ERRORS)}, tags=["runs"])
     def get(self, request, run_id: int):
-        run = get_object_or_404(RewardModelRun, pk=run_id)
+        run = get_object_or_404(_scoped(request, RewardModelRun.objects.all()), pk=run_id)
         return Response(RunSerializer(_run_data(request, run)).data)
 
 
@@ -199,7 +200,7 @@ class RunCancelApi(MlApi):
         tags=["runs"],
     )
     def post(self, request, run_id: int):
-        run = run_cancel(run=get_object_or_404(RewardModelRun, pk=run_id))
+        run = run_cancel(run=get_object_or_404(_scoped(request, RewardModelRun.objects.all()), pk=run_id))
         return Response(RunSerializer(_run_data(request, run)).data)
 
 
@@ -216,7 +217,7 @@ class RunBundleApi(DownloadApi):
         tags=["runs"],
     )
     def get(self, request, run_id: int):
-        run = get_object_or_404(RewardModelRun, pk=run_id)
+        run = get_object_or_404(_scoped(request, RewardModelRun.objects.all()), pk=run_id)
         path = bundle_archive(run)
         if run.status != RewardModelRun.Status.SUCCEEDED or path is None or not path.is_file():
             raise Conflict(f"Run {run.pk} is {run.status}; only a succeeded run has a bundle.", code="no_bundle")

@@ -7,17 +7,45 @@ import numpy as np
 import pytest
 from django.contrib.auth import get_user_model
 from django.contrib.auth.models import Group
+from django.db.models import Q
 
-from annotation.models import Project
+from annotation.models import Membership, Project
 from annotation.sim.envs import env_spec
 
 
-def make_project(**overrides) -> Project:
+#: The project role a PM-like or ML user gets from the tests' open tenancy (make_project, make_user).
+def _staff_role(user) -> str | None:
+    from annotation.access.roles import ML_ENGINEER, PROJECT_MANAGER
+
+    if user.is_superuser:
+        return None  # superusers see every project without a membership
+    names = set(user.groups.values_list("name", flat=True))
+    if user.is_staff or PROJECT_MANAGER in names:
+        return Membership.Role.PM
+    if ML_ENGINEER in names:
+        return Membership.Role.ML_ENGINEER
+    return None
+
+
+def _staff_join(*, users, projects) -> None:
+    for user in users:
+        role = _staff_role(user)
+        if role:
+            for project in projects:
+                Membership.objects.get_or_create(project=project, user=user, defaults={"role": role})
+
+
+def make_project(*, open_tenancy: bool = True, **overrides) -> Project:
     """A HalfCheetah project with a unique name; any field can be overridden.
 
     Its annotators may answer at once: the watching rule and the speed check are off
     (require_watching=False, too_fast_window=0) unless a test asks for them, because most tests
     lease and answer in the same breath. Their own tests turn them on.
+
+    Open tenancy (the default, what the data migration gives an old deployment): every PM, staff
+    user and ML engineer that exists joins the project in their role, and make_user's PMs and ML
+    engineers join every project that exists. Tenancy tests pass open_tenancy=False to both and
+    grant memberships themselves.
     """
     make_project.counter += 1
     fields = {
@@ -27,18 +55,28 @@ def make_project(**overrides) -> Project:
         "too_fast_window": 0,
     }
     fields.update(overrides)
-    return Project.objects.create(**fields)
+    project = Project.objects.create(**fields)
+    if open_tenancy:
+        _staff_join(
+            users=get_user_model().objects.filter(Q(is_staff=True) | Q(groups__isnull=False)).distinct(),
+            projects=[project],
+        )
+    return project
 
 
 make_project.counter = 0
 
 
-def make_user(username: str, *, role: str | None = None, password: str = "test-pass-123", **fields):
-    """A user, optionally in one of the role groups."""
+def make_user(
+    username: str, *, role: str | None = None, password: str = "test-pass-123", open_tenancy: bool = True, **fields
+):
+    """A user, optionally in one of the role groups; a PM or ML engineer joins every project (see make_project)."""
     user = get_user_model().objects.create_user(username=username, password=password, **fields)
     if role:
         group, _ = Group.objects.get_or_create(name=role)
         user.groups.add(group)
+    if open_tenancy:
+        _staff_join(users=[user], projects=Project.objects.all())
     return user
 
 
@@ -94,11 +132,9 @@ def make_qualified(user, project):
     """Admit the user to the project as a qualified annotator."""
     from django.utils import timezone
 
-    from annotation.models import Membership
-
-    membership, _ = Membership.objects.get_or_create(project=project, user=user)
-    membership.qualified_at = timezone.now()
-    membership.save()
+    membership, _ = Membership.objects.update_or_create(
+        project=project, user=user, defaults={"role": Membership.Role.ANNOTATOR, "qualified_at": timezone.now()}
+    )
     return membership
 
 

@@ -92,6 +92,18 @@ class MlWrite(_MlApiPermission):
     scope = ApiToken.Scope.WRITE
 
 
+class SchemaReader(permissions.BasePermission):
+    """Who may read the OpenAPI schema and its reference pages: staff, project managers, ML engineers."""
+
+    def has_permission(self, request, view) -> bool:
+        user = request.user
+        if not (user and user.is_authenticated):
+            raise exceptions.NotAuthenticated("Sign in, or send an API token: `Authorization: Token <secret>`.")
+        if not (user.is_staff or user_may_use_ml_api(user)):
+            raise exceptions.PermissionDenied("The API reference is for project managers and ML engineers.")
+        return True
+
+
 class TokenRateThrottle(throttling.SimpleRateThrottle):
     """Requests per token (per user for session callers), rate from settings.CLIPWISE_API_TOKEN_RATE.
 

@@ -2,12 +2,14 @@
 
 import hashlib
 import secrets
+from collections.abc import Iterable
 from datetime import datetime, timedelta
 
 from django.db import transaction
 from django.utils import timezone
 
 from annotation.access.roles import ML_ENGINEER, PROJECT_MANAGER, user_has_role
+from annotation.access.tenancy import projects_of
 from annotation.core.errors import ClipwiseError, NotAllowed
 from annotation.models import ApiToken
 
@@ -25,13 +27,22 @@ def token_hash(secret: str) -> str:
 
 
 def token_create(
-    *, user, name: str, can_read: bool = True, can_write: bool = False, expires_at: datetime | None = None
+    *,
+    user,
+    name: str,
+    can_read: bool = True,
+    can_write: bool = False,
+    expires_at: datetime | None = None,
+    project_ids: Iterable[int] = (),
 ) -> tuple[ApiToken, str]:
     """Create a token for a PM or ML engineer and return it with its secret (shown once, never stored).
 
+    Args:
+        project_ids: limit the token to these of the user's projects; empty: every project the user is on.
+
     Raises:
         NotAllowed: the user is in neither role.
-        ClipwiseError: no name, or no scope.
+        ClipwiseError: no name, no scope, or a project the user is not on.
     """
     if not (user_has_role(user, PROJECT_MANAGER) or user_has_role(user, ML_ENGINEER)):
         raise NotAllowed(
@@ -47,16 +58,25 @@ def token_create(
         raise ClipwiseError("scopes: choose read, write or both.", field="scopes")
     if expires_at is not None and expires_at <= timezone.now():
         raise ClipwiseError("expires_at: must be in the future.", field="expires_at")
+    wanted = set(project_ids)
+    projects = list(projects_of(user=user).filter(pk__in=wanted)) if wanted else []
+    if len(projects) != len(wanted):
+        raise ClipwiseError(
+            "projects: a token can be limited only to projects you are a project manager or ML engineer of.",
+            field="projects",
+        )
     secret = SECRET_PREFIX + secrets.token_urlsafe(32)
-    token = ApiToken.objects.create(
-        user=user,
-        name=name,
-        prefix=secret[:DISPLAY_PREFIX_LEN],
-        key_hash=token_hash(secret),
-        can_read=can_read,
-        can_write=can_write,
-        expires_at=expires_at,
-    )
+    with transaction.atomic():
+        token = ApiToken.objects.create(
+            user=user,
+            name=name,
+            prefix=secret[:DISPLAY_PREFIX_LEN],
+            key_hash=token_hash(secret),
+            can_read=can_read,
+            can_write=can_write,
+            expires_at=expires_at,
+        )
+        token.projects.set(projects)
     return token, secret
 
 
@@ -89,5 +109,5 @@ def token_authenticate(*, secret: str) -> ApiToken | None:
 
 
 def tokens_of(*, user) -> list[ApiToken]:
-    """A user's tokens, newest first, revoked ones included."""
-    return list(ApiToken.objects.filter(user=user).order_by("-created_at"))
+    """A user's tokens, newest first, revoked ones included, each with the projects it is limited to."""
+    return list(ApiToken.objects.filter(user=user).prefetch_related("projects").order_by("-created_at"))

@@ -1,5 +1,6 @@
 """Base classes of the ML engineers' API: token or session auth, uniform errors, pagination, downloads."""
 
+from django.db.models import QuerySet
 from django.shortcuts import get_object_or_404
 from django.urls import reverse
 from rest_framework.authentication import SessionAuthentication
@@ -8,6 +9,7 @@ from rest_framework.response import Response
 from rest_framework.views import APIView
 
 from annotation.access.drf import MlRead, TokenAuthentication, TokenRateThrottle
+from annotation.access.tenancy import scope_to_projects
 from annotation.core.http import uniform_exception_handler
 from annotation.models import Project
 
@@ -44,8 +46,14 @@ class MlListApi(MlApi):
         return paginator.get_paginated_response(to_data(page))
 
 
-def _project(project_id: int) -> Project:
-    return get_object_or_404(Project, pk=project_id)
+def _scoped(request, queryset: QuerySet, *, field: str = "project") -> QuerySet:
+    """queryset narrowed to the caller's projects (and their token's list): others answer 404, like missing rows."""
+    return scope_to_projects(queryset, user=request.user, token=request.auth, field=field)
+
+
+def _project(request, project_id: int) -> Project:
+    """A project of the caller's (PM or ML engineer, within their token's list), else 404."""
+    return get_object_or_404(_scoped(request, Project.objects.all(), field="pk"), pk=project_id)
 
 
 def _clip_file_url(request, clip, file: str) -> str | None:

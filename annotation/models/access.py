@@ -24,6 +24,12 @@ class ApiToken(models.Model):
     last_used_at = models.DateTimeField(null=True, blank=True)
     expires_at = models.DateTimeField(null=True, blank=True)
     revoked_at = models.DateTimeField(null=True, blank=True)
+    projects = models.ManyToManyField(
+        "annotation.Project",
+        blank=True,
+        related_name="+",
+        help_text="Empty: every project of the token's owner. Else only these (of those the owner is on).",
+    )
 
     class Meta:
         ordering = ["-created_at"]

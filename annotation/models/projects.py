@@ -188,7 +188,17 @@ class Project(models.Model):
 
 
 class Membership(models.Model):
-    """An annotator admitted to a project, with their standing there."""
+    """A person on a project in one role: an annotator admitted to it (with their standing), its PM or an ML engineer.
+
+    The role decides what the person may do on this project (docs/adr/0027-project-tenancy.md):
+    PMs run it (pages, admin), PMs and ML engineers use its ML API, annotators label it. Status and
+    qualification are the annotator's standing; PM and ML memberships stay active.
+    """
+
+    class Role(models.TextChoices):
+        ANNOTATOR = "annotator", "Annotator"
+        PM = "pm", "Project manager"
+        ML_ENGINEER = "ml_engineer", "ML engineer"
 
     class Status(models.TextChoices):
         ACTIVE = "active", "Active"
@@ -197,6 +207,7 @@ class Membership(models.Model):
 
     project = models.ForeignKey(Project, on_delete=models.CASCADE, related_name="memberships")
     user = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="memberships")
+    role = models.CharField(max_length=16, choices=Role.choices, default=Role.ANNOTATOR)
     status = models.CharField(max_length=16, choices=Status.choices, default=Status.ACTIVE)
     status_reason = models.CharField(max_length=300, blank=True)
     qualified_at = models.DateTimeField(
@@ -205,10 +216,16 @@ class Membership(models.Model):
     admitted_at = models.DateTimeField(auto_now_add=True)
 
     class Meta:
-        constraints = [models.UniqueConstraint(fields=["project", "user"], name="membership_unique")]
+        constraints = [
+            models.UniqueConstraint(fields=["project", "user"], name="membership_unique"),
+            # Only annotators qualify, so only they can be handed production pairs (labeling.sql.MAY_WORK).
+            models.CheckConstraint(
+                condition=Q(role="annotator") | Q(qualified_at__isnull=True), name="membership_only_annotators_qualify"
+            ),
+        ]
 
     def __str__(self) -> str:
-        return f"{self.user} in {self.project} ({self.status})"
+        return f"{self.user} in {self.project} ({self.get_role_display()}, {self.status})"
 
     @property
     def may_work(self) -> bool:

@@ -6,9 +6,10 @@ from typing import Any
 from django.core.exceptions import ValidationError
 from django.db import transaction
 
+from annotation.access.tenancy import project_role_grant
 from annotation.core.errors import ClipwiseError
 from annotation.labeling.aggregation import project_aggregation_apply
-from annotation.models import AggregationMethod, Project
+from annotation.models import AggregationMethod, Membership, Project
 from annotation.quality.snapshot import quality_refresh_soon
 
 
@@ -103,11 +104,15 @@ def _apply(project: Project, values: dict[str, Any], allowed: tuple[str, ...]) -
 
 
 def project_create(*, created_by, values: dict[str, Any]) -> Project:
-    """A new active project with the PM's settings (PROJECT_FORM_FIELDS and the environment)."""
-    project = Project(created_by=created_by if getattr(created_by, "is_authenticated", False) else None)
+    """A new active project with the PM's settings (PROJECT_FORM_FIELDS and the environment); its creator is its PM."""
+    creator = created_by if getattr(created_by, "is_authenticated", False) else None
+    project = Project(created_by=creator)
     _apply(project, values, PROJECT_FORM_FIELDS + PROJECT_CREATE_ONLY_FIELDS)
     with transaction.atomic():
-        return _validated_save(project, fields=None)
+        project = _validated_save(project, fields=None)
+        if creator is not None:
+            project_role_grant(project=project, user=creator, role=Membership.Role.PM)
+        return project
 
 
 def project_update(*, project: Project, values: dict[str, Any]) -> Project:

@@ -241,7 +241,12 @@ SPECTACULAR_SETTINGS = {
     "SWAGGER_UI_SETTINGS": {"deepLinking": True, "validatorUrl": None},
     "COMPONENT_SPLIT_REQUEST": True,
     "SERVE_INCLUDE_SCHEMA": False,
-    "SERVE_PERMISSIONS": ["rest_framework.permissions.AllowAny"],
+    # The schema and its two reference pages are for staff, PMs and ML engineers (session or token), not public.
+    "SERVE_PERMISSIONS": ["annotation.access.drf.SchemaReader"],
+    "SERVE_AUTHENTICATION": [
+        "annotation.access.drf.TokenAuthentication",
+        "rest_framework.authentication.SessionAuthentication",
+    ],
     "ENUM_NAME_OVERRIDES": {
         "ScreenChoiceEnum": "annotation.labeling.rules.SCREEN_CHOICES",
         "SegmentChoiceEnum": "annotation.models.Choice",

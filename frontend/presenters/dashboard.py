@@ -150,7 +150,9 @@ def annotator_rows(*, project: Project, data: dict, honeypots: dict, flagged: di
     figures_of = data["annotators"]
     project_alpha = data["alpha"]["value"]
     rows = []
-    members = Membership.objects.filter(project=project).select_related("user", "user__synthetic")
+    members = Membership.objects.filter(project=project, role=Membership.Role.ANNOTATOR).select_related(
+        "user", "user__synthetic"
+    )
     attempts: dict[int, tuple[int, bool]] = {}
     for user_id, passed in QualificationAttempt.objects.filter(project=project, submitted_at__isnull=False).values_list(
         "annotator_id", "passed"

@@ -85,7 +85,7 @@ def run_bundle_path(run: RewardModelRun) -> Path | None:
 
 def project_synthetic(*, project: Project) -> list[SyntheticAnnotator]:
     """The project's synthetic annotators, oldest first, each with ``percent`` of its labels given."""
-    users = Membership.objects.filter(project=project).values("user_id")
+    users = Membership.objects.filter(project=project, role=Membership.Role.ANNOTATOR).values("user_id")
     rows = list(SyntheticAnnotator.objects.filter(user_id__in=users).select_related("user").order_by("pk"))
     for s in rows:
         last = None if s.busy else synthetic_last_task(s)

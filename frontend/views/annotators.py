@@ -2,29 +2,31 @@
 
 from django.contrib import messages
 from django.http import HttpRequest, HttpResponse
-from django.shortcuts import get_object_or_404, redirect, render
+from django.shortcuts import redirect, render
 from django.views.decorators.http import require_GET, require_POST
 
 from annotation.access.memberships import membership_set_status
 from annotation.core.errors import ClipwiseError
-from annotation.models import Membership, Project
-from frontend.permissions import pm_required
+from annotation.models import Membership
+from frontend.permissions import managed_or_404, managed_project_or_404, pm_required
 from frontend.presenters.annotators import annotator_context
 
 #: The status each action sets.
 ACTIONS = {"pause": Membership.Status.PAUSED, "resume": Membership.Status.ACTIVE, "remove": Membership.Status.REMOVED}
 
 
-def _membership(pk: int, user_id: int) -> Membership:
-    return get_object_or_404(Membership.objects.select_related("user", "project"), project_id=pk, user_id=user_id)
+def _membership(request: HttpRequest, pk: int, user_id: int) -> Membership:
+    """The annotator's membership of a project the PM manages, else 404."""
+    memberships = Membership.objects.select_related("user", "project").filter(role=Membership.Role.ANNOTATOR)
+    return managed_or_404(request, memberships, project_id=pk, user_id=user_id)
 
 
 @require_GET
 @pm_required
 def annotator_page(request: HttpRequest, pk: int, user_id: int) -> HttpResponse:
     """The annotator's page."""
-    project = get_object_or_404(Project, pk=pk)
-    context = annotator_context(project=project, membership=_membership(pk, user_id))
+    project = managed_project_or_404(request, pk)
+    context = annotator_context(project=project, membership=_membership(request, pk, user_id))
     return render(request, "frontend/pm/annotator.html", context)
 
 
@@ -32,7 +34,7 @@ def annotator_page(request: HttpRequest, pk: int, user_id: int) -> HttpResponse:
 @pm_required
 def annotator_status(request: HttpRequest, pk: int, user_id: int) -> HttpResponse:
     """Pause, resume or remove the annotator, with the PM's reason (required to pause or remove)."""
-    membership = _membership(pk, user_id)
+    membership = _membership(request, pk, user_id)
     action = request.POST.get("action", "")
     reason = request.POST.get("reason", "").strip()
     try:

@@ -14,6 +14,7 @@ from django.http import Http404, HttpRequest, HttpResponse
 from django.shortcuts import get_object_or_404
 from django.views.decorators.http import require_safe
 
+from annotation.access.tenancy import scope_to_projects
 from annotation.media.presentations import FILES, ITEM, LEASE, lease_media_name, media_grant_read
 from annotation.models import Clip
 from frontend.permissions import pm_or_ml_required
@@ -48,5 +49,10 @@ def pm_clip_media(request: HttpRequest, pk: int, clip_id: int, file: str) -> Htt
     """A clip's video or poster, for project managers and ML engineers (the project and Loop pages)."""
     if file not in CONTENT_TYPES:
         raise Http404("No such file.")
-    clip = get_object_or_404(Clip, pk=clip_id, segment__project_id=pk, status=Clip.Status.READY)
+    clip = get_object_or_404(
+        scope_to_projects(Clip.objects.all(), user=request.user, field="segment__project"),
+        pk=clip_id,
+        segment__project_id=pk,
+        status=Clip.Status.READY,
+    )
     return send_media(request, getattr(clip, file).name, content_type=CONTENT_TYPES[file])

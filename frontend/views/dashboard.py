@@ -5,16 +5,16 @@ one service. Only project managers get in (``frontend.permissions.pm_required``)
 """
 
 from django.contrib import messages
-from django.shortcuts import get_object_or_404, redirect, render
+from django.shortcuts import redirect, render
 from django.urls import reverse
 from django.views.decorators.http import require_GET, require_POST
 
 from annotation.access.memberships import membership_set_status
 from annotation.core.errors import ClipwiseError
-from annotation.models import Membership, Project
+from annotation.models import Membership
 from annotation.quality.project_settings import project_quality_settings_update
 from annotation.quality.snapshot import quality_snapshot_refresh
-from frontend.permissions import pm_required
+from frontend.permissions import managed_or_404, managed_project_or_404, pm_required
 from frontend.presenters.dashboard import dashboard_context
 
 #: Membership actions offered on the dashboard, and the status each sets.
@@ -25,7 +25,7 @@ ACTIONS = {"pause": Membership.Status.PAUSED, "resume": Membership.Status.ACTIVE
 @pm_required
 def project_dashboard(request, pk: int):
     """The dashboard page of one project."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     return render(request, "frontend/dashboard.html", dashboard_context(project=project))
 
 
@@ -33,7 +33,7 @@ def project_dashboard(request, pk: int):
 @pm_required
 def dashboard_settings(request, pk: int):
     """Set the project's price per comparison and aggregation method."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     try:
         project_quality_settings_update(
             project=project,
@@ -54,7 +54,7 @@ def dashboard_settings(request, pk: int):
 @pm_required
 def dashboard_refresh(request, pk: int):
     """Recompute the project's quality figures now."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     snapshot = quality_snapshot_refresh(project=project, force=True)
     messages.success(
         request, f"Figures recomputed from {snapshot.judgement_count:,} judgements in {snapshot.compute_ms} ms."
@@ -66,8 +66,12 @@ def dashboard_refresh(request, pk: int):
 @pm_required
 def dashboard_membership(request, pk: int, membership_id: int):
     """Pause, resume or remove one annotator on the project."""
-    membership = get_object_or_404(
-        Membership.objects.select_related("user", "project"), pk=membership_id, project_id=pk
+    membership = managed_or_404(
+        request,
+        Membership.objects.select_related("user", "project"),
+        pk=membership_id,
+        project_id=pk,
+        role=Membership.Role.ANNOTATOR,
     )
     action = request.POST.get("action", "")
     if action not in ACTIONS:

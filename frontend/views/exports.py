@@ -6,14 +6,14 @@ exports through ``annotation.datasets.exports``.
 
 from django.contrib import messages
 from django.http import FileResponse, Http404, HttpRequest, HttpResponse, JsonResponse
-from django.shortcuts import get_object_or_404, redirect, render
+from django.shortcuts import redirect, render
 from django.views.decorators.http import require_GET
 
 from annotation.core.errors import ClipwiseError
 from annotation.datasets.exports import export_create, export_filename, export_open
 from annotation.datasets.filters import AGREEMENT_LEVELS, VOTER_KINDS, dataset_filters_from_query, quality_metrics
 from annotation.models import DatasetExport, Project
-from frontend.permissions import pm_required
+from frontend.permissions import managed_or_404, managed_project_or_404, pm_required
 
 #: Exports listed on the page, newest first.
 EXPORTS_SHOWN = 50
@@ -28,7 +28,7 @@ def _exports(project: Project):
 @pm_required
 def exports(request: HttpRequest, pk: int) -> HttpResponse:
     """The project's exports and the form that starts one; a POST starts it with the form's filters."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     error = None
     form = request.POST if request.method == "POST" else {}
     if request.method == "POST":
@@ -63,7 +63,7 @@ def exports(request: HttpRequest, pk: int) -> HttpResponse:
 @pm_required
 def exports_status(request: HttpRequest, pk: int) -> JsonResponse:
     """Status and progress of the project's exports, polled by the exports page while one builds."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     return JsonResponse(
         {"exports": [{"id": e.pk, "status": e.status, "progress": e.progress} for e in _exports(project)]}
     )
@@ -73,7 +73,7 @@ def exports_status(request: HttpRequest, pk: int) -> JsonResponse:
 @pm_required
 def export_download(request: HttpRequest, pk: int, export_id: int) -> FileResponse:
     """A ready export's file, streamed from storage as an attachment."""
-    export = get_object_or_404(DatasetExport, pk=export_id, project_id=pk)
+    export = managed_or_404(request, DatasetExport.objects.all(), pk=export_id, project_id=pk)
     try:
         fh = export_open(export=export)
     except ClipwiseError as exc:

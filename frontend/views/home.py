@@ -5,8 +5,8 @@ from django.http import HttpRequest, HttpResponse, JsonResponse
 from django.shortcuts import get_object_or_404, render
 
 from annotation.media.selectors import clip_counts, project_clips, project_list_with_progress
-from annotation.models import Clip, Membership, Project, Trajectory
-from frontend.permissions import pm_required, user_is_pm
+from annotation.models import Clip, Membership, Trajectory
+from frontend.permissions import managed_project_or_404, managed_projects, pm_required, user_is_pm
 from qualification.services import qualification_status
 
 CLIPS_PER_PAGE = 60
@@ -14,11 +14,12 @@ CLIPS_PER_PAGE = 60
 
 @login_required
 def home(request: HttpRequest) -> HttpResponse:
-    """PMs see every project with its progress; annotators see the projects they are admitted to."""
+    """PMs see the projects they manage with their progress; annotators see the projects they are admitted to."""
     if user_is_pm(request.user):
-        return render(request, "frontend/home.html", {"projects": project_list_with_progress()})
+        projects = project_list_with_progress().filter(pk__in=managed_projects(request).values("pk"))
+        return render(request, "frontend/home.html", {"projects": projects})
     memberships = (
-        Membership.objects.filter(user=request.user)
+        Membership.objects.filter(user=request.user, role=Membership.Role.ANNOTATOR)
         .exclude(status=Membership.Status.REMOVED)
         .select_related("project")
         .order_by("project__name")
@@ -30,7 +31,7 @@ def home(request: HttpRequest) -> HttpResponse:
 @pm_required
 def project_detail(request: HttpRequest, pk: int) -> HttpResponse:
     """A project's clip progress and a grid of its ready clips."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     counts = clip_counts(project=project)
     clips = list(project_clips(project=project, status=Clip.Status.READY)[: CLIPS_PER_PAGE + 1])
     return render(
@@ -43,7 +44,7 @@ def project_detail(request: HttpRequest, pk: int) -> HttpResponse:
 @pm_required
 def project_progress(request: HttpRequest, pk: int) -> JsonResponse:
     """Clip counts by status as JSON, polled while clips render; ?trajectory=ID counts that trajectory's clips only."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     trajectory_id = request.GET.get("trajectory", "")
     if trajectory_id:
         trajectory = get_object_or_404(Trajectory, pk=trajectory_id if trajectory_id.isdigit() else 0, project=project)

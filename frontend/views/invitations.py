@@ -5,7 +5,7 @@ Only project managers get in; each write calls one service of ``annotation.acces
 
 from django.contrib import messages
 from django.http import HttpRequest, HttpResponse
-from django.shortcuts import get_object_or_404, redirect, render
+from django.shortcuts import redirect, render
 from django.urls import reverse
 from django.views.decorators.http import require_POST
 
@@ -13,7 +13,7 @@ from annotation.access.invitations import invitation_create, invitation_is_usabl
 from annotation.core.errors import ClipwiseError
 from annotation.models import Invitation, Project
 from frontend.forms import InvitationEmailForm, InvitationForm
-from frontend.permissions import pm_required
+from frontend.permissions import managed_or_404, managed_project_or_404, pm_required
 
 
 def _link(request: HttpRequest, token: str) -> str:
@@ -53,7 +53,7 @@ def _page(request: HttpRequest, project: Project, *, form=None, email_form=None,
 @pm_required
 def invitations(request: HttpRequest, pk: int) -> HttpResponse:
     """The project's links; a POST makes a new link with the form's capacity and expiry."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     if request.method != "POST":
         return _page(request, project)
     form = InvitationForm(request.POST)
@@ -77,7 +77,7 @@ def invitations(request: HttpRequest, pk: int) -> HttpResponse:
 @pm_required
 def invitations_email(request: HttpRequest, pk: int) -> HttpResponse:
     """Mail a single-use link to each address in the form."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     form = InvitationEmailForm(request.POST)
     if form.is_valid():
         try:
@@ -103,7 +103,7 @@ def invitations_email(request: HttpRequest, pk: int) -> HttpResponse:
 @pm_required
 def invitation_revoke_view(request: HttpRequest, pk: int, invitation_id: int) -> HttpResponse:
     """Withdraw one link; those who joined with it stay."""
-    invitation = get_object_or_404(Invitation, pk=invitation_id, project_id=pk)
+    invitation = managed_or_404(request, Invitation.objects.all(), pk=invitation_id, project_id=pk)
     invitation_revoke(invitation=invitation)
     messages.success(request, "The link is revoked: nobody else can join with it.")
     return redirect("invitations", pk=pk)

@@ -4,11 +4,10 @@ Data from ``frontend.presenters.loop``; charts are server-side SVG, no script.
 """
 
 from django.http import HttpRequest, HttpResponse
-from django.shortcuts import get_object_or_404, render
+from django.shortcuts import render
 from django.views.decorators.http import require_GET
 
-from annotation.models import Project
-from frontend.permissions import pm_or_ml_required
+from frontend.permissions import ml_project_or_404, pm_or_ml_required
 from frontend.presenters.loop import loop_context
 
 
@@ -16,5 +15,5 @@ from frontend.presenters.loop import loop_context
 @pm_or_ml_required
 def project_loop(request: HttpRequest, pk: int) -> HttpResponse:
     """Labels over time, reward-model versions, true and learned returns of the uploaded rollouts, newest clips."""
-    project = get_object_or_404(Project, pk=pk)
+    project = ml_project_or_404(request, pk)
     return render(request, "frontend/loop.html", loop_context(project=project))

@@ -12,7 +12,7 @@ from django.views.decorators.http import require_GET, require_POST
 
 from annotation.core.errors import ClipwiseError
 from annotation.models import Project
-from frontend.permissions import pm_required
+from frontend.permissions import managed_or_404, managed_project_or_404, pm_required
 from frontend.presenters.runs import run_bundle_path, run_detail_context, runs_context, runs_status
 from reward_models.models import RewardModelRun, SyntheticAnnotator
 from reward_models.services.runs import run_cancel, run_start
@@ -40,7 +40,7 @@ def _project_run(project: Project, value) -> RewardModelRun | None:
 @pm_required
 def project_runs(request: HttpRequest, pk: int) -> HttpResponse:
     """A project's runs, the form that starts one, and its synthetic annotators."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     if request.method == "POST":
         form = request.POST
         try:
@@ -66,7 +66,7 @@ def project_runs(request: HttpRequest, pk: int) -> HttpResponse:
 @pm_required
 def project_runs_status(request: HttpRequest, pk: int) -> JsonResponse:
     """Progress of the project's runs and synthetic annotators as JSON, polled by the runs page."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     return JsonResponse(runs_status(project=project))
 
 
@@ -74,14 +74,18 @@ def project_runs_status(request: HttpRequest, pk: int) -> JsonResponse:
 @pm_required
 def project_synthetic_start(request: HttpRequest, pk: int) -> HttpResponse:
     """Start synthetic annotators (a B-Pref teacher, its parameter, how many labels), or ask one for more labels."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     form = request.POST
     back = reverse("project-runs", args=[project.pk]) + "#synthetic"
     try:
         n_labels = _int(form.get("n_labels"), default=100, name="Labels each")
         existing = None
         if form.get("synthetic"):
-            existing = get_object_or_404(SyntheticAnnotator.objects.select_related("user"), pk=_int(form["synthetic"]))
+            existing = get_object_or_404(
+                SyntheticAnnotator.objects.select_related("user"),
+                pk=_int(form["synthetic"]),
+                user__memberships__project=project,
+            )
             made = synthetic_labeling_start(project=project, n_labels=n_labels, synthetic=existing)
         else:
             teacher = form.get("teacher", "")
@@ -105,8 +109,8 @@ def project_synthetic_start(request: HttpRequest, pk: int) -> HttpResponse:
 @pm_required
 def run_detail(request: HttpRequest, pk: int) -> HttpResponse:
     """One run: progress while it trains, evaluation and reward traces when done."""
-    run = get_object_or_404(
-        RewardModelRun.objects.select_related("project", "base_run", "init_from", "created_by"), pk=pk
+    run = managed_or_404(
+        request, RewardModelRun.objects.select_related("project", "base_run", "init_from", "created_by"), pk=pk
     )
     return render(request, "frontend/run_detail.html", run_detail_context(run=run))
 
@@ -115,7 +119,7 @@ def run_detail(request: HttpRequest, pk: int) -> HttpResponse:
 @pm_required
 def run_cancel_view(request: HttpRequest, pk: int) -> HttpResponse:
     """Cancel a queued or running run."""
-    run = get_object_or_404(RewardModelRun, pk=pk)
+    run = managed_or_404(request, RewardModelRun.objects.all(), pk=pk)
     try:
         run = run_cancel(run=run)
     except ClipwiseError as exc:
@@ -132,7 +136,7 @@ def run_cancel_view(request: HttpRequest, pk: int) -> HttpResponse:
 @pm_required
 def run_bundle(request: HttpRequest, pk: int) -> FileResponse:
     """Download a finished run's bundle as a zip."""
-    run = get_object_or_404(RewardModelRun, pk=pk)
+    run = managed_or_404(request, RewardModelRun.objects.all(), pk=pk)
     path = run_bundle_path(run)
     if path is None:
         raise Http404("This run has no bundle (it has not finished, or it failed).")

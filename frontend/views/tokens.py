@@ -8,6 +8,7 @@ second token nor shows the secret again.
 from django.shortcuts import get_object_or_404, redirect, render
 from django.views.decorators.http import require_POST
 
+from annotation.access.tenancy import projects_of
 from annotation.access.tokens import token_create, token_revoke, tokens_of
 from annotation.core.errors import ClipwiseError
 from annotation.models import ApiToken
@@ -15,6 +16,11 @@ from frontend.permissions import ml_role_required
 
 #: Session key of a secret just created, waiting for the page after the redirect.
 NEW_SECRET = "api_token_new_secret"
+
+
+def _ids(values: list[str]) -> list[int]:
+    """The project ids ticked on the form (anything else is no project: the service refuses it)."""
+    return [int(v) if v.isdigit() else 0 for v in values]
 
 
 @ml_role_required
@@ -29,6 +35,7 @@ def api_tokens(request):
                 name=context["name"],
                 can_read="read" in request.POST.getlist("scopes"),
                 can_write="write" in request.POST.getlist("scopes"),
+                project_ids=_ids(request.POST.getlist("projects")),
             )
         except ClipwiseError as exc:
             context["error"] = exc.message
@@ -41,6 +48,8 @@ def api_tokens(request):
             context["created"] = ApiToken.objects.filter(pk=new["id"], user=request.user).first()
             context["secret"] = new["secret"] if context["created"] else None
     context["tokens"] = tokens_of(user=request.user)
+    context["projects"] = projects_of(user=request.user).order_by("name")
+    context["chosen"] = set(_ids(request.POST.getlist("projects"))) if request.method == "POST" else set()
     response = render(request, "frontend/api_tokens.html", context, status=400 if context["error"] else 200)
     response["Cache-Control"] = "no-store"  # the secret must not be cached
     return response

@@ -6,12 +6,12 @@ answer; without JavaScript the form posts normally and the answer is a message o
 
 from django.contrib import messages
 from django.http import HttpRequest, HttpResponse, JsonResponse
-from django.shortcuts import get_object_or_404, redirect, render
+from django.shortcuts import redirect, render
 
 from annotation.core.errors import ClipwiseError
 from annotation.media.trajectories import trajectory_create_from_upload
-from annotation.models import Project, Trajectory
-from frontend.permissions import pm_required
+from annotation.models import Trajectory
+from frontend.permissions import managed_project_or_404, pm_required
 
 #: Sources a PM can give an uploaded trajectory.
 UPLOAD_SOURCES = (Trajectory.Source.UPLOAD, Trajectory.Source.POLICY, Trajectory.Source.TELEOP)
@@ -24,7 +24,7 @@ def _wants_json(request: HttpRequest) -> bool:
 @pm_required
 def upload(request: HttpRequest, pk: int) -> HttpResponse:
     """The upload page; a POST stores the .npz through the upload service and queues its clips."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     if request.method == "POST":
         try:
             training_step = request.POST.get("training_step", "").strip()

@@ -18,7 +18,15 @@ from annotation.labeling.pairs import pair_create
 from annotation.models import ApiToken, Choice, Judgement, Trajectory
 from reward_models.models import RewardModelRun
 
-from factories import make_judged_pairs, make_project, make_ready_segments, make_user, npz_bytes, trajectory_arrays
+from factories import (
+    make_judged_pairs,
+    make_project,
+    make_qualified,
+    make_ready_segments,
+    make_user,
+    npz_bytes,
+    trajectory_arrays,
+)
 
 pytestmark = pytest.mark.django_db
 

@@ -8,7 +8,7 @@ from rest_framework import serializers, status
 from rest_framework.parsers import JSONParser
 from rest_framework.response import Response
 
-from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi, _project
+from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi, _project, _scoped
 from annotation.api.ml.labels import DatasetFilterSerializer
 from annotation.core.errors import ClipwiseError
 from annotation.core.http import error_responses
@@ -63,7 +63,7 @@ class ExportListApi(MlListApi):
 
     @extend_schema(responses={200: ExportSerializer(many=True), **error_responses(*READ_ERRORS)}, tags=["datasets"])
     def get(self, request, project_id: int):
-        project = _project(project_id)
+        project = _project(request, project_id)
         qs = DatasetExport.objects.filter(project=project).select_related("created_by").order_by("-version")
         return self.paginate(
             qs, lambda rows: ExportSerializer([_export_data(request, e) for e in rows], many=True).data
@@ -84,7 +84,7 @@ class ExportStartApi(MlApi):
         tags=["datasets"],
     )
     def post(self, request, project_id: int):
-        project = _project(project_id)
+        project = _project(request, project_id)
         # InputSerializer documents the body; dataset_filters_parse and export_create check it.
         if not isinstance(request.data, dict):
             raise ClipwiseError("The body must be a JSON object of filters and a format.", code="bad_body")
@@ -99,7 +99,7 @@ class ExportDetailApi(MlApi):
 
     @extend_schema(responses={200: ExportSerializer, **error_responses(*READ_ERRORS)}, tags=["datasets"])
     def get(self, request, export_id: int):
-        export = get_object_or_404(DatasetExport.objects.select_related("created_by"), pk=export_id)
+        export = get_object_or_404(_scoped(request, DatasetExport.objects.select_related("created_by")), pk=export_id)
         return Response(ExportSerializer(_export_data(request, export)).data)
 
 
@@ -116,7 +116,7 @@ class ExportDownloadApi(DownloadApi):
         tags=["datasets"],
     )
     def get(self, request, export_id: int):
-        export = get_object_or_404(DatasetExport, pk=export_id)
+        export = get_object_or_404(_scoped(request, DatasetExport.objects.all()), pk=export_id)
         response = FileResponse(
             export_open(export=export),
             as_attachment=True,

@@ -93,7 +93,7 @@ class PairListApi(MlListApi):
         tags=["labels"],
     )
     def get(self, request, project_id: int):
-        project = _project(project_id)
+        project = _project(request, project_id)
         f = self.FilterSerializer(data=request.query_params.dict())
         f.is_valid(raise_exception=True)
         qs = pairs_of(project=project, state=f.validated_data.get("state"), kind=f.validated_data.get("kind"))
@@ -105,7 +105,7 @@ class QueryNextApi(MlListApi):
 
     @extend_schema(responses={200: PairSerializer(many=True), **error_responses(*READ_ERRORS)}, tags=["labels"])
     def get(self, request, project_id: int):
-        project = _project(project_id)
+        project = _project(request, project_id)
         return self.paginate(
             queries_next(project=project), lambda rows: PairSerializer([_pair_data(p) for p in rows], many=True).data
         )
@@ -134,7 +134,7 @@ class JudgementListApi(MlListApi):
         tags=["labels"],
     )
     def get(self, request, project_id: int):
-        project = _project(project_id)
+        project = _project(request, project_id)
         f = self.FilterSerializer(data=request.query_params.dict())
         f.is_valid(raise_exception=True)
         qs = judgements_of(
@@ -221,7 +221,7 @@ class PreferenceListApi(MlListApi):
         tags=["labels"],
     )
     def get(self, request, project_id: int):
-        project = _project(project_id)
+        project = _project(request, project_id)
         # DatasetFilterSerializer documents the parameters; dataset_filters_from_query checks them.
         filters = dataset_filters_from_query(request.query_params.dict())
         qs = preference_values(preferences_filtered(project=project, filters=filters))

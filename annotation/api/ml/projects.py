@@ -5,7 +5,7 @@ from drf_spectacular.utils import extend_schema
 from rest_framework import serializers
 from rest_framework.response import Response
 
-from annotation.api.base import READ_ERRORS, MlApi, MlListApi
+from annotation.api.base import READ_ERRORS, MlApi, MlListApi, _scoped
 from annotation.core.http import error_responses
 from annotation.media.segments import segment_steps
 from annotation.media.selectors import ml_projects
@@ -74,7 +74,8 @@ class ProjectListApi(MlListApi):
     @extend_schema(responses={200: ProjectSerializer(many=True), **error_responses(401, 403, 429)}, tags=["projects"])
     def get(self, request):
         return self.paginate(
-            ml_projects(), lambda rows: ProjectSerializer([_project_data(p) for p in rows], many=True).data
+            _scoped(request, ml_projects(), field="pk"),
+            lambda rows: ProjectSerializer([_project_data(p) for p in rows], many=True).data,
         )
 
 
@@ -83,7 +84,7 @@ class ProjectDetailApi(MlApi):
 
     @extend_schema(responses={200: ProjectSerializer, **error_responses(*READ_ERRORS)}, tags=["projects"])
     def get(self, request, project_id: int):
-        project = get_object_or_404(ml_projects(), pk=project_id)
+        project = get_object_or_404(_scoped(request, ml_projects(), field="pk"), pk=project_id)
         return Response(ProjectSerializer(_project_data(project)).data)
 
 

@@ -8,7 +8,7 @@ from drf_spectacular.utils import OpenApiResponse, extend_schema
 from rest_framework import serializers
 from rest_framework.response import Response
 
-from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi, _clip_file_url, _project
+from annotation.api.base import READ_ERRORS, DownloadApi, MlApi, MlListApi, _clip_file_url, _project, _scoped
 from annotation.core.errors import NotFound
 from annotation.core.http import error_responses
 from annotation.media.selectors import segments_of
@@ -87,7 +87,7 @@ class SegmentListApi(MlListApi):
         tags=["segments"],
     )
     def get(self, request, project_id: int):
-        project = _project(project_id)
+        project = _project(request, project_id)
         f = self.FilterSerializer(data=request.query_params.dict())
         f.is_valid(raise_exception=True)
         qs = segments_of(
@@ -105,7 +105,7 @@ class SegmentDetailApi(MlApi):
 
     @extend_schema(responses={200: SegmentSerializer, **error_responses(*READ_ERRORS)}, tags=["segments"])
     def get(self, request, segment_id: int):
-        segment = get_object_or_404(Segment.objects.select_related("clip"), pk=segment_id)
+        segment = get_object_or_404(_scoped(request, Segment.objects.select_related("clip")), pk=segment_id)
         return Response(SegmentSerializer(_segment_data(request, segment)).data)
 
 
@@ -114,7 +114,7 @@ class ClipDetailApi(MlApi):
 
     @extend_schema(responses={200: ClipSerializer, **error_responses(*READ_ERRORS)}, tags=["segments"])
     def get(self, request, clip_id: int):
-        clip = get_object_or_404(Clip, pk=clip_id)
+        clip = get_object_or_404(_scoped(request, Clip.objects.all(), field="segment__project"), pk=clip_id)
         return Response(ClipSerializer(_clip_data(request, clip)).data)
 
 
@@ -135,7 +135,9 @@ class ClipFileApi(DownloadApi):
         tags=["segments"],
     )
     def get(self, request, clip_id: int, file: str):
-        clip = get_object_or_404(Clip, pk=clip_id, status=Clip.Status.READY)
+        clip = get_object_or_404(
+            _scoped(request, Clip.objects.all(), field="segment__project"), pk=clip_id, status=Clip.Status.READY
+        )
         name = getattr(clip, file).name if file in CLIP_FILES else ""
         if not name:
             raise NotFound(f"A clip has no file {file!r}; ask for one of {', '.join(CLIP_FILES)}.", code="no_such_file")

@@ -7,7 +7,7 @@ from rest_framework.parsers import FormParser, MultiPartParser
 from rest_framework.response import Response
 
 from annotation.access.drf import MlWrite
-from annotation.api.base import READ_ERRORS, MlApi, _project
+from annotation.api.base import READ_ERRORS, MlApi, _project, _scoped
 from annotation.api.ml.projects import ClipCountsSerializer
 from annotation.core.errors import ClipwiseError
 from annotation.core.http import error_responses
@@ -132,7 +132,7 @@ class TrajectoryUploadApi(MlApi):
         tags=["trajectories"],
     )
     def post(self, request, project_id: int):
-        project = _project(project_id)
+        project = _project(request, project_id)
         data = self.InputSerializer(data=request.data)
         data.is_valid(raise_exception=True)
         trajectory = trajectory_create_from_upload(
@@ -154,5 +154,5 @@ class TrajectoryDetailApi(MlApi):
 
     @extend_schema(responses={200: TrajectorySerializer, **error_responses(*READ_ERRORS)}, tags=["trajectories"])
     def get(self, request, trajectory_id: int):
-        trajectory = get_object_or_404(Trajectory, pk=trajectory_id)
+        trajectory = get_object_or_404(_scoped(request, Trajectory.objects.all()), pk=trajectory_id)
         return Response(TrajectorySerializer(_trajectory_data(trajectory)).data)
