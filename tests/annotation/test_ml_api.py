@@ -400,6 +400,7 @@ def test_admin_creates_a_token_and_shows_the_secret_once(world):
     token = ApiToken.objects.get(user=ml)
     shown = [str(m) for m in r.context["messages"]]
     assert any(token.prefix in m and "not shown again" in m for m in shown)
+    make_qualified(world["annotator"], world["project"])  # on the PM's project, so the admin offers them
     r = client.post(
         "/admin/annotation/apitoken/add/", {"user": world["annotator"].pk, "name": "nope", "can_read": "on"}
     )
