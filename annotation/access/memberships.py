@@ -4,12 +4,26 @@ from django.contrib.auth import get_user_model
 from django.contrib.auth.models import Group
 
 from annotation.access.roles import ANNOTATOR
-from annotation.core.errors import ClipwiseError, NotAllowed
+from annotation.core.errors import ClipwiseError, NotAllowed, NotFound
 from annotation.models import Membership, Project
 
 
+def not_admitted(project_id: int) -> NotFound:
+    """The one answer to a project the annotator is not on, or that does not exist: the two read the same (404)."""
+    return NotFound(
+        f"There is no project {project_id} you are admitted to. Ask its project manager for an invitation.",
+        code="not_admitted",
+    )
+
+
 def membership_check(*, annotator, project: Project) -> Membership:
-    """The annotator's membership, if they may do production work now; else a NotAllowed saying why."""
+    """The annotator's membership, if they may do production work now; else a NotAllowed saying why.
+
+    Someone not on the project gets not_admitted (404), before anything about the project is said.
+    """
+    membership = Membership.objects.filter(project=project, user=annotator, role=Membership.Role.ANNOTATOR).first()
+    if membership is None:
+        raise not_admitted(project.pk)
     if project.status != Project.Status.ACTIVE:
         raise NotAllowed(
             f"Project {project.name!r} is {project.status}; no work is being handed out.", code="project_paused"
@@ -18,12 +32,6 @@ def membership_check(*, annotator, project: Project) -> Membership:
     if not get_user_model().objects.filter(pk=annotator.pk, is_active=True).exists():
         raise NotAllowed(
             "Your account is deactivated. Ask your project manager to reactivate it.", code="account_inactive"
-        )
-    membership = Membership.objects.filter(project=project, user=annotator).first()
-    if membership is None:
-        raise NotAllowed(
-            f"You are not admitted to project {project.name!r}. Ask its project manager for an invitation.",
-            code="not_admitted",
         )
     if membership.status == Membership.Status.REMOVED:
         raise NotAllowed(f"You were removed from project {project.name!r}.", code="removed")

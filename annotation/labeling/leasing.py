@@ -18,8 +18,8 @@ from datetime import datetime, timedelta
 from django.db import IntegrityError, connection, transaction
 from django.utils import timezone
 
-from annotation.access.memberships import membership_check
-from annotation.core.errors import ClipwiseError, Conflict, NotFound
+from annotation.access.memberships import membership_check, not_admitted
+from annotation.core.errors import ClipwiseError, Conflict
 from annotation.labeling.rules import SERVED_KINDS, parse_uuid
 from annotation.labeling.sql import LEASE_SQL
 from annotation.models import Assignment, Clip, Membership, Pair, Project, Slot
@@ -111,7 +111,7 @@ def _project_get(project_id: int) -> Project:
     try:
         return Project.objects.get(pk=project_id)
     except Project.DoesNotExist:
-        raise NotFound(f"There is no project {project_id}.", code="project_not_found") from None
+        raise not_admitted(project_id) from None
 
 
 def _lease_postgres(*, annotator, project_id: int) -> Lease | None:

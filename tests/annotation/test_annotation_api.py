@@ -126,12 +126,18 @@ def test_a_body_that_is_not_an_object_is_refused(setup):
 
 
 def test_an_unknown_project_is_404_with_a_message(setup):
-    _, client = setup
+    project, client = setup
     r = client.post("/api/v1/projects/987654321/next-pair")
     assert r.status_code == 404 and r.json() == {
-        "detail": "There is no project 987654321.",
-        "code": "project_not_found",
+        "detail": "There is no project 987654321 you are admitted to. Ask its project manager for an invitation.",
+        "code": "not_admitted",
     }
+    # A project that exists but the annotator is not on reads the same: ids reveal nothing.
+    other = make_project()
+    r = client.post(f"/api/v1/projects/{other.pk}/next-pair")
+    assert r.status_code == 404 and r.json()["detail"] == f"There is no project {other.pk} you are admitted to. " + (
+        "Ask its project manager for an invitation."
+    )
 
 
 def test_the_hot_endpoints_refuse_bad_requests_with_the_uniform_error_body(setup):

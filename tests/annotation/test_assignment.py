@@ -7,7 +7,7 @@ import pytest
 from django.utils import timezone
 
 from annotation.access.roles import ANNOTATOR
-from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
+from annotation.core.errors import ClipwiseError, Conflict, NotAllowed, NotFound
 from annotation.labeling.judging import judgement_submit
 from annotation.labeling.leasing import leases_expire, pair_next_for
 from annotation.labeling.pairs import pair_create
@@ -142,10 +142,11 @@ def test_who_may_not_work_is_refused_on_lease_and_on_submit(project, segs, setup
     alice = _annotator("alice", project)
     lease = pair_next_for(annotator=alice, project=project)
     setup(Membership.objects.get(user=alice))
-    with pytest.raises(NotAllowed) as info:
+    refused = NotFound if code == "not_admitted" else NotAllowed  # not on the project reads like no project (404)
+    with pytest.raises(refused) as info:
         pair_next_for(annotator=alice, project=project)
-    assert info.value.code == code and info.value.status_code == 403
-    with pytest.raises(NotAllowed) as info:
+    assert info.value.code == code and info.value.status_code == (404 if code == "not_admitted" else 403)
+    with pytest.raises(refused) as info:
         _submit(alice, lease)
     assert info.value.code == code
     assert Judgement.objects.count() == 0
