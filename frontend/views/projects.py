@@ -6,7 +6,7 @@ Only project managers get in (``frontend.permissions.pm_required``); each write 
 
 from django.contrib import messages
 from django.http import HttpRequest, HttpResponse, JsonResponse
-from django.shortcuts import get_object_or_404, redirect, render
+from django.shortcuts import redirect, render
 from django.utils.http import url_has_allowed_host_and_scheme
 from django.views.decorators.http import require_POST
 
@@ -15,7 +15,7 @@ from annotation.models import Project
 from annotation.quality.project_settings import project_create, project_set_status, project_update
 from frontend.forms import ProjectForm
 from frontend.markdown import render_instructions
-from frontend.permissions import pm_required
+from frontend.permissions import managed_project_or_404, pm_required
 
 #: Longest instructions the preview renders (characters).
 PREVIEW_MAX_CHARS = 50_000
@@ -61,7 +61,7 @@ def project_new(request: HttpRequest) -> HttpResponse:
 @pm_required
 def project_edit(request: HttpRequest, pk: int) -> HttpResponse:
     """The project's settings form."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     if request.method == "GET":
         form = ProjectForm(instance=project, creating=False)
     else:
@@ -77,7 +77,7 @@ def project_edit(request: HttpRequest, pk: int) -> HttpResponse:
 @pm_required
 def project_status(request: HttpRequest, pk: int) -> HttpResponse:
     """Pause the project or make it active again."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     try:
         project_set_status(project=project, status=request.POST.get("status", ""))
     except ClipwiseError as exc:
