@@ -608,13 +608,14 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ApiError'
-          description: Not admitted, not qualified, paused or removed.
+          description: Not qualified, paused or removed.
         '404':
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/ApiError'
-          description: No such project.
+          description: 'not_admitted: not on this project, or no such project (the
+            two read the same).'
         '409':
           content:
             application/json:

@@ -124,8 +124,11 @@ class PairNextApi(AnnotationApi):
         responses={
             200: OutputSerializer,
             204: OpenApiResponse(description="No pair is waiting for this annotator right now."),
-            403: OpenApiResponse(ErrorSerializer, description="Not admitted, not qualified, paused or removed."),
-            404: OpenApiResponse(ErrorSerializer, description="No such project."),
+            403: OpenApiResponse(ErrorSerializer, description="Not qualified, paused or removed."),
+            404: OpenApiResponse(
+                ErrorSerializer,
+                description="not_admitted: not on this project, or no such project (the two read the same).",
+            ),
             409: OpenApiResponse(
                 ErrorSerializer,
                 description="too_many_leases: the annotator already holds the project's max_live_leases unanswered "

@@ -44,8 +44,28 @@ def test_every_ml_operation_documents_its_errors(fresh):
 
 
 @pytest.mark.django_db
+def test_schema_and_docs_are_for_staff_pms_and_ml_engineers_only():
+    from annotation.access.roles import ANNOTATOR, ML_ENGINEER
+    from annotation.access.tokens import token_create
+
+    from factories import make_user
+
+    assert Client().get("/api/v1/schema").status_code == 401
+    for page in ("/api/v1/docs", "/api/v1/redoc"):
+        assert Client().get(page)["Location"].startswith("/accounts/login/")
+    annotator = Client()
+    annotator.force_login(make_user("schema-annotator", role=ANNOTATOR))
+    assert [annotator.get(p).status_code for p in ("/api/v1/schema", "/api/v1/docs", "/api/v1/redoc")] == [403] * 3
+    _, secret = token_create(user=make_user("schema-ml", role=ML_ENGINEER), name="schema")
+    assert Client(HTTP_AUTHORIZATION=f"Token {secret}").get("/api/v1/schema").status_code == 200
+
+
+@pytest.mark.django_db
 def test_schema_and_docs_are_served_without_a_cdn():
+    from factories import make_user
+
     client = Client()
+    client.force_login(make_user("schema-reader", is_staff=True))
     r = client.get("/api/v1/schema")
     assert r.status_code == 200 and b"openapi: 3" in r.content
     docs = client.get("/api/v1/docs")

@@ -4,6 +4,11 @@ from urllib.parse import urlsplit
 
 import pytest
 
+from annotation.access.roles import ML_ENGINEER
+
+from e2e_helpers import login
+from factories import make_user
+
 pytestmark = [pytest.mark.django_db(transaction=True), pytest.mark.browser]
 
 
@@ -11,6 +16,8 @@ pytestmark = [pytest.mark.django_db(transaction=True), pytest.mark.browser]
     ("path", "drawn"), [("/api/v1/redoc", "[role=menuitem], .menu-content"), ("/api/v1/docs", ".opblock")]
 )
 def test_the_api_docs_request_nothing_outside_the_site(live_server, page, path, drawn):
+    make_user("docs-reader", role=ML_ENGINEER, password="test-pass-123")
+    login(page, live_server, "docs-reader", "test-pass-123")  # the reference is for PMs and ML engineers
     requested: list[str] = []
     page.on("request", lambda r: requested.append(r.url))
     page.goto(f"{live_server.url}{path}")

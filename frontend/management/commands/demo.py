@@ -17,8 +17,9 @@ from django.core.management import call_command
 from django.core.management.base import BaseCommand
 
 from annotation.access.roles import PROJECT_MANAGER
+from annotation.access.tenancy import project_role_grant
 from annotation.core.jobs import enqueue_now
-from annotation.models import Clip, Project
+from annotation.models import Clip, Membership, Project
 from config.celery import ALL_QUEUES, TASK_CLIP_RENDER
 from frontend.demo import DEMO_PROJECT_NAME, demo_project_build, demo_work_build
 
@@ -86,6 +87,8 @@ class Command(BaseCommand):
             creds_file.write_text(json.dumps(creds))
             creds_file.chmod(0o600)
         user.groups.add(Group.objects.get(name=PROJECT_MANAGER))
+        for project in Project.objects.filter(name=DEMO_PROJECT_NAME):  # the demo PM runs the demo project
+            project_role_grant(project=project, user=user, role=Membership.Role.PM)
         return creds["username"], creds["password"]
 
     def _start_worker(self, concurrency: int) -> subprocess.Popen:
