@@ -237,10 +237,10 @@ class ClipAdmin(ProjectScopedAdmin):
 
 @admin.register(Membership)
 class MembershipAdmin(ProjectScopedAdmin):
-    """Who is admitted where; pause, resume or remove annotators."""
+    """Who is on which project in which role (PM, ML engineer, annotator); pause, resume or remove annotators."""
 
-    list_display = ("user", "project", "status", "status_reason", "qualified_at", "admitted_at")
-    list_filter = ("project", "status")
+    list_display = ("user", "project", "role", "status", "status_reason", "qualified_at", "admitted_at")
+    list_filter = ("project", "role", "status")
     search_fields = ("user__username",)
     actions = ["pause", "resume", "remove"]
 
