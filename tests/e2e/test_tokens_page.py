@@ -43,3 +43,31 @@ def test_a_new_token_is_shown_once_copied_and_revoked_only_after_a_confirmation(
     assert ApiToken.objects.get(user=user).is_revoked
     assert "revoked" in page.inner_text("table")
     context.close()
+
+
+def test_a_token_limited_to_one_project_is_made_by_ticking_it_and_listed_with_it(browser, live_server):
+    import os
+
+    from factories import make_project
+
+    user = make_user("mle2", role=ML_ENGINEER)
+    alpha, bravo = make_project(name="Cheetah sprint"), make_project(name="Hopper balance")  # they join these two
+    make_project(name="Someone else's", open_tenancy=False)  # and not this one
+    context = browser.new_context(viewport={"width": 1366, "height": 768})
+    page = context.new_page()
+    login(page, live_server, "mle2", "test-pass-123")
+    page.goto(f"{live_server.url}/account/api-tokens/")
+    boxes = page.locator(".token-projects label")
+    assert boxes.all_inner_texts() == ["Cheetah sprint", "Hopper balance"]  # only the projects they are on
+    page.fill("#token-name", "sprint only")
+    page.check(f"input[name=projects][value='{alpha.pk}']")
+    with page.expect_navigation():
+        page.click("button:has-text('Create token')")
+    token = ApiToken.objects.get(user=user)
+    assert list(token.projects.values_list("name", flat=True)) == ["Cheetah sprint"]
+    row = page.locator("tr", has_text="sprint only")
+    assert "Cheetah sprint" in row.inner_text() and "Hopper balance" not in row.inner_text()
+    if os.environ.get("CLIPWISE_SHOTS"):
+        page.screenshot(path=f"{os.environ['CLIPWISE_SHOTS']}/api-tokens-projects.png", full_page=True)
+    assert bravo.pk
+    context.close()
