@@ -21,8 +21,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import pytest
+from axes.models import AccessAttempt, AccessFailureLog, AccessLog
 from django.contrib import admin
 from django.contrib.auth.models import Group
+from django.contrib.contenttypes.models import ContentType
 from django.db import transaction
 from django.test import Client
 from django.urls import URLResolver, get_resolver
@@ -35,7 +37,7 @@ from annotation.datasets.filters import DatasetFilters
 from annotation.labeling.leasing import pair_next_for
 from annotation.labeling.pairs import pair_create
 from annotation.media.presentations import LEASE, presentation_urls
-from annotation.models import Choice, Invitation, Membership, Project
+from annotation.models import Assignment, Choice, Invitation, Membership, Project
 from qualification.models import (
     GoldPair,
     GoldPoolSettings,
@@ -488,18 +490,17 @@ def test_every_url_pattern_has_an_entry():
 class World:
     """Projects A and B, each with trajectories, clips, pairs, votes, a lease, an export, runs, gold, an invitation."""
 
-    def __init__(self, tmp_media):
+    def __init__(self):
         self.project, self.trajectory, self.segment, self.clip, self.pair, self.judgement = {}, {}, {}, {}, {}, {}
         self.invitation, self.membership, self.annotator, self.export, self.run, self.lease = {}, {}, {}, {}, {}, {}
         self.lease_assignment, self.media_token, self.attempt, self.open_attempt, self.item = {}, {}, {}, {}, {}
         self.gold, self.pool_settings, self.honeypot, self.honeypot_answer, self.synthetic = {}, {}, {}, {}, {}
-        group = {r: Group.objects.get_or_create(name=r)[0] for r in (ANNOTATOR, PROJECT_MANAGER, ML_ENGINEER)}
-        self.users = {}
+        self.users, segments_by = {}, {}
         for letter in "AB":
             project = make_project(name=f"Tenancy {'Alpha' if letter == 'A' else 'Bravo'}", open_tenancy=False,
                                    qualification_size=2)  # fmt: skip
             self.project[letter] = project
-            segments = make_ready_segments(project, 8, seed=ord(letter))
+            segments = segments_by[letter] = make_ready_segments(project, 8, seed=ord(letter))
             self.segment[letter], self.clip[letter] = segments[0], segments[0].clip
             self.trajectory[letter] = segments[0].trajectory
             voters = [make_user(f"voter{letter}{i}", role=ANNOTATOR, open_tenancy=False) for i in range(3)]
@@ -549,12 +550,11 @@ class World:
                 attempt=self.open_attempt[letter], gold=self.gold[letter], position=0, left_is_a=True,
                 served_at=timezone.now(),
             )  # fmt: skip
-            honeypot_gold = gold_pair_create(project=project, segment_a=segments_of(project)[2], segment_b=segments_of(project)[3],
+            segments = segments_by[letter]
+            honeypot_gold = gold_pair_create(project=project, segment_a=segments[2], segment_b=segments[3],
                                              correct="a", explanation="A runs.", use=GoldPair.Use.HONEYPOT)  # fmt: skip
-            self.honeypot[letter] = Honeypot.objects.filter(pair__project=project).first() or Honeypot.objects.create(
-                pair=pair_create(
-                    project=project, segment_a=fresh[0], segment_b=segments_of(project)[4], kind="honeypot"
-                ),
+            self.honeypot[letter] = Honeypot.objects.create(
+                pair=pair_create(project=project, segment_a=fresh[0], segment_b=segments[4], kind="honeypot"),
                 gold=honeypot_gold,
             )
             self.honeypot_answer[letter] = HoneypotAnswer.objects.create(
@@ -564,8 +564,6 @@ class World:
             bot = make_user(f"synthetic{letter}", role=ANNOTATOR, open_tenancy=False)
             Membership.objects.create(project=project, user=bot)
             self.synthetic[letter] = SyntheticAnnotator.objects.create(user=bot, teacher="oracle")
-        from annotation.models import Assignment
-
         for letter in "AB":
             self.lease_assignment[letter] = Assignment.objects.get(token=self.lease[letter].token)
         # The other personas
@@ -588,9 +586,6 @@ class World:
             Membership.objects.create(project=project, user=owner, role=Membership.Role.ML_ENGINEER)
         self.token, self.secret = token_create(user=owner, name="A only", can_write=True, project_ids=[a.pk])
         self.users["superuser"] = make_user("root", open_tenancy=False, is_staff=True, is_superuser=True)
-        from axes.models import AccessAttempt, AccessFailureLog, AccessLog
-        from django.contrib.contenttypes.models import ContentType
-
         common = {"user_agent": "test", "ip_address": "127.0.0.1", "username": "someone", "http_accept": "*/*",
                   "path_info": "/accounts/login/", "attempt_time": timezone.now()}  # fmt: skip
         self.axes = {
@@ -599,19 +594,13 @@ class World:
             "accessfailurelog": AccessFailureLog.objects.create(**common),
         }
         self.group = Group.objects.get(name=ANNOTATOR)
-
         self.project_content_type = ContentType.objects.get_for_model(Project).pk
-        assert group
-
-
-def segments_of(project):
-    return list(project.segments.order_by("pk"))
 
 
 @pytest.fixture
 def world(db, settings, tmp_path):
     settings.MEDIA_ROOT = str(tmp_path / "media")
-    return World(tmp_path)
+    return World()
 
 
 def _client(world: World, persona: str) -> Client:
