@@ -56,6 +56,10 @@ def test_demo_builds_renders_and_serves_on_embedded_defaults(tmp_path):
     assert (tmp_path / "media" / video).stat().st_size > 5_000
     creds = json.loads((tmp_path / "demo-credentials.json").read_text())
     assert creds["username"] == "pm" and len(creds["password"]) >= 8
+    pm_roles = db.execute(
+        "SELECT m.role FROM annotation_membership m JOIN auth_user u ON u.id = m.user_id WHERE u.username = 'pm'"
+    ).fetchall()
+    assert pm_roles == [("pm",)]  # the demo PM runs the demo project (projects are tenants: ADR 0027)
 
     again = _demo(env, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
