@@ -13,7 +13,9 @@ from django.shortcuts import render
 from django.urls import reverse
 from django.utils.html import format_html
 
+from annotation.access.admin_scope import ProjectScopedAdmin
 from annotation.access.memberships import membership_set_status
+from annotation.access.tenancy import PM, project_role_grant, scope_to_projects
 from annotation.access.tokens import token_create, token_revoke
 from annotation.access.usernames import username_normalize
 from annotation.core.errors import ClipwiseError
@@ -39,8 +41,10 @@ from config.celery import TASK_CLIP_RENDER
 
 
 @admin.register(Project)
-class ProjectAdmin(admin.ModelAdmin):
+class ProjectAdmin(ProjectScopedAdmin):
     """Projects with their clip progress."""
+
+    project_field = "pk"
 
     list_display = ("name", "environment", "status", "segment_seconds", "votes_per_pair", "clips_ready", "created_at")
     list_filter = ("status", "environment")
@@ -115,6 +119,8 @@ class ProjectAdmin(admin.ModelAdmin):
         if not change:
             obj.created_by = request.user
         super().save_model(request, obj, form, change)
+        if not change:  # its creator is its PM
+            project_role_grant(project=obj, user=request.user, role=Membership.Role.PM)
 
 
 class TrajectoryUploadForm(forms.ModelForm):
@@ -154,7 +160,7 @@ class TrajectoryUploadForm(forms.ModelForm):
 
 
 @admin.register(Trajectory)
-class TrajectoryAdmin(admin.ModelAdmin):
+class TrajectoryAdmin(ProjectScopedAdmin):
     """Trajectories; adding one uploads and validates an .npz."""
 
     list_display = ("id", "project", "source", "policy_name", "length", "true_return", "created_at")
@@ -190,7 +196,7 @@ class TrajectoryAdmin(admin.ModelAdmin):
 
 
 @admin.register(Segment)
-class SegmentAdmin(admin.ModelAdmin):
+class SegmentAdmin(ProjectScopedAdmin):
     """Segments of trajectories."""
 
     list_display = ("id", "project", "trajectory", "start", "length", "true_return", "success")
@@ -214,8 +220,10 @@ def _clip_file_url(clip: Clip, file: str) -> str:
 
 
 @admin.register(Clip)
-class ClipAdmin(admin.ModelAdmin):
+class ClipAdmin(ProjectScopedAdmin):
     """Rendered clips with a preview, their status and errors."""
+
+    project_field = "segment__project"
 
     list_display = ("id", "segment", "status", "attempts", "render_seconds", "preview", "updated_at")
     list_filter = ("status", "segment__project")
@@ -238,11 +246,11 @@ class ClipAdmin(admin.ModelAdmin):
 
 
 @admin.register(Membership)
-class MembershipAdmin(admin.ModelAdmin):
-    """Who is admitted where; pause, resume or remove annotators."""
+class MembershipAdmin(ProjectScopedAdmin):
+    """Who is on which project in which role (PM, ML engineer, annotator); pause, resume or remove annotators."""
 
-    list_display = ("user", "project", "status", "status_reason", "qualified_at", "admitted_at")
-    list_filter = ("project", "status")
+    list_display = ("user", "project", "role", "status", "status_reason", "qualified_at", "admitted_at")
+    list_filter = ("project", "role", "status")
     search_fields = ("user__username",)
     actions = ["pause", "resume", "remove"]
 
@@ -265,7 +273,7 @@ class MembershipAdmin(admin.ModelAdmin):
 
 
 @admin.register(Invitation)
-class InvitationAdmin(admin.ModelAdmin):
+class InvitationAdmin(ProjectScopedAdmin):
     """Sign-up links; the link to send is shown on each row."""
 
     list_display = ("project", "email", "uses", "max_uses", "expires_at", "link")
@@ -312,7 +320,7 @@ class JudgementInline(admin.TabularInline):
 
 
 @admin.register(Pair)
-class PairAdmin(admin.ModelAdmin):
+class PairAdmin(ProjectScopedAdmin):
     """Pairs with their votes and judgements."""
 
     list_display = ("id", "project", "kind", "votes", "required_votes", "priority", "state", "created_at")
@@ -332,7 +340,7 @@ class VoidForm(forms.Form):
     )
 
 
-class ReadOnlyAdmin(admin.ModelAdmin):
+class ReadOnlyAdmin(ProjectScopedAdmin):
     """Rows nobody adds, changes or deletes in the admin, superusers included: history and what is derived from it."""
 
     def has_add_permission(self, request):
@@ -367,6 +375,8 @@ class JudgementAdmin(ReadOnlyAdmin):
     A wrong vote is voided (with a reason), never edited or deleted; voided ones stay listed.
     """
 
+    project_field = "pair__project"
+
     list_display = (
         "id", "pair", "annotator", "choice", "left_is_a", "decision_ms", "late", "flagged", "voided", "created_at",
     )  # fmt: skip
@@ -377,7 +387,12 @@ class JudgementAdmin(ReadOnlyAdmin):
     actions = ["void", "clear_flag"]
 
     def get_queryset(self, request):
-        return Judgement.with_voided.select_related("annotator", "pair", "void")
+        return scope_to_projects(
+            Judgement.with_voided.select_related("annotator", "pair", "void"),
+            user=request.user,
+            roles=(PM,),
+            field=self.project_field,
+        )
 
     @admin.display(description="voided", boolean=True)
     def voided(self, obj: Judgement) -> bool:
@@ -429,6 +444,8 @@ class JudgementAdmin(ReadOnlyAdmin):
 class JudgementVoidAdmin(ReadOnlyAdmin):
     """Voids: who took which vote out and why. Made by the judgements' void action; never changed or deleted."""
 
+    project_field = "judgement__pair__project"
+
     list_display = ("judgement", "project", "author", "reason", "created_at")
     list_filter = ("judgement__pair__project",)
     search_fields = ("reason", "author__username", "judgement__annotator__username")
@@ -442,6 +459,8 @@ class JudgementVoidAdmin(ReadOnlyAdmin):
 @admin.register(Preference)
 class PreferenceAdmin(ReadOnlyAdmin):
     """Aggregated preferences: derived from the votes (labeling.aggregation), corrected by voiding a vote."""
+
+    project_field = "pair__project"
 
     list_display = (
         "pair",
@@ -459,8 +478,10 @@ class PreferenceAdmin(ReadOnlyAdmin):
 
 
 @admin.register(Assignment)
-class AssignmentAdmin(admin.ModelAdmin):
+class AssignmentAdmin(ProjectScopedAdmin):
     """Leases."""
+
+    project_field = "pair__project"
 
     list_display = ("id", "pair", "annotator", "state", "left_is_a", "leased_at", "expires_at")
     list_filter = ("pair__project", "state")
@@ -529,6 +550,21 @@ class ApiTokenAdmin(admin.ModelAdmin):
     )
     actions = [revoke_tokens]
 
+    @staticmethod
+    def _people(request):
+        """A non-superuser's own account and the people on the projects they manage."""
+        on_their_projects = scope_to_projects(Membership.objects.all(), user=request.user, roles=(PM,))
+        return User.objects.filter(Q(pk=request.user.pk) | Q(pk__in=on_their_projects.values("user_id")))
+
+    def get_queryset(self, request):
+        queryset = super().get_queryset(request)
+        return queryset if request.user.is_superuser else queryset.filter(user__in=self._people(request))
+
+    def formfield_for_foreignkey(self, db_field, request, **kwargs):
+        if db_field.name == "user" and not request.user.is_superuser:
+            kwargs["queryset"] = self._people(request)
+        return super().formfield_for_foreignkey(db_field, request, **kwargs)
+
     def get_form(self, request, obj=None, change=False, **kwargs):
         if obj is None:
             kwargs["form"] = ApiTokenAddForm
@@ -550,7 +586,7 @@ class ApiTokenAdmin(admin.ModelAdmin):
 
 
 @admin.register(DatasetExport)
-class DatasetExportAdmin(admin.ModelAdmin):
+class DatasetExportAdmin(ProjectScopedAdmin):
     """Dataset exports: immutable snapshots, built by a worker."""
 
     list_display = ("project", "version", "format", "status", "progress", "size_bytes", "created_by", "created_at")

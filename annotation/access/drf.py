@@ -99,6 +99,17 @@ class PmWrite(MlWrite):
         super().has_permission(request, view)
         if not user_has_role(request.user, PROJECT_MANAGER):
             raise exceptions.PermissionDenied("Only project managers may change a project's settings.")
+
+
+class SchemaReader(permissions.BasePermission):
+    """Who may read the OpenAPI schema and its reference pages: staff, project managers, ML engineers."""
+
+    def has_permission(self, request, view) -> bool:
+        user = request.user
+        if not (user and user.is_authenticated):
+            raise exceptions.NotAuthenticated("Sign in, or send an API token: `Authorization: Token <secret>`.")
+        if not (user.is_staff or user_may_use_ml_api(user)):
+            raise exceptions.PermissionDenied("The API reference is for project managers and ML engineers.")
         return True
 
 

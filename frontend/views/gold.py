@@ -7,13 +7,13 @@ the page's ES module (``static/frontend/gold.js``) plays the two picked clips si
 
 from django.contrib import messages
 from django.http import HttpRequest, HttpResponse
-from django.shortcuts import get_object_or_404, redirect, render
+from django.shortcuts import redirect, render
 from django.views.decorators.http import require_POST
 
 from annotation.core.errors import ClipwiseError
-from annotation.models import Clip, Project
+from annotation.models import Clip
 from frontend.forms import GOLD_CORRECT, GoldReuseForm
-from frontend.permissions import pm_required
+from frontend.permissions import managed_or_404, managed_project_or_404, pm_required
 from frontend.presenters.gold import gold_page_context, gold_pair_form
 from qualification.models import GoldPair
 from qualification.services import gold_pair_create, gold_pair_retire, gold_pool_settings_set
@@ -24,7 +24,7 @@ TEMPLATE = "frontend/pm/gold.html"
 @pm_required
 def gold_pool(request: HttpRequest, pk: int) -> HttpResponse:
     """The gold pool page; a POST makes a gold pair from the two picked clips (errors beside their fields)."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     if request.method != "POST":
         return render(request, TEMPLATE, gold_page_context(project=project))
     form = gold_pair_form(project=project, data=request.POST)
@@ -66,7 +66,7 @@ def gold_pool(request: HttpRequest, pk: int) -> HttpResponse:
 @pm_required
 def gold_retire(request: HttpRequest, pk: int, gold_id: int) -> HttpResponse:
     """Retire a gold pair of the project: never served again; its history stays on the page."""
-    gold = get_object_or_404(GoldPair, pk=gold_id, pair__project_id=pk)
+    gold = managed_or_404(request, GoldPair.objects.all(), field="pair__project", pk=gold_id, pair__project_id=pk)
     if gold.retired_at is not None:
         messages.info(request, f"Gold pair {gold.pk} was retired already.")
         return redirect("gold-pool", pk=pk)
@@ -84,7 +84,7 @@ def gold_retire(request: HttpRequest, pk: int, gold_id: int) -> HttpResponse:
 @pm_required
 def gold_settings(request: HttpRequest, pk: int) -> HttpResponse:
     """Set how many gold pairs one clip of the project may be in."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     form = GoldReuseForm(request.POST)
     if form.is_valid():
         try:

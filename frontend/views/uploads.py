@@ -8,14 +8,14 @@ are rendered); without JavaScript the form posts normally and the answer is a me
 from django.contrib import messages
 from django.db.models import Count, Q
 from django.http import HttpRequest, HttpResponse, JsonResponse
-from django.shortcuts import get_object_or_404, redirect, render
+from django.shortcuts import redirect, render
 
 from annotation.core.errors import ClipwiseError
 from annotation.core.http import error_body, error_headers
 from annotation.media.quotas import MIB, quota_usage, upload_max_bytes
 from annotation.media.trajectories import trajectory_create_from_upload
-from annotation.models import Clip, Project, Trajectory
-from frontend.permissions import pm_required
+from annotation.models import Clip, Trajectory
+from frontend.permissions import managed_project_or_404, pm_required
 
 #: Sources a PM can give an uploaded trajectory.
 UPLOAD_SOURCES = (Trajectory.Source.UPLOAD, Trajectory.Source.POLICY, Trajectory.Source.TELEOP)
@@ -28,7 +28,7 @@ def _wants_json(request: HttpRequest) -> bool:
 @pm_required
 def upload(request: HttpRequest, pk: int) -> HttpResponse:
     """The upload page; a POST stores the .npz through the upload service and queues its clips."""
-    project = get_object_or_404(Project, pk=pk)
+    project = managed_project_or_404(request, pk)
     if request.method == "POST":
         try:
             training_step = request.POST.get("training_step", "").strip()

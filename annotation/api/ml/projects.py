@@ -7,7 +7,8 @@ from rest_framework.parsers import JSONParser
 from rest_framework.response import Response
 
 from annotation.access.drf import PmWrite
-from annotation.api.base import READ_ERRORS, MlApi, MlListApi, _project
+from annotation.access.tenancy import PM, scope_to_projects
+from annotation.api.base import READ_ERRORS, MlApi, MlListApi, _project, _scoped
 from annotation.core.http import error_responses
 from annotation.media.quotas import QUOTA_FIELDS, QUOTA_MAXIMA, quota_usage, site_max_upload_mib
 from annotation.media.segments import segment_steps
@@ -78,7 +79,8 @@ class ProjectListApi(MlListApi):
     @extend_schema(responses={200: ProjectSerializer(many=True), **error_responses(401, 403, 429)}, tags=["projects"])
     def get(self, request):
         return self.paginate(
-            ml_projects(), lambda rows: ProjectSerializer([_project_data(p) for p in rows], many=True).data
+            _scoped(request, ml_projects(), field="pk"),
+            lambda rows: ProjectSerializer([_project_data(p) for p in rows], many=True).data,
         )
 
 
@@ -87,7 +89,7 @@ class ProjectDetailApi(MlApi):
 
     @extend_schema(responses={200: ProjectSerializer, **error_responses(*READ_ERRORS)}, tags=["projects"])
     def get(self, request, project_id: int):
-        project = get_object_or_404(ml_projects(), pk=project_id)
+        project = get_object_or_404(_scoped(request, ml_projects(), field="pk"), pk=project_id)
         return Response(ProjectSerializer(_project_data(project)).data)
 
 
@@ -157,7 +159,7 @@ class ProjectQuotasApi(MlApi):
 
     @extend_schema(responses={200: ProjectQuotasSerializer, **error_responses(*READ_ERRORS)}, tags=["projects"])
     def get(self, request, project_id: int):
-        return Response(ProjectQuotasSerializer(_quotas_data(_project(project_id))).data)
+        return Response(ProjectQuotasSerializer(_quotas_data(_project(request, project_id))).data)
 
     @extend_schema(
         request=InputSerializer,
@@ -165,7 +167,11 @@ class ProjectQuotasApi(MlApi):
         tags=["projects"],
     )
     def patch(self, request, project_id: int):
-        project = _project(project_id)
+        # Only the project's own PMs change its quotas (an ML engineer of it, or a PM of another, gets 404).
+        project = get_object_or_404(
+            scope_to_projects(Project.objects.all(), user=request.user, roles=(PM,), token=request.auth, field="pk"),
+            pk=project_id,
+        )
         data = self.InputSerializer(data=request.data)
         data.is_valid(raise_exception=True)
         project_quotas_update(project=project, values=dict(data.validated_data))
