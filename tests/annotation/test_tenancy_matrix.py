@@ -16,11 +16,14 @@ PM of B, the ML engineer of A, the ML engineer of B, a token limited to A (its o
 of A and B), a superuser. The token persona sends only `Authorization: Token ...`, so pages see a visitor.
 """
 
+import tempfile
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
+from auditlog.models import LogEntry
 from axes.models import AccessAttempt, AccessFailureLog, AccessLog
 from django.contrib import admin
 from django.contrib.auth.models import Group
@@ -36,6 +39,7 @@ from annotation.datasets.exports import export_build, export_create
 from annotation.datasets.filters import DatasetFilters
 from annotation.labeling.leasing import pair_next_for
 from annotation.labeling.pairs import pair_create
+from annotation.labeling.voiding import judgement_void
 from annotation.media.presentations import LEASE, presentation_urls
 from annotation.models import Assignment, Choice, Invitation, Membership, Project
 from qualification.models import (
@@ -48,7 +52,7 @@ from qualification.models import (
 )
 from qualification.services import gold_pair_create
 from reward_models.models import RewardModelRun, SyntheticAnnotator
-from reward_models.services.bundles import bundle_archive_write, bundle_dir_new, bundle_fields
+from reward_models.services.bundles import bundle_store
 
 from factories import make_judged_pairs, make_project, make_ready_segments, make_user
 
@@ -296,6 +300,12 @@ TABLE: dict[str, Entry] = {
         data=lambda w, p: {"action": "pause"},
     ),
     "project-runs": Entry(pm_page, _pk),
+    "project-history": Entry(pm_page, _pk),
+    "gold-pool": Entry(pm_page, _pk),
+    "gold-settings": Entry(pm_page, _pk, method="post", data=lambda w, p: {"gold_clip_reuse": "1"}),
+    "gold-retire": Entry(
+        pm_page, lambda w, p, persona: {"pk": w.project[p].pk, "gold_id": w.spare_gold[p].pk}, method="post"
+    ),
     "project-runs-status": Entry(pm_page, _pk),
     "project-synthetic-start": Entry(pm_page, _pk, method="post"),
     "run-detail": Entry(pm_page, lambda w, p, persona: {"pk": w.run[p].pk}),
@@ -349,6 +359,7 @@ TABLE: dict[str, Entry] = {
     # ML API
     "api-project-list": Entry(ml_api_global),
     "api-project-detail": Entry(ml_api, _project_id),
+    "api-project-quotas": Entry(ml_api, _project_id),
     "api-trajectory-upload": Entry(ml_api, _project_id, method="post"),
     "api-trajectory-detail": Entry(ml_api, lambda w, p, persona: {"trajectory_id": w.trajectory[p].pk}),
     "api-segment-list": Entry(ml_api, _project_id),
@@ -384,7 +395,7 @@ ADMIN_SITE: dict[str, Entry] = {
         admin_nothing_there,
         lambda w, p, persona: {"content_type_id": w.project_content_type, "object_id": w.project[p].pk},
     ),
-    "^(?P<app_label>auth|axes|annotation|qualification|reward_models)/$": Entry(
+    "^(?P<app_label>auth|axes|auditlog|annotation|qualification|reward_models)/$": Entry(
         admin_global, lambda w, p, persona: {"app_label": "annotation"}
     ),
     "(?P<url>.*)$": Entry(admin_nothing_there, lambda w, p, persona: {"url": "no-such-page/"}),
@@ -400,6 +411,7 @@ ADMIN_ROWS: dict[str, Callable[["World", str], object] | None] = {
     "annotation.invitation": lambda w, p: w.invitation[p],
     "annotation.pair": lambda w, p: w.pair[p],
     "annotation.judgement": lambda w, p: w.judgement[p],
+    "annotation.judgementvoid": lambda w, p: w.void[p],
     "annotation.preference": lambda w, p: w.pair[p].preference,
     "annotation.assignment": lambda w, p: w.lease_assignment[p],
     "annotation.datasetexport": lambda w, p: w.export[p],
@@ -417,11 +429,14 @@ ADMIN_ROWS: dict[str, Callable[["World", str], object] | None] = {
     "axes.accessattempt": lambda w, p: w.axes["accessattempt"],
     "axes.accessfailurelog": lambda w, p: w.axes["accessfailurelog"],
     "axes.accesslog": lambda w, p: w.axes["accesslog"],
+    "auditlog.logentry": lambda w, p: w.log_entry[p],
 }
 #: Models whose rows only the system writes: their add page is refused to everyone.
 NO_ADD = ("annotation.judgement", "annotation.datasetexport", "qualification.honeypotanswer",
           "reward_models.syntheticannotator", "axes.accessattempt", "axes.accessfailurelog", "axes.accesslog")  # fmt: skip
-SUPERUSER_ONLY_APPS = ("auth", "axes")
+SUPERUSER_ONLY_APPS = ("auth", "axes", "auditlog")
+#: History, and what is derived from it: nobody adds or deletes these in the admin, superusers included.
+READ_ONLY = ("annotation.judgement", "annotation.judgementvoid", "annotation.preference", "auditlog.logentry")
 
 
 def url_patterns(patterns=None, prefix: str = ""):
@@ -459,8 +474,10 @@ def entry_for(route: str, name: str | None) -> Entry | None:
         def no_args(w, p, persona):
             return {}
 
-        if page == "add/" and label in NO_ADD:
+        if page == "add/" and label in NO_ADD + READ_ONLY:
             return Entry(admin_no_add)
+        if page == "<path:object_id>/delete/" and label in READ_ONLY:
+            return Entry(admin_no_add, of_row)
         if page == "<path:object_id>/":
             return Entry(admin_global, of_row)  # redirects to change/ for any id, found or not
         if label.split(".")[0] in SUPERUSER_ONLY_APPS:
@@ -495,6 +512,7 @@ class World:
         self.invitation, self.membership, self.annotator, self.export, self.run, self.lease = {}, {}, {}, {}, {}, {}
         self.lease_assignment, self.media_token, self.attempt, self.open_attempt, self.item = {}, {}, {}, {}, {}
         self.gold, self.pool_settings, self.honeypot, self.honeypot_answer, self.synthetic = {}, {}, {}, {}, {}
+        self.spare_gold, self.void, self.log_entry = {}, {}, {}
         self.users, segments_by = {}, {}
         for letter in "AB":
             project = make_project(name=f"Tenancy {'Alpha' if letter == 'A' else 'Bravo'}", open_tenancy=False,
@@ -512,17 +530,23 @@ class World:
             self.gold[letter] = gold_pair_create(project=project, segment_a=segments[0], segment_b=segments[1],
                                                  correct="a", explanation="A runs.", use=GoldPair.Use.QUALIFICATION)  # fmt: skip
             self.pool_settings[letter] = GoldPoolSettings.objects.get_or_create(project=project)[0]
+            # A gold pair to retire (the retire URL), and a voided vote (the voids' admin).
+            self.spare_gold[letter] = gold_pair_create(project=project, segment_a=segments[5], segment_b=segments[6],
+                                                       correct="a", explanation="A runs.", use=GoldPair.Use.HONEYPOT)  # fmt: skip
+            self.void[letter] = judgement_void(
+                judgement_id=pairs[1].judgements.first().pk,
+                author=make_user(f"voider{letter}", open_tenancy=False),
+                reason="Matrix test: a vote taken back.",
+            )
+            self.log_entry[letter] = LogEntry.objects.get_for_object(project).first()
             export = export_create(project=project, user=None, filters=DatasetFilters())
             export_build(export_id=export.pk)
             export.refresh_from_db()
             self.export[letter] = export
             run = RewardModelRun.objects.create(project=project, status=RewardModelRun.Status.SUCCEEDED)
-            directory = bundle_dir_new(run)
-            directory.mkdir(parents=True)
-            (directory / "config.json").write_text("{}")
-            RewardModelRun.objects.filter(pk=run.pk).update(
-                **bundle_fields(directory=directory, archive=bundle_archive_write(run=run, directory=directory))
-            )
+            with tempfile.TemporaryDirectory() as tmp:
+                (Path(tmp) / "config.json").write_text("{}")
+                RewardModelRun.objects.filter(pk=run.pk).update(**bundle_store(run=run, directory=Path(tmp)))
             self.run[letter] = run
         for letter in "AB":
             project = self.project[letter]
@@ -745,7 +769,7 @@ def test_creating_a_project_makes_its_creator_its_pm_and_nobody_else_sees_it(wor
 
 
 def test_the_upgrade_puts_existing_pms_and_ml_engineers_on_existing_projects(db):
-    """Migration 0013 (old deployments keep working): every PM (or staff) and ML engineer joins every project."""
+    """Migration 0015 (old deployments keep working): every PM (or staff) and ML engineer joins every project."""
     import importlib
 
     from django.apps import apps
