@@ -3,6 +3,7 @@
 import logging
 import tempfile
 import time
+from collections.abc import Callable
 from datetime import timedelta
 from functools import lru_cache
 from pathlib import Path
@@ -17,6 +18,7 @@ from django.utils import timezone
 from annotation.core.jobs import broker_queue_length, publish
 from annotation.media.arrays import segment_window, trajectory_arrays_load
 from annotation.models import Clip, Project
+from annotation.rendering.encode import cbr_bitrate, clip_padded_size, poster_padded_size
 from annotation.rendering.mjcf import MAX_MJCF_BYTES
 from annotation.rendering.renderer import RenderConfig, get_renderer
 from annotation.sim.envs import env_spec
@@ -111,24 +113,9 @@ def clip_render(*, clip_id: int) -> str:
     if clip is None:
         status = Clip.objects.filter(pk=clip_id).values_list("status", flat=True).first()
         return RenderOutcome.ALREADY_READY if status == Clip.Status.READY else RenderOutcome.IN_PROGRESS
-    segment = clip.segment
-    trajectory = segment.trajectory
-    project = trajectory.project
     started = time.perf_counter()
     try:
-        window = segment_window(
-            _trajectory_arrays(trajectory.data.name, trajectory.created_at.timestamp()),
-            start=segment.start,
-            length=segment.length,
-        )
-        config = render_config_for(project)
-        renderer = get_renderer(project.environment, config, xml=mjcf_xml_for(project))
-        _heartbeat(clip)  # the renderer may have taken a while to create (EGL, model compile)
-        with tempfile.TemporaryDirectory(prefix="clipwise-render-") as tmp:
-            result = renderer.render_segment(
-                window.qpos, window.qvel, src_dt=env_spec(project.environment).dt, out_dir=Path(tmp)
-            )
-            _store_media(clip, result)
+        _render_and_store(clip, config=render_config_for(clip.segment.trajectory.project))
     except Exception as exc:
         Clip.objects.filter(pk=clip.pk).update(
             status=Clip.Status.FAILED, error=f"{type(exc).__name__}: {exc}"[:4000], updated_at=timezone.now()
@@ -137,6 +124,83 @@ def clip_render(*, clip_id: int) -> str:
         raise
     logger.info("rendered clip %s in %.2fs", clip.pk, time.perf_counter() - started)
     return RenderOutcome.RENDERED
+
+
+def _render_and_store(clip: Clip, *, config: RenderConfig) -> None:
+    """Render the clip's segment with these settings and store the files on the clip (status ready)."""
+    segment = clip.segment
+    trajectory = segment.trajectory
+    project = trajectory.project
+    window = segment_window(
+        _trajectory_arrays(trajectory.data.name, trajectory.created_at.timestamp()),
+        start=segment.start,
+        length=segment.length,
+    )
+    renderer = get_renderer(project.environment, config, xml=mjcf_xml_for(project))
+    _heartbeat(clip)  # the renderer may have taken a while to create (EGL, model compile)
+    with tempfile.TemporaryDirectory(prefix="clipwise-render-") as tmp:
+        result = renderer.render_segment(
+            window.qpos, window.qvel, src_dt=env_spec(project.environment).dt, out_dir=Path(tmp)
+        )
+        _store_media(clip, result)
+
+
+def clip_is_padded(*, clip: Clip, config: RenderConfig) -> bool:
+    """Whether a ready clip's files have the constant sizes of these render settings (so they say nothing).
+
+    Clips rendered before constant-bit-rate padding, or at other settings than the project's
+    current ones, have sizes of their own: in a pair, the larger file may tell the better clip.
+    """
+    if not config.constant_size:
+        return True
+    if (clip.width, clip.height, clip.fps) != (config.width, config.height, config.fps) or not clip.n_frames:
+        return False
+    video = clip_padded_size(
+        bitrate=cbr_bitrate(width=config.width, height=config.height, fps=config.fps),
+        n_frames=clip.n_frames,
+        fps=config.fps,
+    )
+    poster = poster_padded_size(width=config.width, height=config.height)
+    try:
+        return default_storage.size(clip.video.name) == video and default_storage.size(clip.poster.name) == poster
+    except (FileNotFoundError, ValueError):
+        return False
+
+
+def clip_rerender(*, clip: Clip, config: RenderConfig | None = None) -> None:
+    """Render a ready clip again (the project's settings, or ``config``) and swap in the new files.
+
+    The clip stays ready throughout: pairs keep being served, and a presentation URL handed out
+    before the swap sends the new files (it names the clip's side of a lease, not a file). The
+    old files are deleted once the swap commits.
+    """
+    _render_and_store(clip, config=config or render_config_for(clip.segment.trajectory.project))
+
+
+def project_clips_pad(
+    *, project: Project, everything: bool = False, dry_run: bool = False, log: Callable[[str], object] = print
+) -> tuple[int, int]:
+    """Re-render the project's ready clips whose files are not at the constant padded size; returns (checked, due).
+
+    everything: re-render every ready clip (after a change of render settings, say). dry_run:
+    only count and list them. Safe to run again: a padded clip is left as it is.
+    """
+    config = render_config_for(project)
+    clips = Clip.objects.filter(segment__project=project, status=Clip.Status.READY).select_related(
+        "segment__trajectory__project"
+    )
+    checked = due = 0
+    for clip in clips.order_by("pk").iterator(chunk_size=200):
+        checked += 1
+        if not everything and clip_is_padded(clip=clip, config=config):
+            continue
+        due += 1
+        if dry_run:
+            log(f"clip {clip.pk} (segment {clip.segment_id}) would be rendered again")
+            continue
+        clip_rerender(clip=clip, config=config)
+        log(f"clip {clip.pk} (segment {clip.segment_id}) rendered again: {default_storage.size(clip.video.name)} bytes")
+    return checked, due
 
 
 def clips_republish_due() -> int:

@@ -3,8 +3,9 @@
 from django.core.management.base import BaseCommand, CommandError
 
 from annotation.core.errors import ClipwiseError
+from annotation.management.projects import project_from_ref
 from annotation.media.trajectories import trajectory_create_from_upload
-from annotation.models import Project, Trajectory
+from annotation.models import Trajectory
 
 
 class Command(BaseCommand):
@@ -21,14 +22,7 @@ class Command(BaseCommand):
         )
 
     def handle(self, *args, **opts):
-        ref = opts["project"]
-        project = (
-            Project.objects.filter(pk=int(ref)).first() if ref.isdigit() else Project.objects.filter(name=ref).first()
-        )
-        if project is None:
-            raise CommandError(
-                f"No project {ref!r}. Existing: {', '.join(Project.objects.values_list('name', flat=True)) or 'none'}."
-            )
+        project = project_from_ref(opts["project"])
         try:
             with open(opts["path"], "rb") as fh:
                 trajectory = trajectory_create_from_upload(
