@@ -190,7 +190,7 @@ def _submit_slow(
     synthetic = timed and user_is_synthetic(annotator.pk)
     watch_s = _watch_seconds(pair) if timed and not synthetic else None
     if project.require_watching and not synthetic:
-        watching_check(served_at=assignment.leased_at, duration_s=watch_s, now=timezone.now())
+        watching_check(served_at=assignment.watch_from or assignment.leased_at, duration_s=watch_s, now=timezone.now())
 
     try:
         with transaction.atomic():
@@ -251,7 +251,7 @@ def _submit_slow(
                 and not synthetic
                 and answer_too_fast(
                     decision_ms=decision_ms,
-                    served_at=assignment.leased_at,
+                    served_at=assignment.watch_from or assignment.leased_at,
                     answered_at=judgement.created_at,
                     duration_s=watch_s,
                     min_decision_ms=project.min_decision_ms,

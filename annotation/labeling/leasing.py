@@ -5,6 +5,9 @@ and not held by a live lease), so concurrent annotators never wait on each other
 the same slot. On PostgreSQL the pick, the lock, the re-check and the insert of the lease are one
 statement (annotation.labeling.sql); other databases (the SQLite demo) take the portable ORM path.
 
+Honeypots come on each annotator's own random schedule, at the project's honeypot rate from their
+first answers on (see pair_next_for), not at a place in the serving order.
+
 An annotator holds at most ``Project.max_live_leases`` live leases on a project (2: the pair on
 screen and the one the page fetched ahead). Both paths count them under a per-annotator lock, so
 racing requests of one account take turns instead of both passing the count.
@@ -20,7 +23,14 @@ from django.utils import timezone
 
 from annotation.access.memberships import membership_check
 from annotation.core.errors import ClipwiseError, Conflict, NotFound
-from annotation.labeling.rules import SERVED_KINDS, parse_uuid
+from annotation.labeling.rules import (
+    WORK_KINDS,
+    honeypot_due,
+    honeypot_due_in_after,
+    honeypot_gap,
+    parse_uuid,
+    watch_from_after,
+)
 from annotation.labeling.sql import LEASE_SQL
 from annotation.models import Assignment, Clip, Membership, Pair, Project, Slot
 
@@ -48,6 +58,11 @@ def pair_next_for(*, annotator, project: Project | int) -> Lease | None:
 
     Order: highest priority first, overlap pairs first, then the pairs closest to
     their required votes. A pair the annotator was already shown is never offered.
+    Honeypots are not in that order: each annotator has a countdown (Membership.honeypot_due_in,
+    rules.honeypot_gap: a random gap around 1 / honeypot_rate, the first within
+    FIRST_HONEYPOT_WITHIN pairs), and when it has run out the next pair is a honeypot if one is
+    free for them. Otherwise a honeypot is served only when no work is left. The lease looks the
+    same either way: same statement, same fields, same media URLs.
     ``project`` may be given by id (the API does, so the common case costs one statement).
 
     At most ``project.max_live_leases`` leases per annotator are live at once. A request beyond
@@ -87,6 +102,14 @@ def pair_next_for(*, annotator, project: Project | int) -> Lease | None:
     return None
 
 
+def _live_watching(*, annotator, project: Project, now: datetime) -> list[tuple[datetime, float | None]]:
+    """The annotator's live leases on the project as (when each could start playing, its longer clip's duration)."""
+    rows = Assignment.objects.filter(
+        annotator=annotator, pair__project=project, state=Assignment.State.LIVE, expires_at__gte=now
+    ).values_list("watch_from", "leased_at", "pair__segment_a__clip__duration_s", "pair__segment_b__clip__duration_s")
+    return [(watch_from or leased_at, max(da or 0.0, db or 0.0)) for watch_from, leased_at, da, db in rows]
+
+
 def _live_leases(*, annotator, project: Project) -> int:
     """The annotator's live leases on the project (the ORM form of sql.LIVE_LEASES)."""
     return Assignment.objects.filter(
@@ -107,6 +130,10 @@ def _lease_lock(cur, annotator_id: int) -> None:
     cur.execute("SELECT pg_advisory_xact_lock(%s, (%s::bigint %% 2147483647)::int)", [LEASE_LOCK_KEY, annotator_id])
 
 
+#: Draws of the honeypot schedule: from the OS, so that nobody can work out the next honeypot.
+_draw = secrets.SystemRandom()
+
+
 def _project_get(project_id: int) -> Project:
     try:
         return Project.objects.get(pk=project_id)
@@ -117,10 +144,12 @@ def _project_get(project_id: int) -> Project:
 def _lease_postgres(*, annotator, project_id: int) -> Lease | None:
     params = {
         "project": project_id,
-        "kinds": list(SERVED_KINDS),
+        "kinds": list(WORK_KINDS),
         "user": annotator.pk,
         "token": uuid.uuid4(),
         "left_is_a": bool(secrets.randbits(1)),
+        "first_u": _draw.random(),
+        "gap_u": _draw.random(),
     }
     # The lease commits softly in a transaction of its own: the lock, then the lease statement.
     # Inside a caller's transaction the soft commit would spread to the rest of it, so it is not used.
@@ -156,36 +185,33 @@ def _lease_portable(*, annotator, project: Project) -> Lease | None:
     now = timezone.now()
     if project.status != Project.Status.ACTIVE or not annotator.is_active:
         return None
-    if not Membership.objects.filter(
-        project=project, user=annotator, status=Membership.Status.ACTIVE, qualified_at__isnull=False
-    ).exists():
-        return None
     with transaction.atomic():
         if connection.vendor == "postgresql":
             with connection.cursor() as cur:
                 _lease_lock(cur, annotator.pk)
+        membership = (
+            Membership.objects.select_for_update()
+            .filter(project=project, user=annotator, status=Membership.Status.ACTIVE, qualified_at__isnull=False)
+            .first()
+        )
+        if membership is None:
+            return None
         if _live_leases(annotator=annotator, project=project) >= project.max_live_leases:
             return None  # pair_next_for says why
-        seen = Assignment.objects.filter(annotator=annotator).values("pair_id")
-        ready = Clip.objects.filter(status=Clip.Status.READY).values("segment_id")
-        slot = (
-            Slot.objects.select_for_update(skip_locked=True, of=("self",))
-            .filter(
-                pair__project=project,
-                pair__state=Pair.State.OPEN,
-                pair__kind__in=SERVED_KINDS,
-                filled=False,
-                pair__segment_a__in=ready,
-                pair__segment_b__in=ready,
-            )
-            .exclude(pair__in=seen)
-            .exclude(holder__isnull=False, lease_expires_at__gte=now)
-            .select_related("pair")
-            .order_by("-pair__priority", "pair__kind_rank", "pair__remaining", "pair__id", "number")
-            .first()
+        rate = project.honeypot_rate
+        due_in = membership.honeypot_due_in
+        if due_in is None:
+            due_in = honeypot_gap(rate=rate, u=_draw.random(), first=True)
+        slot = _free_slot_portable(
+            annotator=annotator, project=project, now=now, due=honeypot_due(due_in=due_in, rate=rate)
         )
         if slot is None:
             return None
+        if rate > 0:
+            membership.honeypot_due_in = honeypot_due_in_after(
+                due_in=due_in, rate=rate, honeypot=slot.pair.kind == Pair.Kind.HONEYPOT, u=_draw.random()
+            )
+            membership.save(update_fields=["honeypot_due_in"])
         if slot.holder_id:
             Assignment.objects.filter(pk=slot.holder_id, state=Assignment.State.LIVE).update(
                 state=Assignment.State.EXPIRED
@@ -195,6 +221,7 @@ def _lease_portable(*, annotator, project: Project) -> Lease | None:
             annotator=annotator,
             left_is_a=bool(secrets.randbits(1)),
             leased_at=now,
+            watch_from=watch_from_after(now=now, live=_live_watching(annotator=annotator, project=project, now=now)),
             expires_at=now + timedelta(minutes=project.lease_minutes),
         )
         slot.holder = assignment
@@ -218,6 +245,36 @@ def _lease_portable(*, annotator, project: Project) -> Lease | None:
         duration_s=a.duration_s,
         n_frames=a.n_frames,
     )
+
+
+def _free_slot_portable(*, annotator, project: Project, now: datetime, due: bool) -> Slot | None:
+    """The free slot the lease statement would pick, locked: a due honeypot, else work, else any honeypot."""
+    seen = Assignment.objects.filter(annotator=annotator).values("pair_id")
+    ready = Clip.objects.filter(status=Clip.Status.READY).values("segment_id")
+    free = (
+        Slot.objects.select_for_update(skip_locked=True, of=("self",))
+        .filter(
+            pair__project=project,
+            pair__state=Pair.State.OPEN,
+            filled=False,
+            pair__segment_a__in=ready,
+            pair__segment_b__in=ready,
+        )
+        .exclude(pair__in=seen)
+        .exclude(holder__isnull=False, lease_expires_at__gte=now)
+        .select_related("pair")
+    )
+    honeypots = free.filter(pair__kind=Pair.Kind.HONEYPOT).order_by(
+        "-pair__priority", "pair__remaining", "pair__id", "number"
+    )
+    work = free.filter(pair__kind__in=WORK_KINDS).order_by(
+        "-pair__priority", "pair__kind_rank", "pair__remaining", "pair__id", "number"
+    )
+    for candidates in (honeypots, work) if due else (work, honeypots):
+        slot = candidates.first()
+        if slot is not None:
+            return slot
+    return None
 
 
 #: Most leases one release request may name (a page holds two: the pair on screen and the next).

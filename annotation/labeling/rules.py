@@ -5,10 +5,11 @@ tests/annotation/test_labeling_rules.py keeps the two equal. The model choices i
 annotation.models (Choice, Preference.Outcome, Pair.Kind) carry the same values.
 """
 
+import math
 import uuid
 from collections import Counter
 from collections.abc import Mapping
-from datetime import datetime
+from datetime import datetime, timedelta
 
 from annotation.core.errors import ClipwiseError, Conflict
 
@@ -20,6 +21,8 @@ OUTCOMES = (A, B, EQUAL, INCOMPARABLE, SPLIT)
 
 #: Kinds of pair that production work serves (gold pairs are for qualification only).
 SERVED_KINDS = ("production", "overlap", "honeypot")
+#: The served kinds that are work, in the serving order; honeypots come by the annotator's schedule.
+WORK_KINDS = ("production", "overlap")
 
 #: Screen answers (what the annotator pressed) -> segment terms, by screen order.
 SCREEN_CHOICES = ("left", "right", "equal", "cant_tell")
@@ -99,6 +102,23 @@ def answer_too_early(*, served_at: datetime, duration_s: float | None, now: date
     return (now - served_at).total_seconds() < WATCH_TOLERANCE * duration_s
 
 
+def watched_at(*, served_at: datetime, duration_s: float | None) -> datetime:
+    """When a pair served at ``served_at`` (clips ``duration_s`` long, the longer one) could have played through once."""
+    return served_at + timedelta(seconds=WATCH_TOLERANCE * (duration_s or 0.0))
+
+
+def watch_from_after(*, now: datetime, live: list[tuple[datetime, float | None]]) -> datetime | None:
+    """When a pair leased ``now`` can start playing, if later than now; None: at once.
+
+    ``live`` holds the annotator's other live leases on the project, as (when each could start
+    playing, its longer clip's duration). Only one pair plays at a time (the page's pair fetched
+    ahead waits for the one on screen), so the new pair's watching time starts once they all could
+    have played through: one watching time never buys two answers. sql.WATCH_FROM states the same.
+    """
+    end = max((watched_at(served_at=start, duration_s=d) for start, d in live), default=now)
+    return end if end > now else None
+
+
 def watching_check(*, served_at: datetime, duration_s: float | None, now: datetime) -> None:
     """Refuse an answer that came before both clips could have played once (answer_too_early), saying why.
 
@@ -139,3 +159,43 @@ def too_fast_pause_due(*, too_fast: list[bool], window: int, share: float) -> bo
         return False
     recent = too_fast[:window]
     return sum(recent) / window > share
+
+
+#: An annotator's first honeypot comes within this many pairs of their first production pair.
+FIRST_HONEYPOT_WITHIN = 10
+#: The longest gap drawn (a honeypot rate near 0 would otherwise overflow the counter).
+MAX_HONEYPOT_GAP = 1_000_000
+
+
+def honeypot_gap(*, rate: float, u: float, first: bool = False) -> int | None:
+    """Pairs to serve before an annotator's next honeypot, drawn from ``u`` (uniform in [0, 1)); None: never.
+
+    Uniform on 0 .. 2/rate - 2, so one pair in 1/rate is a honeypot on average, no gap is longer
+    than 2/rate - 2 and nothing about one gap tells the next. The first gap (``first``: the
+    annotator has had none yet) is at most FIRST_HONEYPOT_WITHIN - 1, so checks start at once.
+    sql.HONEYPOT_GAP states the same rule; tests/annotation/test_labeling_rules.py keeps them equal.
+    """
+    if rate <= 0:
+        return None
+    span = 2 / rate - 1
+    if first:
+        span = min(span, FIRST_HONEYPOT_WITHIN)
+    return int(min(math.floor(u * span), MAX_HONEYPOT_GAP))
+
+
+def honeypot_due(*, due_in: int | None, rate: float) -> bool:
+    """Whether the next pair served should be a honeypot: the annotator's countdown has run out."""
+    return rate > 0 and due_in is not None and due_in <= 0
+
+
+def honeypot_due_in_after(*, due_in: int | None, rate: float, honeypot: bool, u: float) -> int | None:
+    """The annotator's countdown after a pair is served (``due_in``: before it, the first gap drawn if none yet).
+
+    A honeypot served, or one that was due (and none was free), starts a new gap; any other pair
+    counts down by one.
+    """
+    if rate <= 0:
+        return due_in
+    if honeypot or honeypot_due(due_in=due_in, rate=rate):
+        return honeypot_gap(rate=rate, u=u)
+    return due_in - 1

@@ -12,6 +12,7 @@ pause the check starts over from the answers it did not flag.
 """
 
 from django.db import transaction
+from django.db.models.functions import Coalesce
 
 from annotation.access.memberships import membership_set_status
 from annotation.labeling.rules import answer_too_fast, too_fast_pause_due
@@ -34,7 +35,7 @@ def annotator_speed_check(*, annotator_id: int, project: Project) -> bool:
             "pk",
             "decision_ms",
             "created_at",
-            "assignment__leased_at",
+            Coalesce("assignment__watch_from", "assignment__leased_at"),
             "pair__segment_a__clip__duration_s",
             "pair__segment_b__clip__duration_s",
         )[:window]

@@ -7,7 +7,7 @@ tests/annotation/test_aggregation.py and test_labeling_rules.py keep them equal.
 from django.contrib.auth import get_user_model
 
 from annotation.access.roles import SYNTHETIC_ANNOTATOR
-from annotation.labeling.rules import MU, WATCH_TOLERANCE
+from annotation.labeling.rules import FIRST_HONEYPOT_WITHIN, MAX_HONEYPOT_GAP, MU, WATCH_TOLERANCE
 
 #: rules.MU as the branches of a SQL CASE on an outcome.
 MU_CASE = " ".join(f"WHEN '{outcome}' THEN {mu:.1f}" for outcome, mu in MU.items())
@@ -44,30 +44,86 @@ UNDER_LEASE_CAP = (
     f"""({LIVE_LEASES}) < (SELECT cap.max_live_leases FROM annotation_project cap WHERE cap.id = %(project)s)"""
 )
 
-#: The pairs an annotator may be given, in serving order. Pairs are tested once each (not
-#: once per slot): never shown to this annotator, a free slot, both clips ready.
+#: The pairs an annotator may be given (when SCHEDULE's may_lease holds). Pairs are tested once
+#: each (not once per slot): never shown to this annotator, a free slot, both clips ready.
 #: "Never shown" is a probe of the pair's few assignments for each candidate, whatever the
 #: statistics say: OFFSET 0 keeps it a per-candidate subquery and "+ 0" keeps it off the
 #: annotator index. With statistics that still counted an empty assignment table (a new
 #: deployment before autoanalyze, or this box with autovacuum off), PostgreSQL instead held the
 #: annotator's whole history in memory and compared every candidate with all of it
 #: (docs/adr/0003-lease-probes-each-candidate.md).
-CANDIDATES = f"""
-    SELECT p.id, p.priority, p.kind_rank, p.remaining
-    FROM annotation_pair p
-    WHERE p.project_id = %(project)s AND p.state = 'open' AND p.kind = ANY(%(kinds)s)
+CANDIDATE_CHECKS = f"""
       AND NOT EXISTS (SELECT 1 FROM annotation_assignment a WHERE a.pair_id = p.id AND a.annotator_id + 0 = %(user)s OFFSET 0)
       AND EXISTS (SELECT 1 FROM annotation_slot s WHERE s.pair_id = p.id AND {FREE_SLOT})
       AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_a_id AND c.status = 'ready')
       AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_b_id AND c.status = 'ready')
-      AND EXISTS ({MAY_WORK.format(project="%(project)s")})
-      AND {UNDER_LEASE_CAP}
+"""
+
+#: Work pairs (production and overlap, %(kinds)s) in serving order, along pair_serving_idx; branch 1.
+CANDIDATES = f"""
+    SELECT p.id, p.priority, p.kind_rank, p.remaining, 1 AS branch
+    FROM annotation_pair p
+    WHERE p.project_id = %(project)s AND p.state = 'open' AND p.kind = ANY(%(kinds)s)
+      AND (SELECT sched.may_lease FROM sched)
+    {CANDIDATE_CHECKS}
     ORDER BY p.priority DESC, p.kind_rank, p.remaining, p.id
 """
 
 
+def honeypot_gap_sql(*, u: str, rate: str, first: bool) -> str:
+    """rules.honeypot_gap in SQL: the gap drawn from the uniform draw `u` at the rate `rate` (SQL expressions, rate > 0)."""
+    span = f"least(2 / {rate} - 1, {FIRST_HONEYPOT_WITHIN})" if first else f"(2 / {rate} - 1)"
+    return f"least(floor({u} * {span}), {MAX_HONEYPOT_GAP})::int"
+
+
+#: What the lease needs to know about the annotator, once: whether they may have another lease
+#: (they may work here and are under the lease cap; the uncorrelated tests run once), and their
+#: honeypot schedule: the countdown (the first gap drawn from %(first_u)s when they have none yet)
+#: from which a honeypot is due (rules.honeypot_due). One probe of membership_unique; no row
+#: (so no candidates) when they are not a member.
+SCHEDULE = f"""
+    SELECT m.id AS membership_id, pr.honeypot_rate AS rate,
+           EXISTS ({MAY_WORK.format(project="%(project)s")}) AND {UNDER_LEASE_CAP} AS may_lease,
+           coalesce(m.honeypot_due_in, CASE WHEN pr.honeypot_rate > 0 THEN {
+    honeypot_gap_sql(u="%(first_u)s", rate="pr.honeypot_rate", first=True)
+} END) AS due_in
+    FROM annotation_membership m JOIN annotation_project pr ON pr.id = m.project_id
+    WHERE m.project_id = %(project)s AND m.user_id = %(user)s
+"""
+
+#: Open honeypots in their order, along pair_honeypot_serving_idx: branch 0 when one is due, else
+#: branch 2 (after all work: served only when nothing else is left). {due} is the extra condition of
+#: the windowed statement (only when due), so that an annotator not due pays nothing for them.
+HONEYPOT_CANDIDATES = f"""
+    SELECT p.id, p.priority, p.kind_rank, p.remaining,
+           CASE WHEN (SELECT sched.rate > 0 AND sched.due_in <= 0 FROM sched) THEN 0 ELSE 2 END AS branch
+    FROM annotation_pair p
+    WHERE p.project_id = %(project)s AND p.state = 'open' AND p.kind = 'honeypot'
+      AND (SELECT sched.may_lease {{due}} FROM sched)
+    {CANDIDATE_CHECKS}
+    ORDER BY p.priority DESC, p.remaining, p.id
+"""
+
+
+#: When the lease `{a}` of pair `{p}` could have played through once: the longer clip's duration times
+#: WATCH_TOLERANCE after it could start playing (its watch_from, else when it was leased).
+WATCHED_AT = (
+    """coalesce({a}.watch_from, {a}.leased_at) + make_interval(secs => """
+    + str(WATCH_TOLERANCE)
+    + """ * coalesce(
+    (SELECT max(c.duration_s) FROM annotation_clip c WHERE c.segment_id IN ({p}.segment_a_id, {p}.segment_b_id)), 0))"""
+)
+
+#: When the new lease's pair can start playing, if later than now: once the annotator's other live leases on
+#: the project could have played through (rules.watch_from_after). A page holds the pair on screen and one
+#: fetched ahead, and only the one on screen plays: without this, one watching time would buy two answers.
+WATCH_FROM = f"""(SELECT nullif(greatest(now(), max({WATCHED_AT.format(a="l", p="lp")})), now())
+    FROM annotation_assignment l JOIN annotation_pair lp ON lp.id = l.pair_id
+    WHERE l.annotator_id = %(user)s AND l.state = 'live' AND l.expires_at >= now() AND lp.project_id = %(project)s)"""
+
+
 def lease_sql(window: int | None, *, soft_commit: bool) -> str:
-    """The lease statement over the first `window` candidate pairs (None: all of them).
+    """The lease statement over the first `window` candidate pairs of each branch (None: all of them).
 
     soft_commit: the statement is its own transaction and commits without waiting for the
     WAL flush (synchronous_commit off for this transaction only). A lease is soft state: if
@@ -75,20 +131,27 @@ def lease_sql(window: int | None, *, soft_commit: bool) -> str:
     gone and its slot free, and the annotator's answer would be refused as not leased. The
     judgement is committed durably.
 
-    Pick the best free slot among the candidates and lock it (SKIP LOCKED: PostgreSQL
-    re-checks its conditions under the lock), expire the lease it replaces, insert the
-    new lease, take the slot and return the media: one round trip. The uncorrelated
-    membership test runs once; when it fails nothing is returned and the caller finds
-    out why on the slow path.
+    Read the annotator's honeypot schedule; pick the best free slot among the candidates (a due
+    honeypot first, then work, then, in the statement over all candidates, any honeypot) and lock
+    it (SKIP LOCKED: PostgreSQL re-checks its conditions under the lock), expire the lease it
+    replaces, insert the new lease, take the slot, count down the schedule and return the media:
+    one round trip. The uncorrelated membership test runs once; when it fails nothing is returned
+    and the caller finds out why on the slow path.
     """
     limit = f"LIMIT {int(window)}" if window else ""
+    # Windowed: honeypots only when one is due. Over all candidates: also as the last resort.
+    due = "AND sched.rate > 0 AND sched.due_in <= 0" if window else ""
     return f"""
-WITH cand AS ({CANDIDATES} {limit}
+WITH sched AS ({SCHEDULE}
+), cand AS (
+    ({HONEYPOT_CANDIDATES.format(due=due)} {limit})
+    UNION ALL
+    ({CANDIDATES} {limit})
 ), pick AS (
-    SELECT s.id AS slot_id, s.pair_id, s.holder_id AS old_holder
+    SELECT s.id AS slot_id, s.pair_id, s.holder_id AS old_holder, cand.branch
     FROM cand JOIN annotation_slot s ON s.pair_id = cand.id
     WHERE {FREE_SLOT}
-    ORDER BY cand.priority DESC, cand.kind_rank, cand.remaining, cand.id, s.number
+    ORDER BY cand.branch, cand.priority DESC, cand.kind_rank, cand.remaining, cand.id, s.number
     LIMIT 1
     FOR UPDATE OF s SKIP LOCKED
 )""" + (LEASE_TAIL.replace("FROM lease\n", "FROM lease\nCROSS JOIN soft\n") if soft_commit else LEASE_TAIL)
@@ -98,17 +161,29 @@ WITH cand AS ({CANDIDATES} {limit}
 #: other annotators' leases in flight, the statement is run again over all candidates.
 LEASE_WINDOW = 16
 
-LEASE_TAIL = """, expire AS (
+LEASE_TAIL = (
+    """, expire AS (
     UPDATE annotation_assignment a SET state = 'expired'
     FROM pick WHERE a.id = pick.old_holder AND a.state = 'live'
 ), lease AS (
-    INSERT INTO annotation_assignment (pair_id, annotator_id, token, left_is_a, state, leased_at, expires_at)
-    SELECT pick.pair_id, %(user)s, %(token)s, %(left_is_a)s, 'live', now(), now() + pr.lease_minutes * interval '1 minute'
+    INSERT INTO annotation_assignment (pair_id, annotator_id, token, left_is_a, state, leased_at, watch_from, expires_at)
+    SELECT pick.pair_id, %(user)s, %(token)s, %(left_is_a)s, 'live', now(), """
+    + WATCH_FROM
+    + """,
+           now() + pr.lease_minutes * interval '1 minute'
     FROM pick JOIN annotation_project pr ON pr.id = %(project)s
     RETURNING id, pair_id, token, left_is_a, expires_at
 ), hold AS (
     UPDATE annotation_slot s SET holder_id = lease.id, lease_expires_at = lease.expires_at
     FROM lease, pick WHERE s.id = pick.slot_id
+), schedule AS (
+    -- rules.honeypot_due_in_after: a honeypot served, or one due, starts a new gap; other pairs count down.
+    UPDATE annotation_membership m SET honeypot_due_in = CASE
+        WHEN pick.branch <> 1 OR sched.due_in <= 0 THEN """
+    + honeypot_gap_sql(u="%(gap_u)s", rate="sched.rate", first=False)
+    + """
+        ELSE sched.due_in - 1 END
+    FROM sched, pick WHERE m.id = sched.membership_id AND sched.rate > 0
 ), soft AS (
     SELECT set_config('synchronous_commit', 'off', true) AS setting
 )
@@ -119,6 +194,7 @@ JOIN annotation_pair p ON p.id = lease.pair_id
 JOIN annotation_clip ca ON ca.segment_id = p.segment_a_id
 JOIN annotation_clip cb ON cb.segment_id = p.segment_b_id
 """
+)
 #: (window, all) statements, by whether the lease may commit without waiting for the flush.
 LEASE_SQL = {
     soft: (lease_sql(LEASE_WINDOW, soft_commit=soft), lease_sql(None, soft_commit=soft)) for soft in (True, False)
@@ -162,10 +238,9 @@ IS_SYNTHETIC = f"""EXISTS (
     SELECT 1 FROM {get_user_model().groups.through._meta.db_table} ug JOIN auth_group g ON g.id = ug.group_id
     WHERE ug.user_id = %(user)s AND g.name = '{SYNTHETIC_ANNOTATOR}')"""
 
-#: The lease `a` of pair `p` is answered before both clips could have played through once
-#: (rules.answer_too_early: the longer clip's duration times WATCH_TOLERANCE since the lease).
-TOO_EARLY = f"""now() < a.leased_at + make_interval(secs => {WATCH_TOLERANCE} * coalesce(
-    (SELECT max(c.duration_s) FROM annotation_clip c WHERE c.segment_id IN (p.segment_a_id, p.segment_b_id)), 0))"""
+#: The lease `a` of pair `p` is answered before both clips could have played through once (rules.answer_too_early).
+TOO_EARLY = f"""now() < {WATCHED_AT.format(a="a", p="p")}"""
+
 
 #: rules.answer_too_fast, for the speed check: only a project that checks speed reads the clips
 #: or the groups, and only for an answer reported faster than min_decision_ms or early.

@@ -41,6 +41,7 @@ class Pair(models.Model):
     priority = models.FloatField(default=0.0, help_text="Higher is served first (active selection).")
     state = models.CharField(max_length=16, choices=State.choices, default=State.OPEN)
     #: Serving order, kept by the database: overlap pairs first (0), then pairs closest to their votes.
+    #: Honeypots are not in this order: each annotator meets them on their own schedule (leasing).
     kind_rank = models.GeneratedField(
         expression=models.Case(models.When(kind="overlap", then=0), default=1),
         output_field=models.SmallIntegerField(),
@@ -71,6 +72,12 @@ class Pair(models.Model):
             # The lease walks this index in order and stops at the first pair with a free slot.
             models.Index(
                 fields=["project", "state", "-priority", "kind_rank", "remaining", "id"], name="pair_serving_idx"
+            ),
+            # The lease's honeypot branch (an annotator due a honeypot): the open honeypots in serving order.
+            models.Index(
+                fields=["project", "-priority", "remaining", "id"],
+                condition=Q(state="open", kind="honeypot"),
+                name="pair_honeypot_serving_idx",
             ),
             # The beat sweep's "open with all its votes" pairs: a vote whose follow-up is pending
             # (a split, a honeypot, a race) or died. Nearly always empty, so the sweep reads nothing.
@@ -126,6 +133,12 @@ class Assignment(models.Model):
     left_is_a = models.BooleanField(help_text="Screen order: segment A was on the left.")
     state = models.CharField(max_length=16, choices=State.choices, default=State.LIVE)
     leased_at = models.DateTimeField()
+    watch_from = models.DateTimeField(
+        null=True,
+        blank=True,
+        help_text="When the pair could start playing, if later than the lease: a pair fetched ahead waits until "
+        "the annotator's pair on screen could have played through. Watching is measured from here.",
+    )
     expires_at = models.DateTimeField()
 
     class Meta:

@@ -203,6 +203,13 @@ class Membership(models.Model):
         null=True, blank=True, help_text="When the annotator passed the qualification test."
     )
     admitted_at = models.DateTimeField(auto_now_add=True)
+    honeypot_due_in = models.PositiveIntegerField(
+        null=True,
+        blank=True,
+        editable=False,
+        help_text="Pairs still to serve before this annotator's next honeypot (drawn at random around "
+        "1 / honeypot_rate; empty until their first production pair).",
+    )
 
     class Meta:
         constraints = [models.UniqueConstraint(fields=["project", "user"], name="membership_unique")]

@@ -220,19 +220,20 @@ def _member_returns(bundle: RewardBundle, *, segments: list, obs: torch.Tensor, 
 
 
 def _spread_quality_pairs(*, project: Project, priorities: list[float]) -> int:
-    """Give open honeypot and overlap pairs priorities spread evenly through the active order.
+    """Give open overlap pairs priorities spread evenly through the active order.
 
-    Without this, active pairs (priority >= 1) would be served before every honeypot and
-    overlap pair (priority 0): no honeypot would check anyone, and agreement would not be
-    measured, until the active pairs ran out. Each kind takes its share of the order
-    (honeypot_rate, overlap_fraction), at most as many as are open with votes to collect.
+    Without this, active pairs (priority >= 1) would be served before every overlap pair
+    (priority 0): agreement would not be measured until the active pairs ran out. Overlap pairs
+    take their share of the order (overlap_fraction), at most as many as are open with votes to
+    collect. Honeypots need no place in the order: each annotator meets them on their own
+    schedule (annotation.labeling.leasing.pair_next_for).
     """
     if not priorities:
         return 0
     ranked = sorted(priorities, reverse=True)
     n = len(ranked)
     spread = 0
-    for kind, rate in ((Pair.Kind.HONEYPOT, project.honeypot_rate), (Pair.Kind.OVERLAP, project.overlap_fraction)):
+    for kind, rate in ((Pair.Kind.OVERLAP, project.overlap_fraction),):
         if rate <= 0:
             continue
         wanted = int(round(n * rate / max(1e-9, 1.0 - rate)))

@@ -6,7 +6,9 @@ Each rule is tested on the one-statement PostgreSQL path and on the portable ORM
 """
 
 import itertools
+import re
 import threading
+import time
 import uuid
 from datetime import UTC, datetime, timedelta
 
@@ -258,6 +260,52 @@ def test_watching_is_measured_against_the_longer_clip(path):
     assert _submit(user, lease).created
 
 
+def _sleep_until(t0, seconds):
+    time.sleep(max(0.0, t0 + seconds - time.monotonic()))
+
+
+@pytest.mark.django_db(transaction=True)  # real time: each lease and answer its own transaction, as on the site
+def test_the_pair_fetched_ahead_starts_its_watching_time_after_the_pair_on_screen_so_prefetch_does_not_double_the_rate(
+    path,
+):
+    # Both leases taken at once, as the label page does (the pair on screen and the one ahead), then both answered as
+    # soon as the server allows: one watching time (0.9 x 1.5 s) must not buy two answers.
+    project = make_project(require_watching=True)
+    _pairs(project, 4)
+    user = _annotator("doubler", project)
+    t0 = time.monotonic()
+    shown, ahead = pair_next_for(annotator=user, project=project), pair_next_for(annotator=user, project=project)
+    _sleep_until(t0, 1.45)
+    assert _submit(user, shown).created
+    with pytest.raises(Conflict) as early:
+        _submit(user, ahead)
+    assert early.value.code == "answered_too_early"
+    _sleep_until(t0, 2.8)  # both pairs' watching times, one after the other: 2 x 0.9 x 1.5 s = 2.7 s
+    assert _submit(user, ahead).created
+    # The next pair fetched ahead waits for the one now on screen, whichever order the requests came in.
+    third = pair_next_for(annotator=user, project=project)
+    fourth = pair_next_for(annotator=user, project=project)
+    _sleep_until(t0, 2.8 + 1.4)
+    assert _submit(user, third).created
+    with pytest.raises(Conflict):
+        _submit(user, fourth)
+
+
+@pytest.mark.django_db(transaction=True)
+def test_an_annotator_who_watches_each_pair_in_turn_is_never_refused_with_a_pair_fetched_ahead(path):
+    project = make_project(require_watching=True)
+    _pairs(project, 4)
+    user = _annotator("honest", project)
+    shown = pair_next_for(annotator=user, project=project)
+    for _ in range(3):
+        ahead = pair_next_for(annotator=user, project=project)  # fetched while `shown` plays
+        time.sleep(CLIP_S + 0.05)  # `shown` plays through, then it is answered and `ahead` comes on screen
+        assert _submit(user, shown).created
+        shown = ahead
+    time.sleep(CLIP_S + 0.05)
+    assert _submit(user, shown).created
+
+
 def test_a_project_that_does_not_require_watching_takes_an_answer_at_once(path):
     project = make_project(require_watching=False)
     _pairs(project, 3)
@@ -460,3 +508,77 @@ def test_a_late_answer_is_told_the_remaining_votes_are_held_by_others_or_that_th
     with pytest.raises(Conflict) as full:
         _submit(alice, late)
     assert full.value.code == "lease_expired" and "has all its votes now" in full.value.message
+
+
+# --- honeypots from the first answers, at the project's rate, on each annotator's own schedule ---------
+
+
+def _honeypot_project(rate, *, n_work, n_honeypots):
+    """A project at honeypot_rate `rate`: n_work work pairs (overlap first in the serving order), n_honeypots honeypots."""
+    project = make_project(honeypot_rate=rate, require_watching=False, too_fast_window=0, max_live_leases=2)
+    segs = make_ready_segments(project, 24)
+    work = list(itertools.islice(itertools.combinations(segs[2:], 2), n_work))
+    for k, (a, b) in enumerate(work):
+        # Half overlap pairs: the serving order puts them all first (the order that used to keep honeypots back).
+        pair_create(
+            project=project, segment_a=a, segment_b=b, kind=Pair.Kind.OVERLAP if k % 2 else Pair.Kind.PRODUCTION
+        )
+    for _ in range(n_honeypots):
+        pair_create(project=project, segment_a=segs[0], segment_b=segs[1], kind=Pair.Kind.HONEYPOT)
+    return project
+
+
+def _served_kinds(user, project, n):
+    """Lease and answer n pairs; the kind of each, in the order served."""
+    kinds = []
+    for _ in range(n):
+        lease = pair_next_for(annotator=user, project=project)
+        kinds.append(Pair.objects.get(pk=lease.pair_id).kind)
+        _submit(user, lease)
+    return kinds
+
+
+def test_honeypots_come_from_the_first_answers_at_the_project_rate_with_bounded_random_gaps(path):
+    project = _honeypot_project(0.2, n_work=120, n_honeypots=60)
+    schedules = []
+    for name in ("ann", "bea"):
+        kinds = _served_kinds(_annotator(name, project), project, 100)
+        at = [k for k, kind in enumerate(kinds) if kind == Pair.Kind.HONEYPOT]
+        gaps = [b - a - 1 for a, b in itertools.pairwise(at)]
+        # The first within FIRST_HONEYPOT_WITHIN answers; then work gaps uniform on 0 .. 2 / 0.2 - 2 = 8 (mean 4).
+        assert at and at[0] < 10, at
+        assert max(gaps) <= 8, gaps
+        assert 12 <= len(at) <= 32, at  # one in five on average: 20 expected, at least 1 + 90 // 9 = 11 by the bound
+        schedules.append(at)
+    assert schedules[0] != schedules[1]  # each annotator draws their own schedule
+
+
+def test_no_honeypot_is_served_ahead_of_work_at_rate_zero_and_one_is_served_when_no_work_is_left(path):
+    project = _honeypot_project(0.0, n_work=6, n_honeypots=2)
+    user = _annotator("zed", project)
+    kinds = _served_kinds(user, project, 7)
+    assert kinds == [Pair.Kind.OVERLAP] * 3 + [Pair.Kind.PRODUCTION] * 3 + [Pair.Kind.HONEYPOT]
+    assert Membership.objects.get(project=project, user=user).honeypot_due_in is None
+
+
+def test_a_honeypot_is_served_through_the_same_api_with_the_same_fields_and_url_shapes(path):
+    project = _honeypot_project(1.0, n_work=4, n_honeypots=4)  # at rate 1 every pair is a honeypot while one is free
+    user = _annotator("hal", project)
+    client = Client()
+    client.force_login(user)
+    url = f"/api/v1/projects/{project.pk}/next-pair"
+    honeypot = client.post(url)
+    Project.objects.filter(pk=project.pk).update(honeypot_rate=0.0)
+    work = client.post(url)
+    assert honeypot.status_code == work.status_code == 200
+    kinds = Assignment.objects.filter(annotator=user).order_by("id").values_list("pair__kind", flat=True)
+    assert list(kinds) == [Pair.Kind.HONEYPOT, Pair.Kind.OVERLAP]
+
+    def shape(value):
+        """The fields of a response, with the type of each value and the shape of each string (words blanked)."""
+        if isinstance(value, dict):
+            return {k: shape(v) for k, v in value.items()}
+        return re.sub(r"[\w-]+", "x", value) if isinstance(value, str) else type(value).__name__
+
+    assert shape(honeypot.json()) == shape(work.json())
+    assert sorted(honeypot.headers) == sorted(work.headers)

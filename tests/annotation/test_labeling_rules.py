@@ -55,3 +55,33 @@ def test_a_screen_answer_maps_to_segment_terms_by_screen_order():
     with pytest.raises(ClipwiseError) as err:
         rules.screen_to_segment("up", left_is_a=True)
     assert err.value.field == "choice" and "left, right, equal, cant_tell" in err.value.message
+
+
+@pytest.mark.parametrize("first", [False, True], ids=["gap", "first-gap"])
+def test_the_sql_honeypot_gap_is_the_python_one(first):
+    rates = [1.0, 0.9, 0.5, 0.25, 0.2, 0.15, 0.1, 0.05, 0.01, 1e-3, 1e-9]
+    draws = [0.0, 1e-12, 0.05, 0.1, 1 / 3, 0.5, 0.7, 0.95, 0.999999, 1 - 2**-53]
+    with connection.cursor() as cur:
+        for rate in rates:
+            for u in draws:
+                cur.execute(
+                    f"SELECT {sql.honeypot_gap_sql(u='%(u)s', rate='pr.rate', first=first)} FROM (SELECT %(rate)s AS rate) pr",
+                    {"u": u, "rate": rate},
+                )
+                (gap,) = cur.fetchone()
+                assert gap == rules.honeypot_gap(rate=rate, u=u, first=first), (rate, u)
+
+
+def test_honeypot_gaps_average_one_in_rate_and_the_first_comes_early():
+    us = [(k + 0.5) / 10_000 for k in range(10_000)]  # evenly spread draws: the mean of the distribution
+    for rate in (0.5, 0.2, 0.1, 0.05):
+        gaps = [rules.honeypot_gap(rate=rate, u=u) for u in us]
+        assert min(gaps) == 0 and max(gaps) <= 2 / rate - 2
+        assert abs(1 / (1 + sum(gaps) / len(gaps)) - rate) < 0.01 * rate + 0.002  # one pair in 1/rate
+        assert max(rules.honeypot_gap(rate=rate, u=u, first=True) for u in us) < rules.FIRST_HONEYPOT_WITHIN
+    assert rules.honeypot_gap(rate=1.0, u=0.99) == 0
+    assert rules.honeypot_gap(rate=0.0, u=0.5) is None
+    assert rules.honeypot_due_in_after(due_in=3, rate=0.2, honeypot=False, u=0.5) == 2
+    assert rules.honeypot_due_in_after(due_in=3, rate=0.2, honeypot=True, u=0.5) == 4
+    assert rules.honeypot_due_in_after(due_in=0, rate=0.2, honeypot=False, u=0.0) == 0  # due, none free: start over
+    assert rules.honeypot_due_in_after(due_in=None, rate=0.0, honeypot=False, u=0.5) is None

@@ -391,18 +391,14 @@ def test_bots_at_work_are_paused_by_honeypots_or_the_speed_check_before_their_10
               f"{honeypots.filter(correct=True).count()} of {honeypots.count()} scored right), then "
               f"{outcome.refused and outcome.refused.get('code')}; membership {membership.status}: "
               f"{membership.status_reason!r}")  # fmt: skip
-    late = []
     for name, (outcome, membership, honeypots_answered) in seen.items():
         if name == "honest":
             assert outcome.answered == PRODUCTION_ANSWERS and outcome.refused is None
             assert membership.status == Membership.Status.ACTIVE
-        elif membership.status != Membership.Status.PAUSED and honeypots_answered < project.honeypot_min_count:
-            late.append(f"{name}: {honeypots_answered} honeypots in {outcome.answered} answers")
+            # Honeypots come from the first answers on, one in 1 / honeypot_rate (here 5) with gaps of at most 8:
+            # at least 11 in 100 answers, so "never paused" means it was checked.
+            assert honeypots_answered >= 11
         else:
             assert membership.status == Membership.Status.PAUSED, f"{name} was never paused"
             assert outcome.answered < PRODUCTION_ANSWERS
             assert outcome.refused and outcome.refused["code"] == "paused"
-    if late:
-        # Found by this suite: the lease order (overlap pairs first, then the pairs closest to complete) serves a new
-        # annotator honeypots only after the overlap set (here about 90 answers in), whatever the honeypot rate.
-        pytest.xfail("honeypots served too late to judge within 100 answers: " + "; ".join(late))

@@ -203,11 +203,7 @@ def test_nothing_served_during_a_test_and_50_answers_identifies_gold_or_honeypot
         f"right {right} of {n} = {right / n:.1%}, 95% interval [{low:.1%}, {high:.1%}]; {ties} of {n} sizes equal; "
         f"distinct video sizes served {sorted(set(size.values()))}"
     )
-    assert n >= project.qualification_size
+    # Honeypots from the first answers on: the first within 10, then gaps of at most 2 / 0.2 - 2 = 8 pairs, so at
+    # least 5 among 50 answers (10 expected).
+    assert n - project.qualification_size >= 5
     assert low <= 0.5 <= high
-    honeypots_served = n - project.qualification_size
-    if honeypots_served < 3:
-        # Found by this scanner: the lease order (overlap pairs first, then the pairs closest to complete) serves a
-        # new annotator no honeypot in their first answers, whatever the project's honeypot rate.
-        pytest.xfail(f"only {honeypots_served} honeypots among the first {PRODUCTION_ANSWERS} answers: honeypots are "
-                     "served after the overlap pairs, not at the project's rate")  # fmt: skip

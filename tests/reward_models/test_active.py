@@ -142,7 +142,9 @@ def test_a_pair_the_ensemble_disagrees_on_is_served_before_one_it_agrees_on(acti
     assert project_rescore(run=run) == 0  # a repeated task queues nothing more
 
 
-def test_new_random_pairs_stay_behind_active_ones_and_quality_pairs_are_spread_through_them(active_project):
+def test_new_random_pairs_stay_behind_active_ones_overlap_pairs_are_spread_through_them_and_honeypots_come_early(
+    active_project,
+):
     project, s = active_project
     project.honeypot_rate = 0.25
     project.overlap_fraction = 0.2
@@ -155,11 +157,9 @@ def test_new_random_pairs_stay_behind_active_ones_and_quality_pairs_are_spread_t
         Pair.objects.filter(project=project, kind="production", state="open").values_list("priority", flat=True)
     )
     assert len(active) == 5 and active[0] > 1.0
-    honeypot.refresh_from_db()
     overlap.refresh_from_db()
     # Spread through the active order: below its first pairs, above its last ones.
-    for qc in (honeypot, overlap):
-        assert active[0] < qc.priority < active[-1], (qc.kind, qc.priority, active)
+    assert active[0] < overlap.priority < active[-1], (overlap.priority, active)
     later = pair_create(project=project, segment_a=s["zero"], segment_b=s["up"])  # a random pair sampled afterwards
     project.max_live_leases = 10  # lease the whole queue to read its order
     project.save(update_fields=["max_live_leases"])
@@ -169,7 +169,9 @@ def test_new_random_pairs_stay_behind_active_ones_and_quality_pairs_are_spread_t
     while (lease := pair_next_for(annotator=ada, project=project)) is not None:
         served.append(lease.pair_id)
     assert len(served) == 8 and served[-1] == later.pk  # random pairs come after every active pair
-    assert 1 <= served.index(honeypot.pk) <= 5 and 1 <= served.index(overlap.pk) <= 5
+    assert 1 <= served.index(overlap.pk) <= 5
+    # The honeypot is not in the order: it comes on ada's schedule, within 2 / honeypot_rate - 1 pairs.
+    assert served.index(honeypot.pk) <= 6
 
 
 def test_queries_are_drawn_among_the_newest_rollouts_and_older_queued_ones_drop_behind_them(active_project):
