@@ -23,7 +23,7 @@ require watching and has the speed check off (require_watching=False, too_fast_w
 measures the server's cost per cycle, not a person's pace. Each annotator holds one lease at a
 time, under the default lease cap of 2.
 
-It creates (and at the end drops) the database clipwise_bench on 127.0.0.1:5432.
+It creates (and at the end drops) the database clipwise_bench (BENCH_DB names another) on 127.0.0.1:5432.
 Only 127.0.0.1 is contacted. Results: bench/RESULTS.md, section "annotate_load".
 """
 
@@ -45,7 +45,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-DB_NAME = "clipwise_bench"
+DB_NAME = os.environ.get("BENCH_DB", "clipwise_bench")  # another name where several people share the box
 PORT = int(os.environ.get("BENCH_PORT", "18765"))
 RESULTS_LOCK = threading.Lock()
 
