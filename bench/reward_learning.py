@@ -83,6 +83,7 @@ class Segments:
     obs: np.ndarray  # (S, L, 17) float32
     act: np.ndarray  # (S, L, 6) float32
     rewards: np.ndarray  # (S, L) float64 true per-step reward
+    qpos: np.ndarray  # (S, L, 9) float64 MjData.qpos of each step's observation (for rendering frames)
 
     @property
     def returns(self) -> np.ndarray:
@@ -98,7 +99,7 @@ def _rollout_fn():
         def run(kind: str, noise: float, steps: int, rng: np.random.Generator):
             policy = make_policy(kind, ENV_ID, noise_std=noise) if kind == "gait" else make_policy(kind, ENV_ID)
             tr = rollout(ENV_ID, policy, steps=steps, rng=rng)
-            return tr.observations, tr.actions, tr.rewards
+            return tr.observations, tr.actions, tr.rewards, tr.qpos
 
         return run, "annotation.sim"
     except Exception:  # noqa: BLE001 - the other engineer's module may not be there yet
@@ -109,7 +110,7 @@ def _rollout_fn():
             obs, _ = env.reset(seed=int(rng.integers(2**31)))
             phase0 = rng.uniform(0, 2 * math.pi)
             dt = env.unwrapped.dt  # type: ignore[attr-defined]
-            o, a, r = [], [], []
+            o, a, r, q = [], [], [], []
             for t in range(steps):
                 if kind == "random":
                     action = rng.uniform(-1, 1, 6)
@@ -119,11 +120,12 @@ def _rollout_fn():
                     action = action + rng.normal(0, noise, 6)
                 action = np.clip(action, -1, 1).astype(np.float32)
                 o.append(obs)
+                q.append(env.unwrapped.data.qpos.copy())  # type: ignore[attr-defined]
                 a.append(action)
                 obs, rew, *_ = env.step(action)
                 r.append(rew)
             env.close()
-            return np.asarray(o, np.float32), np.asarray(a, np.float32), np.asarray(r)
+            return np.asarray(o, np.float32), np.asarray(a, np.float32), np.asarray(r), np.asarray(q)
 
         return run, "gymnasium (fallback)"
 
@@ -131,15 +133,16 @@ def _rollout_fn():
 def collect(n_traj: int, steps: int, rng: np.random.Generator) -> Segments:
     """n_traj trajectories cycling through POLICY_MIX, cut into 50-step segments."""
     run, _ = _rollout_fn()
-    obs, act, rew = [], [], []
+    obs, act, rew, qpos = [], [], [], []
     for i in range(n_traj):
         kind, noise = POLICY_MIX[i % len(POLICY_MIX)]
-        o, a, r = run(kind, noise, steps, rng)
+        o, a, r, q = run(kind, noise, steps, rng)
         n = (len(r) // SEG_LEN) * SEG_LEN
         obs.append(o[:n].reshape(-1, SEG_LEN, o.shape[-1]))
         act.append(a[:n].reshape(-1, SEG_LEN, a.shape[-1]))
         rew.append(np.asarray(r[:n], np.float64).reshape(-1, SEG_LEN))
-    return Segments(np.concatenate(obs), np.concatenate(act), np.concatenate(rew))
+        qpos.append(np.asarray(q[:n], np.float64).reshape(-1, SEG_LEN, q.shape[-1]))
+    return Segments(np.concatenate(obs), np.concatenate(act), np.concatenate(rew), np.concatenate(qpos))
 
 
 def random_pairs(n: int, n_segments: int, rng: np.random.Generator) -> np.ndarray:
@@ -155,18 +158,25 @@ def random_pairs(n: int, n_segments: int, rng: np.random.Generator) -> np.ndarra
     return np.asarray(out, np.int64)
 
 
-def make_data(seg: Segments, pairs: np.ndarray, choices: np.ndarray) -> PreferenceData:
-    """PreferenceData over all segments for the given labeled pairs (can't-tell dropped)."""
+def make_data(
+    seg: Segments, pairs: np.ndarray, choices: np.ndarray, *, embeddings: torch.Tensor | None = None
+) -> PreferenceData:
+    """PreferenceData over all segments for the given labeled pairs (can't-tell dropped): the
+    segments' states, or with embeddings (S, F, E) their frames' embeddings instead."""
     mu = [choice_to_mu(c) for c in choices]
     keep = np.array([m is not None for m in mu])
+    inputs = (
+        {"segments_obs": torch.as_tensor(seg.obs), "segments_act": torch.as_tensor(seg.act)}
+        if embeddings is None
+        else {"segments_emb": embeddings}
+    )
     return PreferenceData(
         idx_a=torch.as_tensor(pairs[keep, 0]),
         idx_b=torch.as_tensor(pairs[keep, 1]),
         mu_a=torch.as_tensor(np.array([m for m in mu if m is not None], np.float32)),
-        segments_obs=torch.as_tensor(seg.obs),
-        segments_act=torch.as_tensor(seg.act),
         true_returns=torch.as_tensor(seg.returns, dtype=torch.float32),
         n_dropped=int((~keep).sum()),
+        **inputs,
     )
 
 
@@ -195,8 +205,10 @@ class HeldOut:
         pd = pred[self.pairs[:, 0]] - pred[self.pairs[:, 1]]
         return float(((pd > 0) == self.a_better)[self.decisive].mean())
 
-    def score(self, model: torch.nn.Module) -> dict[str, float]:
-        pred = segment_returns(model, self.inputs, batch_size=512).mean(axis=0)
+    def score(self, model: torch.nn.Module, inputs: tuple[torch.Tensor, ...] | None = None) -> dict[str, float]:
+        """Held-out pair accuracy and Pearson with the true return; inputs: the held-out
+        segments as the model reads them (default: their observations and actions)."""
+        pred = segment_returns(model, inputs or self.inputs, batch_size=512).mean(axis=0)
         pd = pred[self.pairs[:, 0]] - pred[self.pairs[:, 1]]
         acc = float(((pd > 0) == self.a_better)[self.decisive].mean())
         return {"accuracy": acc, "pearson": float(np.corrcoef(pred, self.seg.returns)[0, 1])}
@@ -221,10 +233,18 @@ def label_curve(
     cfg: TrainConfig,
     log,
     first: TrainResult | None = None,
+    embeddings: tuple[torch.Tensor, torch.Tensor] | None = None,
+    on_result=None,
 ) -> tuple[list[dict[str, Any]], TrainResult]:
     """Train at each label count; random = nested prefixes of the shuffled candidates,
     active = the same first labels(0) pairs, then each checkpoint's new labels chosen in one
-    round by the previous model's disagreement. Returns the rows and the first model."""
+    round by the previous model's disagreement. Returns the rows and the first model.
+
+    embeddings: (training, held-out) frame embeddings (S, F, E) to train and score on instead
+    of the states (random pairs only). on_result(labels, result) sees each trained model."""
+    if active and embeddings is not None:
+        raise ValueError("active selection reads state features: random pairs only with embeddings")
+    train_emb, held_inputs = (None, None) if embeddings is None else (embeddings[0], (embeddings[1],))
     rows = []
     feats = segment_features(train_seg.obs, train_seg.act)
     inputs = (torch.as_tensor(train_seg.obs), torch.as_tensor(train_seg.act))
@@ -247,10 +267,12 @@ def label_curve(
         if i == 0 and first is not None:
             result = first
         else:
-            result = train(make_data(train_seg, cand_pairs[chosen], cand_choices[chosen]), cfg)
+            result = train(make_data(train_seg, cand_pairs[chosen], cand_choices[chosen], embeddings=train_emb), cfg)
         if i == 0:
             first_result = result
-        s = held.score(result.model)
+        if on_result is not None:
+            on_result(int(len(chosen)), result)
+        s = held.score(result.model, held_inputs)
         row = {
             "strategy": "active" if active else "random",
             "labels": int(len(chosen)),
@@ -468,6 +490,44 @@ def machine() -> str:
     return f"{os.cpu_count()} cores, {model}, torch {torch.__version__}, Python {platform.python_version()}"
 
 
+@dataclass
+class BenchData:
+    """The bench's segments, labeled candidate pairs and held-out pairs (one seed)."""
+
+    train_seg: Segments
+    held_seg: Segments
+    held: HeldOut
+    cand_pairs: np.ndarray  # (n_cand, 2) random pairs over the training segments; prefixes are the label sets
+    cand_choices: np.ndarray  # (n_cand,) the mistake teacher's answers
+    source: str  # where the rollouts came from
+    difficulty: dict[float, float]  # Pearson -> accuracy of noisy true returns on the held-out pairs
+
+
+def build_data(*, quick: bool, seed: int, labels: list[int], log) -> BenchData:
+    """Roll out, cut, pair and judge: the same data (and pairs) for a seed and label list, whichever bench asks."""
+    n_train_traj, n_held_traj, steps = (16, 8, 1000) if quick else (48, 16, 1000)
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    _, source = _rollout_fn()
+    train_seg = collect(n_train_traj, steps, rng)
+    held_seg = collect(n_held_traj, steps, rng)
+    log(
+        f"data ({source}): {len(train_seg.returns)} train segments, {len(held_seg.returns)} held-out segments "
+        f"of {SEG_LEN} steps; true segment return range {train_seg.returns.min():.0f} .. {train_seg.returns.max():.0f}; "
+        f"{time.perf_counter() - t0:.1f} s"
+    )
+    held = HeldOut(held_seg, 2000, rng)
+    ref = {p: held.noisy_truth_accuracy(p, np.random.default_rng(1)) for p in (0.97, 0.99, 0.995)}
+    log(
+        "held-out difficulty: true return + noise at Pearson "
+        + ", ".join(f"{p} -> acc {a:.3f}" for p, a in ref.items())
+    )
+    n_cand = max(20000, 4 * max(labels))
+    cand_pairs = random_pairs(n_cand, len(train_seg.returns), rng)
+    cand_choices = mistake(MISTAKE_EPS).judge_pairs(train_seg.rewards, cand_pairs, rng)
+    return BenchData(train_seg, held_seg, held, cand_pairs, cand_choices, source, ref)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="100/300 labels, fewer trajectories, 5-epoch speed check")
@@ -514,30 +574,16 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(args.threads)
     labels = [int(x) for x in (args.labels or ("100,300" if args.quick else "100,300,700,1400,3000")).split(",")]
-    n_train_traj, n_held_traj, steps = (16, 8, 1000) if args.quick else (48, 16, 1000)
-    rng = np.random.default_rng(args.seed)
 
     def log(msg: str) -> None:
         print(msg, flush=True)
 
     t0 = time.perf_counter()
-    _, source = _rollout_fn()
-    train_seg = collect(n_train_traj, steps, rng)
-    held_seg = collect(n_held_traj, steps, rng)
-    log(
-        f"data ({source}): {len(train_seg.returns)} train segments, {len(held_seg.returns)} held-out segments "
-        f"of {SEG_LEN} steps; true segment return range {train_seg.returns.min():.0f} .. {train_seg.returns.max():.0f}; "
-        f"{time.perf_counter() - t0:.1f} s"
-    )
-    held = HeldOut(held_seg, 2000, rng)
-    ref = {p: held.noisy_truth_accuracy(p, np.random.default_rng(1)) for p in (0.97, 0.99, 0.995)}
-    log(
-        "held-out difficulty: true return + noise at Pearson "
-        + ", ".join(f"{p} -> acc {a:.3f}" for p, a in ref.items())
-    )
-    n_cand = max(20000, 4 * max(labels))
-    cand_pairs = random_pairs(n_cand, len(train_seg.returns), rng)
-    cand_choices = mistake(MISTAKE_EPS).judge_pairs(train_seg.rewards, cand_pairs, rng)
+    bd = build_data(quick=args.quick, seed=args.seed, labels=labels, log=log)
+    train_seg, held_seg, held, cand_pairs, cand_choices = (
+        bd.train_seg, bd.held_seg, bd.held, bd.cand_pairs, bd.cand_choices
+    )  # fmt: skip
+    source, ref = bd.source, bd.difficulty
     if args.dump_data:
         n_speed = 300 if args.quick else 3000
         np.savez_compressed(
