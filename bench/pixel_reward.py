@@ -15,14 +15,15 @@ Arms, at each label count (default 300, 700, 1400), same pairs and teacher:
 - last block: the frozen arm's selected model (the one trained on the 80% split) with ResNet-18's
   layer4 unfrozen as well (its BatchNorm statistics fixed), trained by the same trainer on
   cached layer3 feature maps, so each step runs only layer4 and the head; at --finetune-labels
-  (default 300) and at most --finetune-epochs epochs, since it is ~50x the head's cost per frame;
+  (default: the first label count) for --finetune-epochs (default 1) epochs and without the refit,
+  since its forward is ~250x the head's FLOPs a frame (an epoch of 300 labels: ~80 CPU s);
 - state: the state MLP of bench/reward_learning.py (random pairs) on the same pairs.
 
 Reported: held-out pair accuracy, Pearson of predicted vs true segment return, train time (wall
 and CPU), render and embedding time per frame, FLOPs per frame (torch's FlopCounterMode) and the
 time a GPU would take under stated assumptions (GPU_* constants below; none was measured here).
 
-Run:  nice -n 10 python bench/pixel_reward.py                 (full; bench/RESULTS.md "pixel_reward")
+Run:  nice -n 10 python bench/pixel_reward.py                 (full, ~35 min; bench/RESULTS.md "pixel_reward")
       python bench/pixel_reward.py --quick                     (small data, 32 px, 100/200 labels, < 2 min)
 Flags: --labels 300,700,1400  --size 64  --stride 5  --threads 1  --seed 0  --skip-state  --max-epochs N
        --finetune-labels 300  --finetune-epochs 1  --pretrained resnet18.pth  --json out.json  --out DIR
@@ -137,21 +138,26 @@ def make_encoder(seed: int, pretrained: str | None) -> tuple[ResNetEncoder, str]
 
 def cached_embeddings(
     encoder: ResNetEncoder, tag: str, frames: dict[str, Any], *, log
-) -> tuple[torch.Tensor, torch.Tensor, float]:
-    """(training, held-out) embeddings (S, F, 512) through precompute_embeddings, cached, and s per frame."""
+) -> tuple[torch.Tensor, torch.Tensor, float, float]:
+    """(training, held-out) embeddings (S, F, 512) through precompute_embeddings, cached, and the
+    wall and CPU seconds per frame (CPU NaN for a cache written before it was recorded)."""
     path = frames["path"].with_name(frames["path"].stem + f"-emb-{tag}.pt")
     if path.exists():
         z = torch.load(path, weights_only=True)
         log(f"embeddings: loaded {path.name} ({1000 * float(z['s_per_frame']):.1f} ms/frame when computed)")
-        return z["train"], z["held"], float(z["s_per_frame"])
-    t0 = time.perf_counter()
+        return z["train"], z["held"], float(z["s_per_frame"]), float(z.get("cpu_s_per_frame", math.nan))
+    t0, c0 = time.perf_counter(), time.process_time()
     train_e = precompute_embeddings(encoder, frames["train"], batch_size=64)
     held_e = precompute_embeddings(encoder, frames["held"], batch_size=64)
     n = math.prod(frames["train"].shape[:2]) + math.prod(frames["held"].shape[:2])
-    per_frame = (time.perf_counter() - t0) / n
-    torch.save({"train": train_e, "held": held_e, "s_per_frame": torch.tensor(per_frame)}, path)
-    log(f"embeddings: {n} frames in {per_frame * n:.0f} s ({1000 * per_frame:.1f} ms/frame); cached in {path.name}")
-    return train_e, held_e, per_frame
+    per_frame, cpu_per_frame = (time.perf_counter() - t0) / n, (time.process_time() - c0) / n
+    saved = {"s_per_frame": torch.tensor(per_frame), "cpu_s_per_frame": torch.tensor(cpu_per_frame)}
+    torch.save({"train": train_e, "held": held_e, **saved}, path)
+    log(
+        f"embeddings: {n} frames in {per_frame * n:.0f} s ({1000 * per_frame:.1f} ms/frame wall, "
+        f"{1000 * cpu_per_frame:.1f} ms CPU); cached in {path.name}"
+    )
+    return train_e, held_e, per_frame, cpu_per_frame
 
 
 @torch.no_grad()
@@ -255,13 +261,13 @@ def markdown(results: dict[str, Any]) -> str:
     p = results["per_frame"]
     lines += [
         "",
-        f"Per frame ({results['size']} px): render {1000 * p['render_s']:.1f} ms, ResNet-18 embedding "
-        f"{1000 * p['embed_s']:.1f} ms ({p['encoder_gflop']:.3f} GFLOP, {p['embed_gflops_achieved']:.1f} GFLOP/s "
-        f"achieved on {results['threads']} thread(s)); GPU estimate for all {p['frames']} frames' embeddings "
-        f"{p['embed_gpu_estimate_s']:.2f} s. Last block fine-tune: layer4 + head forward "
-        f"{p['last_block_fwd_gflop']:.3f} GFLOP/frame, "
+        f"Per frame ({results['size']} px): render {1000 * p['render_s']:.1f} ms wall, ResNet-18 embedding "
+        f"{1000 * p['embed_s']:.1f} ms wall / {1000 * p['embed_cpu_s']:.1f} ms CPU ({p['encoder_gflop']:.3f} GFLOP, "
+        f"{p['embed_gflops_per_cpu_s']:.1f} GFLOP per CPU second on {results['threads']} thread(s)); GPU estimate "
+        f"for all {p['frames']} frames' embeddings {p['embed_gpu_estimate_s']:.2f} s. Last block fine-tune: "
         + (
-            f"{results['finetune_epoch_s']:.0f} s per epoch at {results['finetune_labels']} labels."
+            f"layer4 + head forward {p['last_block_fwd_gflop']:.3f} GFLOP/frame, {results['finetune_epoch_s']:.0f} s "
+            f"wall per epoch at {results['finetune_labels']} labels."
             if results.get("finetune_epoch_s")
             else "not run."
         ),
@@ -309,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     frames = cached_frames(bd, size=args.size, stride=args.stride, out_dir=out_dir, log=log)
     encoder, tag = make_encoder(args.seed, args.pretrained)
     log(f"encoder: ResNet-18, {'weights from ' + args.pretrained if args.pretrained else 'random init (no ImageNet)'}")
-    train_emb, held_emb, embed_s = cached_embeddings(encoder, tag, frames, log=log)
+    train_emb, held_emb, embed_s, embed_cpu_s = cached_embeddings(encoder, tag, frames, log=log)
     n_frames = math.prod(frames["train"].shape[:2]) + math.prod(frames["held"].shape[:2])
     one = torch.as_tensor(frames["train"][:1, 0])
     enc_flops = flops_per_frame(encoder, one)
@@ -333,9 +339,11 @@ def main(argv: list[str] | None = None) -> int:
             "frames": n_frames,
             "render_s": frames["render_s_per_frame"],
             "embed_s": embed_s,
+            "embed_cpu_s": embed_cpu_s,
             "encoder_gflop": enc_flops / 1e9,
             "head_fwd_gflop": head_flops / 1e9,
             "embed_gflops_achieved": enc_flops / embed_s / 1e9,
+            "embed_gflops_per_cpu_s": enc_flops / embed_cpu_s / 1e9,
             "embed_gpu_estimate_s": gpu_estimate_s(enc_flops * n_frames, 0),
         },
         "rows": [],
