@@ -99,6 +99,7 @@ class PmWrite(MlWrite):
         super().has_permission(request, view)
         if not user_has_role(request.user, PROJECT_MANAGER):
             raise exceptions.PermissionDenied("Only project managers may change a project's settings.")
+        return True
 
 
 class SchemaReader(permissions.BasePermission):
