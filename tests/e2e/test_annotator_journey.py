@@ -66,27 +66,27 @@ def _shot(page, name: str) -> None:
 
 
 def _build_project():
-    """8 rendered segments (4 gait, 4 random), 24 gold pairs between them, 12 production pairs and a sign-up link.
+    """12 rendered segments (6 gait, 6 random), 24 gold pairs between them (no two of the same clips), 12 production pairs and a sign-up link.
 
     24, not 20: the two items whose answers the first result page shows are retired for the annotator,
     so the retry needs 20 others.
     """
     project = make_project(name="Journey project", instructions=INSTRUCTIONS, qualification_cooldown_minutes=0)
-    for policy, seed in (("gait", 0), ("gait", 1), ("random", 0), ("random", 1)):
+    for policy, seed in (("gait", 0), ("gait", 1), ("gait", 2), ("random", 0), ("random", 1), ("random", 2)):
         trajectory_rollout(project=project, policy=policy, steps=60, seed=seed)
     wait_until(
-        lambda: Clip.objects.filter(segment__project=project, status=Clip.Status.READY).count() == 8,
+        lambda: Clip.objects.filter(segment__project=project, status=Clip.Status.READY).count() == 12,
         timeout=240,
-        what="8 clips rendered",
+        what="12 clips rendered",
     )
     segments = Segment.objects.filter(project=project)
     gait = list(segments.filter(trajectory__source=Trajectory.Source.SCRIPTED))
     rand = list(segments.filter(trajectory__source=Trajectory.Source.RANDOM))
-    combos = list(itertools.product(gait, rand))  # 16 combinations, each in either order: up to 32 gold pairs
-    gold_pool_settings_set(project=project, gold_clip_reuse=10)  # 8 clips in 24 gold pairs: a browser test, not a pool
+    combos = list(itertools.product(gait, rand))  # 36 combinations; the same two clips make one gold pair at most
+    gold_pool_settings_set(project=project, gold_clip_reuse=10)  # 12 clips in 24 gold pairs: a browser test, not a pool
     for k in range(24):
-        g, r = combos[k % len(combos)]
-        gait_first = (k < len(combos)) == (k % 2 == 0)
+        g, r = combos[k]
+        gait_first = k % 2 == 0
         a, b = (g, r) if gait_first else (r, g)
         gold_pair_create(
             project=project,
