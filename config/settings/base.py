@@ -103,6 +103,9 @@ def s3_media_storages(environ) -> dict:
 #: No built-in key: config.settings.production requires a strong one, dev and test set their own.
 #: Left empty, Django refuses to sign anything ("The SECRET_KEY setting must not be empty").
 SECRET_KEY = os.environ.get("SECRET_KEY", "")
+#: Old keys still accepted for signatures (sessions, password resets) while a new SECRET_KEY rolls out
+#: (docs/OPERATIONS.md, "Rotating secrets"); comma-separated.
+SECRET_KEY_FALLBACKS = env_list("SECRET_KEY_FALLBACKS", [])
 DEBUG = env_bool("DEBUG", False)
 ALLOWED_HOSTS = env_list("ALLOWED_HOSTS", [])
 
