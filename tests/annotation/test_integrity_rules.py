@@ -273,19 +273,22 @@ def test_the_pair_fetched_ahead_starts_its_watching_time_after_the_pair_on_scree
     project = make_project(require_watching=True)
     _pairs(project, 4)
     user = _annotator("doubler", project)
-    t0 = time.monotonic()
+    # Times are measured from just after the leases were taken (the server's lease time is earlier), so a slow
+    # machine only widens the margins of the answers that must be taken, never of those that must be refused.
     shown, ahead = pair_next_for(annotator=user, project=project), pair_next_for(annotator=user, project=project)
-    _sleep_until(t0, 1.45)
+    t0 = time.monotonic()
+    _sleep_until(t0, 1.4)
     assert _submit(user, shown).created
     with pytest.raises(Conflict) as early:
         _submit(user, ahead)
     assert early.value.code == "answered_too_early"
-    _sleep_until(t0, 2.8)  # both pairs' watching times, one after the other: 2 x 0.9 x 1.5 s = 2.7 s
+    _sleep_until(t0, 2.75)  # both pairs' watching times, one after the other: 2 x 0.9 x 1.5 s = 2.7 s
     assert _submit(user, ahead).created
     # The next pair fetched ahead waits for the one now on screen, whichever order the requests came in.
     third = pair_next_for(annotator=user, project=project)
     fourth = pair_next_for(annotator=user, project=project)
-    _sleep_until(t0, 2.8 + 1.4)
+    t3 = time.monotonic()
+    _sleep_until(t3, 1.4)
     assert _submit(user, third).created
     with pytest.raises(Conflict):
         _submit(user, fourth)

@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -305,30 +306,37 @@ def test_in_chromium_the_label_page_plays_its_clips_from_the_object_store_under_
     pairs_sample(project=project, n=2, rng=np.random.default_rng(0))
     make_qualified(make_user("s3-viewer", role=ANNOTATOR), project)
 
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(
-            executable_path=os.environ.get("CHROMIUM", "/usr/bin/chromium"), headless=True,
-            args=["--no-sandbox", "--disable-gpu", "--autoplay-policy=no-user-gesture-required"],
-        )  # fmt: skip
-        page = browser.new_page(viewport={"width": 1280, "height": 900})
-        blocked, from_store = [], []
-        page.on("console", lambda m: blocked.append(m.text) if "Content Security Policy" in m.text else None)
-        page.on("response", lambda r: from_store.append(r.status) if r.url.startswith(s3.endpoint) else None)
-        page.goto(f"{on_s3.web}/accounts/login/")
-        page.fill("input[name=username]", "s3-viewer")
-        page.fill("input[name=password]", "test-pass-123")
-        with page.expect_navigation():
-            page.click("button[type=submit]")
-        page.goto(f"{on_s3.web}/projects/{project.pk}/label/")
-        page.wait_for_selector("[data-pair-player][data-state=ready]", timeout=30_000)
-        page.wait_for_function(
-            "() => [...document.querySelectorAll('[data-pair-player] video')].every(v => v.currentTime > 0.3)",
-            timeout=20_000,
-        )
-        srcs = page.locator("[data-pair-player] video").evaluate_all("vs => vs.map(v => v.currentSrc)")
-        ARTIFACTS.mkdir(parents=True, exist_ok=True)
-        page.screenshot(path=str(ARTIFACTS / "object_storage_label.png"))
-        browser.close()
+    def browse():
+        """Playwright's sync API in a thread of its own: an earlier browser test may have left an asyncio loop
+        running in this one, where the sync API refuses to start."""
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(
+                executable_path=os.environ.get("CHROMIUM", "/usr/bin/chromium"), headless=True,
+                args=["--no-sandbox", "--disable-gpu", "--autoplay-policy=no-user-gesture-required"],
+            )  # fmt: skip
+            page = browser.new_page(viewport={"width": 1280, "height": 900})
+            blocked, from_store = [], []
+            page.on("console", lambda m: blocked.append(m.text) if "Content Security Policy" in m.text else None)
+            page.on("response", lambda r: from_store.append(r.status) if r.url.startswith(s3.endpoint) else None)
+            page.goto(f"{on_s3.web}/accounts/login/")
+            page.fill("input[name=username]", "s3-viewer")
+            page.fill("input[name=password]", "test-pass-123")
+            with page.expect_navigation():
+                page.click("button[type=submit]")
+            page.goto(f"{on_s3.web}/projects/{project.pk}/label/")
+            page.wait_for_selector("[data-pair-player][data-state=ready]", timeout=30_000)
+            page.wait_for_function(
+                "() => [...document.querySelectorAll('[data-pair-player] video')].every(v => v.currentTime > 0.3)",
+                timeout=20_000,
+            )
+            srcs = page.locator("[data-pair-player] video").evaluate_all("vs => vs.map(v => v.currentSrc)")
+            ARTIFACTS.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(ARTIFACTS / "object_storage_label.png"))
+            browser.close()
+        return srcs, from_store, blocked
+
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        srcs, from_store, blocked = pool.submit(browse).result()
     assert all(urlsplit(s).path.startswith("/m/") for s in srcs), srcs  # the page holds only checked URLs
     assert from_store and all(status in (200, 206) for status in from_store), from_store  # bytes came from the store
     assert not blocked, blocked
