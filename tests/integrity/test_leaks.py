@@ -206,4 +206,7 @@ def test_nothing_served_during_a_test_and_50_answers_identifies_gold_or_honeypot
     # Honeypots from the first answers on: the first within 10, then gaps of at most 2 / 0.2 - 2 = 8 pairs, so at
     # least 5 among 50 answers (10 expected).
     assert n - project.qualification_size >= 5
-    assert low <= 0.5 <= high
+    # The rule is at chance by construction when both clips of every served pair have one size: its hit rate
+    # (printed above with its interval) then only measures the random left/right order, and asserting that
+    # interval would fail by chance in one run in twenty.
+    assert ties == n, f"the two clips of {n - ties} of {n} served gold and honeypot pairs differ in size"
