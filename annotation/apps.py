@@ -13,7 +13,7 @@ class AnnotationConfig(AppConfig):
 
     def ready(self) -> None:
         # Inside ready(): these modules import models, which the app registry loads first.
-        from annotation.access.audit import audit_pre_log
+        from annotation.access.audit import audit_actor_connect, audit_pre_log
         from annotation.access.auth_backends import connect_signals
         from annotation.access.roles import roles_ensure
         from annotation.core.signals import pair_aggregated
@@ -26,3 +26,4 @@ class AnnotationConfig(AppConfig):
 
         post_migrate.connect(roles_ensure, dispatch_uid="clipwise-roles")
         pre_log.connect(audit_pre_log, dispatch_uid="clipwise-audit-pre-log")
+        audit_actor_connect()

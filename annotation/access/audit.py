@@ -4,9 +4,14 @@ The models logged and their fields are listed in settings.AUDITLOG_INCLUDE_TRACK
 why this library, in docs/adr/0028-audit-log.md.
 """
 
+from functools import partial
+
+from auditlog.cid import set_cid
+from auditlog.context import _set_extra_data, auditlog_value
 from auditlog.middleware import AuditlogMiddleware
 from auditlog.models import LogEntry
 from celery import current_task
+from django.db.models.signals import pre_save
 from django.utils.functional import SimpleLazyObject
 
 from annotation.models import Pair
@@ -26,11 +31,41 @@ class AuditActorMiddleware(AuditlogMiddleware):
     An API call authenticates its token inside the DRF view, which then sets the request's user;
     read lazily, the token's owner is the actor of the changes that call makes. Pages that change
     nothing never load the user for the log.
+
+    The request's context goes into auditlog's context variable, read by one pre_save receiver of
+    LogEntry connected once (audit_actor_connect, from annotation.apps). auditlog's own middleware
+    connects and disconnects a receiver around every request, and each connect or disconnect clears
+    Django's receiver caches for pre_save: about 0.5 ms of CPU a request on the annotation cycle's
+    four requests, for pages that mostly write nothing logged (bench/RESULTS.md, annotate_load).
     """
 
     @staticmethod
     def _get_actor(request):
         return SimpleLazyObject(lambda: getattr(request, "user", None))
+
+    def __call__(self, request):
+        set_cid(request)
+        context = self.get_extra_data(request)
+        context["signal_duid"] = REQUEST_CONTEXT
+        token = auditlog_value.set(context)
+        try:
+            return self.get_response(request)
+        finally:
+            auditlog_value.reset(token)
+
+
+#: The dispatch id of the request context that AuditActorMiddleware sets and audit_actor_connect reads.
+REQUEST_CONTEXT = ("clipwise-request", 0)
+
+
+def audit_actor_connect() -> None:
+    """Connect, once, the receiver that writes a request's actor and address into each new log entry."""
+    pre_save.connect(
+        partial(_set_extra_data, signal_duid=REQUEST_CONTEXT),
+        sender=LogEntry,
+        dispatch_uid="clipwise-audit-actor",
+        weak=False,
+    )
 
 
 #: Models whose new rows are not logged: the system makes them by the thousand (pairs are sampled and

@@ -186,3 +186,26 @@ def test_new_pairs_are_not_logged_but_a_change_to_one_is():
     pair.save()
     (entry,) = _entries(Pair, pair.pk)
     assert entry.action == LogEntry.Action.UPDATE and entry.changes_dict == {"priority": ["0.0", "3.0"]}
+
+
+def test_the_actor_and_address_of_a_request_stay_with_that_request():
+    """Two PMs one after the other, then a change from a shell: each entry names who made it, the last nobody.
+
+    The actor lives in a context variable set for the request and reset after it (one receiver
+    connected once, annotation.access.audit), so a worker thread's next request or a command run
+    later cannot inherit it.
+    """
+    project = make_project(name="Hopper hops")
+    first, second = make_user("pm-first", role=PROJECT_MANAGER), make_user("pm-second", role=PROJECT_MANAGER)
+    _client(first).post(f"/projects/{project.pk}/status", {"status": "paused"}, REMOTE_ADDR="10.0.0.1")
+    _client(second).post(f"/projects/{project.pk}/status", {"status": "active"}, REMOTE_ADDR="10.0.0.2")
+    project.refresh_from_db()
+    project.status = Project.Status.PAUSED
+    project.save()
+
+    updates = [e for e in _entries(Project, project.pk) if e.action == LogEntry.Action.UPDATE]
+    assert [(e.actor, e.remote_addr, e.changes_dict["status"][1]) for e in updates] == [
+        (first, "10.0.0.1", "paused"),
+        (second, "10.0.0.2", "active"),
+        (None, None, "paused"),
+    ]
