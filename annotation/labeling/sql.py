@@ -95,14 +95,16 @@ SCHEDULE = f"""
 """
 
 #: Open honeypots in their order, along pair_honeypot_serving_idx: branch 0 when one is due, else
-#: branch 2 (after all work: served only when nothing else is left). {due} is the extra condition of
-#: the windowed statement (only when due), so that an annotator not due pays nothing for them.
+#: branch 2 (after all work: served only when nothing else is left). They are read whether or not
+#: one is due, and the windowed statement leaves branch 2 out only when picking: the statement then
+#: does the same work either way, so its time does not tell a honeypot is coming (a condition on
+#: being due here made it 0.9 ms not due against 1.6 ms due; bench/RESULTS.md, lease_timing).
 HONEYPOT_CANDIDATES = f"""
     SELECT p.id, p.priority, p.kind_rank, p.remaining,
            CASE WHEN (SELECT sched.rate > 0 AND sched.due_in <= 0 FROM sched) THEN 0 ELSE 2 END AS branch
     FROM annotation_pair p
     WHERE p.project_id = %(project)s AND p.state = 'open' AND p.kind = 'honeypot'
-      AND (SELECT sched.may_lease {{due}} FROM sched)
+      AND (SELECT sched.may_lease FROM sched)
     {CANDIDATE_CHECKS}
     ORDER BY p.priority DESC, p.remaining, p.id
 """
@@ -143,17 +145,18 @@ def lease_sql(window: int | None, *, soft_commit: bool) -> str:
     """
     limit = f"LIMIT {int(window)}" if window else ""
     # Windowed: honeypots only when one is due. Over all candidates: also as the last resort.
-    due = "AND sched.rate > 0 AND sched.due_in <= 0" if window else ""
+    # (The LIMIT keeps PostgreSQL from pushing this condition down into the honeypot branch.)
+    served = "AND cand.branch <> 2" if window else ""
     return f"""
 WITH sched AS ({SCHEDULE}
 ), cand AS (
-    ({HONEYPOT_CANDIDATES.format(due=due)} {limit})
+    ({HONEYPOT_CANDIDATES} {limit})
     UNION ALL
     ({CANDIDATES} {limit})
 ), pick AS (
     SELECT s.id AS slot_id, s.pair_id, s.holder_id AS old_holder, cand.branch
     FROM cand JOIN annotation_slot s ON s.pair_id = cand.id
-    WHERE {FREE_SLOT}
+    WHERE {FREE_SLOT} {served}
     ORDER BY cand.branch, cand.priority DESC, cand.kind_rank, cand.remaining, cand.id, s.number
     LIMIT 1
     FOR UPDATE OF s SKIP LOCKED
