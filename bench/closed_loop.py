@@ -13,7 +13,9 @@ the step budget; ``PPO_KWARGS``):
 - ``true``: PPO on the environment's reward (no service).
 - ``online``: PPO on the learned reward; the oracle teacher answers ``--labels`` queries through the
   judgement path, spread over training (the label budget follows the steps), among the newest
-  segments (active selection), retraining every ``--retrain-every`` new labels.
+  segments (active selection), retraining every ``--retrain-every`` new labels. Warm start
+  (``--warm-labels``, 100 by default; 0 turns it off): the first upload's segments get that many
+  labels and a first run before PPO goes on, so the policy never trains on the zero reward.
 - ``mistake``: the same with the mistake teacher (10% flipped).
 - ``offline``: all ``--labels`` labels on the first policy's rollouts, one run, then PPO on it.
 
@@ -157,7 +159,7 @@ class Teacher(threading.Thread):
             target = (
                 self.args.labels
                 if self.offline
-                else int(self.args.labels * min(1.0, self.progress() / self.args.steps))
+                else max(self.args.warm_labels, int(self.args.labels * min(1.0, self.progress() / self.args.steps)))
             )
             if self.offline and ready < 20:
                 target = 0
@@ -169,7 +171,11 @@ class Teacher(threading.Thread):
                 self.labels += synthetic_label(synthetic=self.synthetic, project=project, n=want)
             prefs = Preference.objects.filter(pair__project=project).count()
             busy = RewardModelRun.objects.filter(project=project, status__in=RewardModelRun.ACTIVE_STATUSES).exists()
-            due = prefs - last_run_at >= (self.args.labels if self.offline else self.args.retrain_every)
+            if self.offline:
+                every = self.args.labels
+            else:  # the first run as soon as the warm-start labels are in, then every retrain_every
+                every = self.args.warm_labels if last_run_at == 0 and self.args.warm_labels else self.args.retrain_every
+            due = prefs - last_run_at >= every
             if prefs >= 20 and due and not busy:
                 run_start(
                     project=project, ensemble_size=3, hyperparameters={"max_epochs": 60, "patience": 10, "seed": 0}
@@ -210,7 +216,11 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
     teacher_thread.start()
     t0 = time.monotonic()
     try:
-        if arm == "offline":  # the first policy's rollouts, all labels on them, one run, then learn
+        if arm == "offline" or args.warm_labels:
+            # The first policy's rollouts (one upload), labelled, and a first bundle before the policy
+            # learns on: offline, all the labels and the only run; online, the warm start's labels
+            # and the first of its runs. PPO waits (wall time, not steps) instead of training on the
+            # zero reward, which cost the first online run about 8,000 steps.
             model.learn(args.upload_every, callback=callbacks)
             deadline = time.monotonic() + 1800
             while time.monotonic() < deadline and not follower.update(venv, force=True):
@@ -313,6 +323,8 @@ def main() -> None:
     parser.add_argument("--labels", type=int, default=700)
     parser.add_argument("--retrain-every", type=int, default=100)
     parser.add_argument("--upload-every", type=int, default=5000)
+    parser.add_argument("--warm-labels", type=int, default=100,
+                        help="online arms: labels on the first upload and a first run before PPO goes on (0: none)")  # fmt: skip
     parser.add_argument("--episode-steps", type=int, default=1000)
     parser.add_argument("--out", default=str(ROOT / "bench" / "out" / f"closed_loop-{int(time.time())}"))
     parser.add_argument("--combine", nargs="+", type=Path, metavar="DIR",
