@@ -332,8 +332,19 @@ def vacuum() -> None:
     from django.db import connection
 
     with connection.cursor() as cur:
-        for table in ("annotation_slot", "annotation_pair", "annotation_assignment", "annotation_judgement"):
+        # annotation_membership: every lease counts down its annotator's honeypot schedule there.
+        for table in (
+            "annotation_slot",
+            "annotation_pair",
+            "annotation_assignment",
+            "annotation_judgement",
+            "annotation_membership",
+        ):
             cur.execute(f"VACUUM (ANALYZE) {table}")
+        # Write out what setup and the levels before dirtied, so that the checkpointer's CPU (counted
+        # with PostgreSQL's) belongs to the level that dirtied the pages: without it the same code
+        # measured 2.8 and 6.1 ms of database CPU a cycle in two runs of one sitting.
+        cur.execute("CHECKPOINT")
 
 
 def check_invariants() -> list[str]:
