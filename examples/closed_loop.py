@@ -81,14 +81,15 @@ class Service:
         else:
             raise RuntimeError(f"the server did not start; see {var_dir / 'service.log'}")
 
-    def setup(self, env_id: str, n_annotators: int, teacher: str, teacher_params: dict) -> tuple[int, str, list]:
+    @staticmethod
+    def setup(env_id: str, n_annotators: int, teacher: str, teacher_params: dict) -> tuple[int, str, list]:
         """A project, an ML engineer's write token, and synthetic annotators (B-Pref teachers with accounts)."""
         from django.contrib.auth import get_user_model
         from django.contrib.auth.models import Group
 
         from annotation.access.roles import ML_ENGINEER
         from annotation.access.tokens import token_create
-        from annotation.models import Project
+        from annotation.models import Membership, Project
         from reward_models.services.synthetic import synthetic_annotator_create
 
         project = Project.objects.create(
@@ -96,6 +97,8 @@ class Service:
         )
         ml = get_user_model().objects.create_user(f"ml-{project.pk}", password=None)
         ml.groups.add(Group.objects.get(name=ML_ENGINEER))
+        # The ML engineer of this project (projects are tenants: docs/adr/0031-project-tenancy.md).
+        Membership.objects.create(project=project, user=ml, role=Membership.Role.ML_ENGINEER)
         _, secret = token_create(user=ml, name="closed loop", can_read=True, can_write=True)
         synthetic = [
             synthetic_annotator_create(project=project, teacher=teacher, params=teacher_params, seed=i)
