@@ -4,9 +4,13 @@ Nothing in storage is public. A view that has decided the request may have a fil
 ``send_media`` (clip media, shown inline) or ``send_download`` (exports, bundles, a clip's files
 for the ML API). How the bytes travel depends on the storage (docs/adr/0030-object-storage.md):
 
-- an S3-compatible object store (django-storages' S3 backend, production across machines): a 302
-  to a presigned URL valid CLIPWISE_MEDIA_URL_EXPIRY_S seconds; the redirect itself is never
-  cached, so every fetch is checked again by Django;
+- an S3-compatible object store (django-storages' S3 backend, production across machines): for
+  downloads and for staff's clip media, a 302 to a presigned URL valid CLIPWISE_MEDIA_URL_EXPIRY_S
+  seconds; the redirect itself is never cached, so every fetch is checked again by Django.
+  Annotators' clip media are never redirected: Django reads the requested range from the store and
+  sends it. A presigned URL holds the object's key, and the store answers with the object's ETag
+  and Last-Modified; a clip has one key in every lease, so a gold clip seen in the qualification
+  test would be known again in a honeypot by its URL alone;
 - the file system with ``CLIPWISE_MEDIA_ACCEL_PREFIX`` set (production on one machine): an empty
   answer with ``X-Accel-Redirect: <prefix><stored name>``; nginx sends the file from an internal
   location (deploy/nginx/clipwise.conf), with Range support and without ETag or Last-Modified;
@@ -32,14 +36,18 @@ from annotation.media.storage import MEDIA_CACHE_CONTROL, storage_presigned_url,
 _RANGE = re.compile(r"bytes=(\d*)-(\d*)$")
 
 
-def send_media(request: HttpRequest, name: str, *, content_type: str, attachment: bool = False) -> HttpResponse:
+def send_media(
+    request: HttpRequest, name: str, *, content_type: str, attachment: bool = False, may_redirect: bool = False
+) -> HttpResponse:
     """Answer with the stored file ``name``, honouring a single byte range; 404 if it is not there.
 
     attachment: send it as a download (Content-Disposition: attachment), never shown inline.
+    may_redirect: the answer may point at the stored object (a presigned redirect on the object
+    store), for people who may know which file it is; annotators' media leave it False.
     """
     if not name:
         raise Http404("No such file.")
-    if storage_presigns():
+    if may_redirect and storage_presigns():
         url = storage_presigned_url(name, content_type=content_type, download_as="" if attachment else None)
         return _redirect(url)
     prefix = getattr(settings, "CLIPWISE_MEDIA_ACCEL_PREFIX", "")

@@ -55,4 +55,4 @@ def pm_clip_media(request: HttpRequest, pk: int, clip_id: int, file: str) -> Htt
         segment__project_id=pk,
         status=Clip.Status.READY,
     )
-    return send_media(request, getattr(clip, file).name, content_type=CONTENT_TYPES[file])
+    return send_media(request, getattr(clip, file).name, content_type=CONTENT_TYPES[file], may_redirect=True)

@@ -3,8 +3,9 @@ PostgreSQL, a broker and an S3-compatible object store (moto's standalone server
 
 A clip the render worker renders, an export the default worker builds and a bundle the train
 worker writes are uploaded to the bucket; the web process (another empty directory) serves each
-to the one person who may have it through Django's check and a short-lived presigned redirect,
-and refuses everyone else (anonymous, another annotator, an annotator asking for PM downloads).
+to the one person who may have it through Django's check (annotators' clip media sent by Django
+itself, downloads and staff's clip views through a short-lived presigned redirect), and refuses
+everyone else (anonymous, another annotator, an annotator asking for PM downloads).
 Nothing is written to any process's MEDIA_ROOT.
 """
 
@@ -32,7 +33,7 @@ from annotation.datasets.exports import export_create
 from annotation.datasets.filters import DatasetFilters
 from annotation.labeling.pairs import pair_create, pairs_sample
 from annotation.media.trajectories import trajectory_rollout
-from annotation.models import Clip, DatasetExport, Segment
+from annotation.models import Assignment, Clip, DatasetExport, Segment
 from clipwise_client import Client as ApiClient
 from config.settings.base import s3_media_storages
 from reward_models.models import RewardModelRun
@@ -204,16 +205,33 @@ def test_a_clip_rendered_on_the_render_host_is_served_by_the_web_host_to_its_ann
     assert lease.status_code == 200, lease.text
     sides = lease.json()
     video_url = on_s3.web + sides["left"]["video"]
-    redirect = browser.get(video_url, allow_redirects=False, timeout=30)
-    location = _presigned(s3, redirect)
-    assert "clip" not in urlsplit(video_url).path  # the page's URL names no clip; the store's is signed per fetch
-    video = requests.get(location, timeout=30)
-    assert video.status_code == 200 and video.headers["Content-Type"] == "video/mp4"
-    assert video.headers["Cache-Control"] == "private, max-age=600"
-    stored = s3.client().get_object(Bucket=s3.BUCKET, Key=urlsplit(location).path.split("/", 2)[2])["Body"].read()
-    assert video.content == stored and video.content[4:8] == b"ftyp"
-    poster = browser.get(on_s3.web + sides["left"]["poster"], timeout=30)  # followed, as the <img> does
+    assert "clip" not in urlsplit(video_url).path  # the page's URL names no clip
+    # Sent by the web host itself: no redirect to the store, whose URL would hold the clip's key (the
+    # same in every lease) and whose answer would carry its ETag and Last-Modified.
+    left_is_a = Assignment.objects.get(token=sides["assignment"]).left_is_a
+    clip = Clip.objects.get(segment=segments[0] if left_is_a else segments[1])  # the left side's clip
+    stored = s3.client().get_object(Bucket=s3.BUCKET, Key=clip.video.name)["Body"].read()
+    first = browser.get(video_url, headers={"Range": "bytes=0-1023"}, allow_redirects=False, timeout=30)
+    video = browser.get(video_url, allow_redirects=False, timeout=30)
+    for answer in (first, video):
+        assert answer.status_code in (200, 206) and "Location" not in answer.headers, answer.status_code
+        assert (
+            answer.headers["Content-Type"] == "video/mp4" and answer.headers["Cache-Control"] == "private, max-age=600"
+        )
+        named = {h for h in answer.headers if h.lower() in ("etag", "last-modified") or h.lower().startswith("x-amz")}
+        assert not named, named
+        assert clip.video.name not in str(answer.headers)
+    assert first.status_code == 206 and first.headers["Content-Range"] == f"bytes 0-1023/{len(stored)}"
+    assert first.content == stored[:1024] and video.content == stored and video.content[4:8] == b"ftyp"
+    poster = browser.get(on_s3.web + sides["left"]["poster"], allow_redirects=False, timeout=30)
     assert poster.status_code == 200 and poster.headers["Content-Type"] == "image/jpeg"
+    assert poster.content == s3.client().get_object(Bucket=s3.BUCKET, Key=clip.poster.name)["Body"].read()
+    # A PM's view of the same clip (project and Loop pages) may point at the store: a presigned redirect.
+    pm = signed_in_http(make_user("s3-pm", role=PROJECT_MANAGER))
+    location = _presigned(
+        s3, pm.get(f"{on_s3.web}/projects/{project.pk}/clips/{clip.pk}/video", allow_redirects=False, timeout=30)
+    )
+    assert requests.get(location, timeout=30).content == stored
 
     for who, http in {"anonymous": requests.Session(), "another annotator": signed_in_http(other)}.items():
         answer = http.get(video_url, allow_redirects=False, timeout=30)
@@ -292,7 +310,7 @@ def test_a_bundle_trained_on_the_train_host_downloads_through_the_web_host_for_p
 
 
 @pytest.mark.browser
-def test_in_chromium_the_label_page_plays_its_clips_from_the_object_store_under_the_csp(on_s3, s3, monkeypatch):
+def test_in_chromium_the_label_page_plays_its_clips_stored_on_the_object_store_under_the_csp(on_s3, s3, monkeypatch):
     from playwright.sync_api import sync_playwright
 
     monkeypatch.setenv("DJANGO_ALLOW_ASYNC_UNSAFE", "true")  # ORM calls beside Playwright's event loop
@@ -338,5 +356,5 @@ def test_in_chromium_the_label_page_plays_its_clips_from_the_object_store_under_
     with ThreadPoolExecutor(max_workers=1) as pool:
         srcs, from_store, blocked = pool.submit(browse).result()
     assert all(urlsplit(s).path.startswith("/m/") for s in srcs), srcs  # the page holds only checked URLs
-    assert from_store and all(status in (200, 206) for status in from_store), from_store  # bytes came from the store
+    assert not from_store, from_store  # every byte came from the web host: the store's URLs never reach the page
     assert not blocked, blocked
