@@ -59,6 +59,35 @@ class OwnRedis:
         self.proc = None
 
 
+class OwnRabbitVhost:
+    """A virtual host of our own on the machine's RabbitMQ (guest/guest on 127.0.0.1:5672), deleted afterwards.
+
+    RabbitMQ runs on this machine kind beside Redis; a vhost keeps this module's queues (default,
+    render, train, quality) apart from anyone else's, and deleting it drops whatever was left in them.
+    """
+
+    def __init__(self) -> None:
+        self.name = f"clipwise-test-{os.getpid()}"
+        self.url = f"amqp://guest:guest@127.0.0.1:5672/{self.name}"
+
+    def _ctl(self, *args: str) -> None:
+        subprocess.run(["rabbitmqctl", "-q", *args], check=True, capture_output=True, timeout=60)
+
+    def start(self) -> None:
+        _wait_for_port(5672, what="RabbitMQ on 127.0.0.1:5672", timeout=10)
+        self._ctl("add_vhost", self.name)
+        self._ctl("set_permissions", "-p", self.name, "guest", ".*", ".*", ".*")
+
+    def queues(self) -> set[str]:
+        """The queues declared on the vhost so far (workers declare the queues they consume)."""
+        out = subprocess.run(["rabbitmqctl", "-q", "list_queues", "-p", self.name, "name"], check=True,
+                             capture_output=True, text=True, timeout=60).stdout  # fmt: skip
+        return {line.strip() for line in out.splitlines()[1:] if line.strip()}
+
+    def stop(self) -> None:
+        self._ctl("delete_vhost", self.name)
+
+
 def point_app_at(url: str) -> None:
     """Make this process's Celery app publish to url (drops its pooled connections).
 

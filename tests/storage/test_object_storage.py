@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 import requests
 from django.conf import settings
-from own_services import MotoS3, OwnRedis, free_port, signed_in_http
+from own_services import MotoS3, OwnRabbitVhost, OwnRedis, free_port, point_app_at, signed_in_http
 
 from annotation.access.roles import ANNOTATOR, ML_ENGINEER, PROJECT_MANAGER
 from annotation.access.tokens import token_create
@@ -58,7 +58,7 @@ def s3():
 class Hosts:
     """The render worker, the train (and default) worker and the web process, each on its own empty MEDIA_ROOT."""
 
-    def __init__(self, s3: MotoS3, broker: OwnRedis, tmp: Path) -> None:
+    def __init__(self, s3: MotoS3, broker: OwnRedis | OwnRabbitVhost, tmp: Path) -> None:
         db = settings.DATABASES["default"]
         self.tmp = tmp
         self.env = {
@@ -145,9 +145,26 @@ class Hosts:
                 os.killpg(proc.pid, signal.SIGKILL)
 
 
+@pytest.fixture(scope="module", params=["redis", "rabbitmq"])
+def broker(request, django_db_setup):
+    """The hosts' broker, of this module's own: a Redis server, then a vhost on the machine's RabbitMQ.
+
+    Every test here runs on each: the render, train and default queues on other hosts with only the
+    broker, PostgreSQL and the object store in common, whichever broker it is.
+    """
+    own = OwnRedis(free_port()) if request.param == "redis" else OwnRabbitVhost()
+    own.start()
+    point_app_at(own.url)
+    yield own
+    point_app_at(settings.CELERY_BROKER_URL)
+    if request.param == "rabbitmq":  # the workers really took their queues from RabbitMQ
+        assert {"render", "train", "default", "quality"} <= own.queues(), own.queues()
+    own.stop()
+
+
 @pytest.fixture(scope="module")
-def hosts(s3, own_redis, tmp_path_factory):
-    pool = Hosts(s3, own_redis, tmp_path_factory.mktemp("hosts"))
+def hosts(s3, broker, tmp_path_factory):
+    pool = Hosts(s3, broker, tmp_path_factory.mktemp("hosts"))
     try:
         pool.start()
         yield pool
