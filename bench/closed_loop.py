@@ -94,11 +94,19 @@ def _callback(recorder: TrueReturns):
     return _Record()
 
 
+#: Environments that end an episode when the robot falls: every arm runs them without that end, as
+#: Christiano et al. did (termination tells the agent about the task; and an episode shorter than one
+#: segment, as a falling Hopper's first ones all are, is never uploaded). The true return still
+#: counts the healthy reward only while healthy.
+NO_EARLY_TERMINATION = {"Hopper-v5", "Walker2d-v5", "Ant-v5", "Humanoid-v5"}
+
+
 def _make_venv(env_id: str, seed: int, episode_steps: int):
     import gymnasium
     from stable_baselines3.common.env_util import make_vec_env
 
-    return make_vec_env(lambda: gymnasium.make(env_id, max_episode_steps=episode_steps), n_envs=1, seed=seed)
+    kwargs = {"terminate_when_unhealthy": False} if env_id in NO_EARLY_TERMINATION else {}
+    return make_vec_env(lambda: gymnasium.make(env_id, max_episode_steps=episode_steps, **kwargs), n_envs=1, seed=seed)
 
 
 def _ppo(venv, seed: int):
