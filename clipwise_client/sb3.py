@@ -11,7 +11,9 @@ reward (``info["true_reward"]`` under LearnedRewardWrapper, else the step's rewa
 ``upload_every`` steps each environment's finished stretch (an episode, or the steps so far
 if at least one segment long) goes up as one trajectory .npz, tagged with the training step.
 Works with DummyVecEnv (and plain environments SB3 wraps in one); VecNormalize is handled by
-recording the original observations.
+recording the original observations. A finished episode shorter than one segment is not uploaded
+(each upload logs how many were dropped): make environments that end episodes when the robot falls
+(Hopper, Walker2d, Ant) with ``terminate_when_unhealthy=False``, as Christiano et al. 2017 did.
 """
 
 from __future__ import annotations
@@ -83,6 +85,8 @@ class ClipwiseUploadCallback(BaseCallback):
         self.policy_name = policy_name
         self.raise_on_error = raise_on_error
         self.uploaded: list[dict] = []
+        #: Finished episodes dropped for being shorter than min_steps (each flush logs a warning about them).
+        self.short_episodes = 0
         self._envs: list = []
         self._state: list[tuple[np.ndarray, np.ndarray]] = []
         self._stretches: list[_Stretch] = []
@@ -130,7 +134,16 @@ class ClipwiseUploadCallback(BaseCallback):
     def flush(self) -> bool:
         """Upload what is ready now (finished episodes, and running ones at least one segment long)."""
         ready = [s for s in self._finished if len(s) >= self.min_steps]
+        short = len(self._finished) - len(ready)
         self._finished = []
+        if short:
+            self.short_episodes += short
+            logger.warning(
+                "%d finished episodes were shorter than one segment (%d steps) and were not uploaded. "
+                "An environment that ends episodes early (Hopper, Walker2d, Ant) may never make one that long: "
+                "make it with terminate_when_unhealthy=False, as Christiano et al. 2017 did.",
+                short, self.min_steps,
+            )  # fmt: skip
         for i, stretch in enumerate(self._stretches):
             if len(stretch) >= self.min_steps:
                 ready.append(stretch)
