@@ -1,11 +1,12 @@
 """Does the lease statement's time tell that a honeypot is coming? (issue 15, timing side channel)
 
 An annotator who could tell from next-pair's response time that the pair is a honeypot would watch
-those and click through the rest. This runs the windowed lease statement (annotation.labeling.sql)
+those and click through the rest; one who could tell it from the answer's time would know afterwards. This runs the windowed lease statement (annotation.labeling.sql)
 on annotate_load's database (20,000 work pairs) with honeypots added, for one annotator, alternately
 with a honeypot due and not due (the lease before given back each time). It
 prints the median and quartiles of each, and how well the best single threshold on the time tells
 them apart (50% is chance): the attacker's best one-shot rule, with no network noise in the way.
+Then the same for the answer to each leased pair (judgement_submit, as the API calls it).
 
     .venv/bin/python bench/lease_timing.py [--runs 300] [--honeypots 400]
 
@@ -52,6 +53,7 @@ def main() -> None:
     project_id, _ = annotate_load.setup_database(20000, 1)
     from django.db import connection, transaction
 
+    from annotation.labeling.judging import judgement_submit
     from annotation.labeling.sql import LEASE_SQL
     from annotation.models import Assignment, Membership, Pair, Project, Segment, Slot
 
@@ -75,6 +77,8 @@ def main() -> None:
     window_sql, _ = LEASE_SQL[True]
     user_id = membership.user_id
     times = {True: [], False: []}
+    submits = {True: [], False: []}
+    user = membership.user
     kinds = {True: set(), False: set()}
     for k in range(2 * args.runs + 20):
         due = k % 2 == 0
@@ -92,15 +96,29 @@ def main() -> None:
             row = cur.fetchone()
             dt = time.perf_counter() - t0
         kinds[due].add(Pair.objects.get(pk=row[2]).kind)
+        # The answer, through the service as the API calls it (the vote statement, then any follow-up).
+        t0 = time.perf_counter()
+        judgement_submit(
+            annotator=user, assignment_token=row[1], choice="left", client_id=uuid.uuid4(), decision_ms=2000
+        )
+        submit_dt = time.perf_counter() - t0
         if k >= 20:  # the first runs prepare the statement (psycopg, then PostgreSQL's generic plan)
             times[due].append(dt * 1000)
+            submits[due].append(submit_dt * 1000)
     print(f"lease statement, {args.runs} runs each way, {args.honeypots} open honeypots, 20,000 work pairs")
     for due in (False, True):
         q = statistics.quantiles(times[due], n=4)
         print(f"  {'due    ' if due else 'not due'}  median {q[1]:.3f} ms  quartiles {q[0]:.3f}-{q[2]:.3f} ms  "
               f"served: {', '.join(sorted(kinds[due]))}")  # fmt: skip
     print(
-        f"best single threshold tells them apart {best_threshold_accuracy(times[True], times[False]):.1%} of the time (chance 50%)"
+        f"best single threshold tells them apart {best_threshold_accuracy(times[True], times[False]):.1%} (chance 50%)"
+    )
+    print("the answer to it (judgement_submit: a production pair's first vote, or a honeypot's)")
+    for due in (False, True):
+        q = statistics.quantiles(submits[due], n=4)
+        print(f"  {'honeypot  ' if due else 'production'}  median {q[1]:.3f} ms  quartiles {q[0]:.3f}-{q[2]:.3f} ms")
+    print(
+        f"best single threshold tells them apart {best_threshold_accuracy(submits[True], submits[False]):.1%} (chance 50%)"
     )
     connection.close()
     import subprocess
