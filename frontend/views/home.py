@@ -1,10 +1,11 @@
-"""The home page (projects for a PM, memberships for an annotator) and a project's page with its clips."""
+"""The home page (projects for a PM or an ML engineer, memberships for an annotator) and a project's page with its clips."""
 
 from django.contrib.auth.decorators import login_required
 from django.http import HttpRequest, HttpResponse, JsonResponse
 from django.shortcuts import get_object_or_404, render
 
-from annotation.media.selectors import clip_counts, project_clips, project_list_with_progress
+from annotation.access.roles import ML_ENGINEER, user_has_role
+from annotation.media.selectors import clip_counts, ml_projects, project_clips, project_list_with_progress
 from annotation.models import Clip, Membership, Trajectory
 from frontend.permissions import managed_project_or_404, managed_projects, pm_required, user_is_pm
 from qualification.services import qualification_status
@@ -14,10 +15,17 @@ CLIPS_PER_PAGE = 60
 
 @login_required
 def home(request: HttpRequest) -> HttpResponse:
-    """PMs see the projects they manage with their progress; annotators see the projects they are admitted to."""
+    """PMs see the projects they manage with their progress; ML engineers theirs with what the API has;
+    annotators the projects they are admitted to."""
     if user_is_pm(request.user):
         projects = project_list_with_progress().filter(pk__in=managed_projects(request).values("pk"))
         return render(request, "frontend/home.html", {"projects": projects})
+    if user_has_role(request.user, ML_ENGINEER):
+        mine = Membership.objects.filter(
+            user=request.user, role=Membership.Role.ML_ENGINEER, status=Membership.Status.ACTIVE
+        ).values("project_id")
+        projects = ml_projects().filter(pk__in=mine)
+        return render(request, "frontend/ml_home.html", {"projects": projects})
     memberships = (
         Membership.objects.filter(user=request.user, role=Membership.Role.ANNOTATOR)
         .exclude(status=Membership.Status.REMOVED)
