@@ -11,7 +11,7 @@ import pytest
 from quality_fixtures import build_quality_project
 
 from annotation.access.invitations import invitation_create
-from annotation.access.roles import ANNOTATOR
+from annotation.access.roles import ANNOTATOR, ML_ENGINEER
 from qualification.services import attempt_start, gold_pair_create
 
 from e2e_helpers import login
@@ -102,14 +102,16 @@ def test_the_main_pages_have_no_serious_or_critical_accessibility_violations(bro
         if ready:
             page.wait_for_selector(ready, state="attached", timeout=20_000)
         page.wait_for_timeout(500)  # scripts have drawn the page
-        found[path] = axe_violations(page)
+        key = f"{path} (as {page.context.signed_in_as})"  # "/" is another page for each role
+        found[key] = axe_violations(page)
         if keyboard:
-            found[path] += tab_order_misses(page)
+            found[key] += tab_order_misses(page)
 
     def as_user(username: str):
         context = browser.new_context(
             viewport={"width": 1366, "height": 768}, bypass_csp=True
         )  # to inject axe; the pages keep their CSP
+        context.signed_in_as = username
         page = context.new_page()
         login(page, live_server, username, "test-pass-123")
         return context, page
@@ -117,6 +119,7 @@ def test_the_main_pages_have_no_serious_or_critical_accessibility_violations(bro
     anonymous = browser.new_context(
         viewport={"width": 1366, "height": 768}, bypass_csp=True
     )  # to inject axe; the pages keep their CSP
+    anonymous.signed_in_as = "nobody"
     check(anonymous.new_page(), "/accounts/login/")
     anonymous.close()
 
@@ -151,6 +154,12 @@ def test_the_main_pages_have_no_serious_or_critical_accessibility_violations(bro
     check(page, "/")
     check(page, f"/projects/{project.pk}/work/")
     check(page, f"/projects/{project.pk}/label/", ready="[data-pair-player]:not([data-state=loading])")
+    context.close()
+
+    engineer = make_user("mlops", role=ML_ENGINEER, open_tenancy=False)
+    Membership.objects.create(project=project, user=engineer, role=Membership.Role.ML_ENGINEER)
+    context, page = as_user("mlops")
+    check(page, "/", keyboard=True)  # the ML engineer's home: their projects and the way into the API
     context.close()
 
     context, page = as_user("newbie")
