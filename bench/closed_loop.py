@@ -138,7 +138,11 @@ class Teacher(threading.Thread):
         self.service, self.project_id, self.synthetic = service, project_id, synthetic
         self.args, self.offline, self.progress = args, offline, progress
         self.stop = threading.Event()
+        #: Set by the arm while PPO waits for the warm start's first usable bundle.
+        self.warming = threading.Event()
         self.labels = 0
+        #: Labels the warm start asks for; raised by warm_labels while its runs are not usable.
+        self.warm_target = args.warm_labels
         self.error: BaseException | None = None
 
     def run(self) -> None:
@@ -167,7 +171,7 @@ class Teacher(threading.Thread):
             target = (
                 self.args.labels
                 if self.offline
-                else max(self.args.warm_labels, int(self.args.labels * min(1.0, self.progress() / self.args.steps)))
+                else max(self.warm_target, int(self.args.labels * min(1.0, self.progress() / self.args.steps)))
             )
             if self.offline and ready < 20:
                 target = 0
@@ -179,6 +183,13 @@ class Teacher(threading.Thread):
                 self.labels += synthetic_label(synthetic=self.synthetic, project=project, n=want)
             prefs = Preference.objects.filter(pair__project=project).count()
             busy = RewardModelRun.objects.filter(project=project, status__in=RewardModelRun.ACTIVE_STATUSES).exists()
+            warming = not self.offline and self.warming.is_set()
+            latest = RewardModelRun.objects.filter(project=project).order_by("-pk").first()
+            unusable = latest is not None and not busy and not (latest.metrics or {}).get("eval/usable")
+            if warming and unusable and (latest.n_preferences or 0) >= self.warm_target:
+                # The warm start's run on all its labels is not usable (the mistake teacher's 100 labels scored
+                # 0.65 on their 20 held out, under the 0.75 the follower asks for): more labels and another run.
+                self.warm_target = min(self.args.labels, self.warm_target + self.args.warm_labels)
             if self.offline:
                 every = self.args.labels
             else:  # the first run as soon as the warm-start labels are in, then every retrain_every
@@ -230,11 +241,13 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
             # and the first of its runs. PPO waits (wall time, not steps) instead of training on the
             # zero reward, which cost the first online run about 8,000 steps.
             model.learn(args.upload_every, callback=callbacks)
+            teacher_thread.warming.set()
             deadline = time.monotonic() + 1800
             while time.monotonic() < deadline and not follower.update(venv, force=True):
                 if teacher_thread.error:
                     raise teacher_thread.error
                 time.sleep(5)
+            teacher_thread.warming.clear()
             model.learn(args.steps - args.upload_every, callback=callbacks, reset_num_timesteps=False)
         else:
             model.learn(args.steps, callback=callbacks)
