@@ -137,9 +137,19 @@ def _wrong_label_rate(qp) -> tuple[float, int]:
 
 @pytest.mark.django_db
 def test_label_error_estimate_follows_the_annotators_accuracy_and_suggests_a_noise_setting():
-    """Careful annotators (97%) and sloppy ones (80%): the estimated error of the A/B labels tracks the true one."""
-    careful = build_quality_project(seed=5, n_pairs=120, accuracies=(0.97,) * 4, pm_username="pm-careful")
-    sloppy = build_quality_project(seed=5, n_pairs=120, accuracies=(0.8,) * 4, pm_username="pm-sloppy")
+    """Careful annotators (97%) and sloppy ones (80%): the estimated error of the A/B labels tracks the true one.
+
+    No honeypots among the work: each annotator's honeypot schedule is drawn from the OS's random
+    source, so whether and when the sloppy ones were paused changed from run to run (one full run
+    in two failed here: estimate 0.200 against a measured 0.0097).
+    """
+    no_honeypots = {"honeypot_rate": 0.0}
+    careful = build_quality_project(
+        seed=5, n_pairs=120, accuracies=(0.97,) * 4, pm_username="pm-careful", project_fields=no_honeypots
+    )
+    sloppy = build_quality_project(
+        seed=5, n_pairs=120, accuracies=(0.8,) * 4, pm_username="pm-sloppy", project_fields=no_honeypots
+    )
     figures = {}
     for name, qp in (("careful", careful), ("sloppy", sloppy)):
         estimate = project_quality_compute(project=qp.project)["methods"]["label_error"]
