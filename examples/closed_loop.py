@@ -88,6 +88,7 @@ class Service:
         from django.contrib.auth.models import Group
 
         from annotation.access.roles import ML_ENGINEER
+        from annotation.access.tenancy import project_role_grant
         from annotation.access.tokens import token_create
         from annotation.models import Membership, Project
         from reward_models.services.synthetic import synthetic_annotator_create
@@ -98,7 +99,7 @@ class Service:
         ml = get_user_model().objects.create_user(f"ml-{project.pk}", password=None)
         ml.groups.add(Group.objects.get(name=ML_ENGINEER))
         # The ML engineer of this project (projects are tenants: docs/adr/0031-project-tenancy.md).
-        Membership.objects.create(project=project, user=ml, role=Membership.Role.ML_ENGINEER)
+        project_role_grant(project=project, user=ml, role=Membership.Role.ML_ENGINEER)
         _, secret = token_create(user=ml, name="closed loop", can_read=True, can_write=True)
         synthetic = [
             synthetic_annotator_create(project=project, teacher=teacher, params=teacher_params, seed=i)

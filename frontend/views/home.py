@@ -5,6 +5,7 @@ from django.http import HttpRequest, HttpResponse, JsonResponse
 from django.shortcuts import get_object_or_404, render
 
 from annotation.access.roles import ML_ENGINEER, user_has_role
+from annotation.access.tenancy import scope_to_projects
 from annotation.media.selectors import clip_counts, ml_projects, project_clips, project_list_with_progress
 from annotation.models import Clip, Membership, Trajectory
 from frontend.permissions import managed_project_or_404, managed_projects, pm_required, user_is_pm
@@ -21,10 +22,7 @@ def home(request: HttpRequest) -> HttpResponse:
         projects = project_list_with_progress().filter(pk__in=managed_projects(request).values("pk"))
         return render(request, "frontend/home.html", {"projects": projects})
     if user_has_role(request.user, ML_ENGINEER):
-        mine = Membership.objects.filter(
-            user=request.user, role=Membership.Role.ML_ENGINEER, status=Membership.Status.ACTIVE
-        ).values("project_id")
-        projects = ml_projects().filter(pk__in=mine)
+        projects = scope_to_projects(ml_projects(), user=request.user, roles=(Membership.Role.ML_ENGINEER,), field="pk")
         return render(request, "frontend/ml_home.html", {"projects": projects})
     memberships = (
         Membership.objects.filter(user=request.user, role=Membership.Role.ANNOTATOR)
