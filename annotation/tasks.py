@@ -9,7 +9,11 @@ from annotation.datasets.exports import export_build, exports_republish_due
 from annotation.labeling import judging, leasing
 from annotation.media import clips, trajectories
 from annotation.models import Project, Trajectory
-from annotation.quality.snapshot import QUALITY_REFRESH_DELAY_S, quality_refresh_running, quality_snapshot_refresh
+from annotation.quality.snapshot import (
+    QUALITY_REFRESH_DELAY_S,
+    quality_refresh_running,
+    quality_snapshot_refresh,
+)
 from config.celery import (
     TASK_CLIP_RENDER,
     TASK_DATASET_EXPORT_BUILD,
@@ -17,6 +21,7 @@ from config.celery import (
     TASK_OUTBOX_SWEEP,
     TASK_PROJECT_QUALITY_REFRESH,
     TASK_TRAJECTORY_ROLLOUT,
+    TASK_VOTE_FOLLOW_UP,
 )
 
 
@@ -99,6 +104,12 @@ def project_quality_refresh(project_id: int) -> int:
             enqueue_now(TASK_PROJECT_QUALITY_REFRESH, project_id, countdown=QUALITY_REFRESH_DELAY_S)
             return -1
         return quality_snapshot_refresh(project=project).judgement_count
+
+
+@shared_task(name=TASK_VOTE_FOLLOW_UP, acks_late=True, reject_on_worker_lost=True, soft_time_limit=60, time_limit=90)
+def vote_follow_up(pair_id: int, judgement_id: int) -> None:
+    """Score a honeypot answer and aggregate its pair if due (default queue; judging.honeypot_follow_up); idempotent."""
+    judging.pair_vote_follow_up(pair_id=pair_id, judgement_id=judgement_id)
 
 
 @shared_task(name=TASK_OUTBOX_SWEEP, acks_late=True, soft_time_limit=60, time_limit=90)

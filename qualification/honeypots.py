@@ -7,8 +7,8 @@ How the pieces meet, with imports pointing one way (qualification -> annotation)
   pair's segments, in the same order; a Honeypot row links each to its gold pair. Annotation
   serves them exactly like other pairs.
 - annotation's ``judgement_submit`` sends ``annotation.core.signals.honeypot_judged`` in the vote's
-  follow-up transaction, right after the vote is stored (the fast SQL path returns the pair's
-  kind, so only honeypot answers pay for it). ``honeypot_answer_record`` (connected in
+  follow-up transaction, once the answer's response is sent (annotation.core.after_response: the
+  answer to a honeypot takes the time of a production vote's, bench/lease_timing.py). ``honeypot_answer_record`` (connected in
   QualificationConfig.ready) scores the answer against the gold pair and checks the
   annotator's recent honeypot accuracy. It is idempotent; ``honeypot_answers_backfill`` (beat,
   with the lease sweep) scores any honeypot answer whose process died before scoring it.

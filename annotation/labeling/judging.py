@@ -1,20 +1,28 @@
 """Taking annotators' judgements: the one-statement fast path, the ORM path, and the vote follow-up.
 
 A vote that completes a pair is aggregated at once (in SQL on the fast path, by
-annotation.labeling.aggregation otherwise); a beat sweep finishes any follow-up whose process died.
+annotation.labeling.aggregation otherwise); a honeypot's answer is scored by a worker after the
+response (honeypot_follow_up), so that it takes the time a production vote takes; beat's sweeps
+finish any follow-up whose process died.
 """
 
 import contextlib
+import logging
+import random
 import uuid
 from dataclasses import dataclass
+from functools import partial
 
+from django.conf import settings
 from django.db import IntegrityError, connection, transaction
 from django.db.models import F, Max
 from django.utils import timezone
 
 from annotation.access.memberships import membership_check
 from annotation.access.roles import user_is_synthetic
+from annotation.core.after_response import after_response
 from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
+from annotation.core.jobs import enqueue_now
 from annotation.core.signals import honeypot_judged
 from annotation.labeling.aggregation import pair_aggregate, pair_aggregated_send
 from annotation.labeling.rules import (
@@ -28,6 +36,11 @@ from annotation.labeling.rules import (
 from annotation.labeling.speed import annotator_speed_check
 from annotation.labeling.sql import AGGREGATE_SQL, SUBMIT_SQL
 from annotation.models import Assignment, Clip, Judgement, Pair, Project, Slot
+from config.celery import TASK_VOTE_FOLLOW_UP
+
+log = logging.getLogger(__name__)
+#: The honeypot follow-up's delay: from the OS's random source, as the honeypot schedule's gaps.
+_random = random.SystemRandom()
 
 
 @dataclass(frozen=True)
@@ -64,9 +77,11 @@ def _submit_fast(
     judgement_id, pair_id, votes, required, kind, project_id, state, too_fast = row
     if too_fast:
         annotator_speed_check(annotator_id=annotator.pk, project=Project.objects.get(pk=project_id))
-    if state == Pair.State.COMPLETE or (kind != Pair.Kind.HONEYPOT and votes >= required and _aggregate_fast(pair_id)):
+    if kind == Pair.Kind.HONEYPOT:
+        honeypot_follow_up(pair_id=pair_id, judgement_id=judgement_id)
+    elif state == Pair.State.COMPLETE or (votes >= required and _aggregate_fast(pair_id)):
         pair_aggregated_send(project_id=project_id)
-    elif kind == Pair.Kind.HONEYPOT or votes >= required:
+    elif votes >= required:
         pair_vote_follow_up(pair_id=pair_id, judgement_id=judgement_id)
     return SubmitResult(judgement_id=judgement_id, created=True)
 
@@ -82,9 +97,10 @@ def _aggregate_fast(pair_id: int) -> bool:
 def pair_vote_follow_up(*, pair_id: int, judgement_id: int | None = None) -> None:
     """After a stored vote: score it if the pair is a honeypot, and aggregate the pair if it has its votes.
 
-    Runs in its own transaction right after the vote's statement, with the pair locked; it
-    is idempotent, and pairs_follow_up_due() (beat) repeats it for any vote whose process
-    died in between.
+    Runs in its own transaction after the vote's statement (a honeypot's after the response is
+    sent), with the pair locked; it is idempotent, and beat's sweeps (pairs_follow_up_due here,
+    qualification.honeypots.honeypot_answers_backfill) repeat it for any vote whose process died
+    in between.
     """
     soft = connection.vendor == "postgresql" and not connection.in_atomic_block
     with transaction.atomic():
@@ -106,6 +122,28 @@ def pair_vote_follow_up(*, pair_id: int, judgement_id: int | None = None) -> Non
             )
         if pair.state == Pair.State.OPEN and pair.votes >= pair.required_votes:
             pair_aggregate(pair=pair)
+
+
+def honeypot_follow_up(*, pair_id: int, judgement_id: int) -> None:
+    """A stored honeypot answer's follow-up: in a request, by a worker after the response; elsewhere at once.
+
+    Scored in the request, a honeypot's answer took about three times a production first vote's
+    time, and told the annotator which pairs had been honeypots; scored right after the response
+    in the web process, it slowed the next-pair the label page sends at once (bench/lease_timing.py).
+    So once the response is sent (annotation.core.after_response) the follow-up is queued for a
+    worker, to start at a random moment within settings.CLIPWISE_HONEYPOT_SCORE_DELAY_S (ADR 0034).
+    """
+    if not after_response(partial(_follow_up_queue, pair_id=pair_id, judgement_id=judgement_id)):
+        pair_vote_follow_up(pair_id=pair_id, judgement_id=judgement_id)
+
+
+def _follow_up_queue(*, pair_id: int, judgement_id: int) -> None:
+    delay = _random.uniform(0.0, settings.CLIPWISE_HONEYPOT_SCORE_DELAY_S)
+    try:
+        enqueue_now(TASK_VOTE_FOLLOW_UP, pair_id, judgement_id, countdown=delay)
+    except Exception:  # noqa: BLE001 - no broker: score it here rather than wait for beat's backfill
+        log.warning("Could not queue the follow-up of honeypot answer %s; scoring it in the web process", judgement_id)
+        pair_vote_follow_up(pair_id=pair_id, judgement_id=judgement_id)
 
 
 def pairs_follow_up_due() -> int:
@@ -240,11 +278,7 @@ def _submit_slow(
             Assignment.objects.filter(pk=assignment.pk).update(state=Assignment.State.SUBMITTED)
             pair.votes += 1
             Pair.objects.filter(pk=pair.pk).update(votes=pair.votes)
-            if pair.kind == Pair.Kind.HONEYPOT:
-                _honeypot_judged(
-                    judgement_id=judgement.pk, pair_id=pair.pk, annotator_id=annotator.pk, project_id=pair.project_id
-                )
-            if pair.votes >= pair.required_votes:
+            if pair.kind != Pair.Kind.HONEYPOT and pair.votes >= pair.required_votes:
                 pair_aggregate(pair=pair)
             if (
                 project.too_fast_window > 0
@@ -263,6 +297,8 @@ def _submit_slow(
         if replay is not None:
             return replay
         raise Conflict("You already answered this pair.", code="already_answered") from exc
+    if pair.kind == Pair.Kind.HONEYPOT:
+        honeypot_follow_up(pair_id=pair.pk, judgement_id=judgement.pk)
     return SubmitResult(judgement_id=judgement.pk, created=True)
 
 

@@ -32,6 +32,20 @@ def env_int(name: str, default: int) -> int:
         raise ImproperlyConfigured(f"{name} must be a whole number, not {value!r}.")
 
 
+def env_float(name: str, default: float) -> float:
+    """Read a non-negative number from the environment, refusing a value that is not one."""
+    value = os.environ.get(name, "").strip()
+    if not value:
+        return default
+    try:
+        number = float(value)
+    except ValueError:
+        number = -1.0
+    if not number >= 0:
+        raise ImproperlyConfigured(f"{name} must be a number of seconds, 0 or more, not {value!r}.")
+    return number
+
+
 def env_list(name: str, default: list[str]) -> list[str]:
     """Read a comma-separated list from the environment (empty items dropped)."""
     value = os.environ.get(name)
@@ -129,6 +143,8 @@ INSTALLED_APPS = [
 ]
 
 MIDDLEWARE = [
+    # Outermost: runs a request's after_response calls (a honeypot answer's scoring) once its response is sent.
+    "annotation.core.after_response.AfterResponseMiddleware",
     "django.middleware.security.SecurityMiddleware",
     "whitenoise.middleware.WhiteNoiseMiddleware",
     "django.contrib.sessions.middleware.SessionMiddleware",
@@ -393,6 +409,10 @@ CLIPWISE_UPLOAD_MAX_BYTES = env_int("CLIPWISE_UPLOAD_MAX_BYTES", 50 * 1024 * 102
 CLIPWISE_UPLOAD_MAX_STEPS = env_int("CLIPWISE_UPLOAD_MAX_STEPS", 100000)
 #: How often a failed render is retried before the clip stays failed.
 CLIPWISE_RENDER_MAX_ATTEMPTS = env_int("CLIPWISE_RENDER_MAX_ATTEMPTS", 3)
+#: A honeypot's answer is scored by a worker at a random moment within this many seconds after its
+#: response (annotation.labeling.judging): neither the answer nor the annotator's next request
+#: coincides with the scoring's work (ADR 0034). Pausing comes at most this much later.
+CLIPWISE_HONEYPOT_SCORE_DELAY_S = env_float("CLIPWISE_HONEYPOT_SCORE_DELAY_S", 3.0)
 
 # --- Claims and the outbox sweep (docs/OPERATIONS.md, "What each fault does and how it heals") ---
 #: A worker claims a clip, an export or a run and refreshes its heartbeat_at while it works; a
