@@ -12,6 +12,7 @@ from annotation.models import Project, Trajectory
 from annotation.quality.snapshot import (
     QUALITY_REFRESH_DELAY_S,
     quality_refresh_running,
+    quality_refresh_waiting,
     quality_snapshot_refresh,
 )
 from config.celery import (
@@ -90,19 +91,24 @@ REFRESH_TIME_LIMIT_S = 180
     soft_time_limit=REFRESH_TIME_LIMIT_S - 60,
     time_limit=REFRESH_TIME_LIMIT_S,
 )
-def project_quality_refresh(project_id: int) -> int:
+def project_quality_refresh(project_id: int, again: bool = False) -> int:
     """Recompute a project's quality figures (quality queue); idempotent: returns early when they are current.
 
-    At most one refresh of a project runs at a time: one that finds another running is queued
-    again for later, so the votes that arrived meanwhile are counted by the next one.
+    At most one refresh of a project runs at a time, and at most one waits: a refresh that finds
+    another running is queued again for later (``again``, so that the votes that arrived meanwhile
+    are counted by the next one) only if no other is waiting already; the waiting one keeps its
+    turn until the running one has finished (quality_refresh_waiting).
     """
     project = Project.objects.filter(pk=project_id).first()
     if project is None:
         return 0
     with quality_refresh_running(project_id=project_id, lease_s=REFRESH_TIME_LIMIT_S) as alone:
         if not alone:
-            enqueue_now(TASK_PROJECT_QUALITY_REFRESH, project_id, countdown=QUALITY_REFRESH_DELAY_S)
+            if again or quality_refresh_waiting(project_id=project_id, claim=True, lease_s=REFRESH_TIME_LIMIT_S):
+                enqueue_now(TASK_PROJECT_QUALITY_REFRESH, project_id, True, countdown=QUALITY_REFRESH_DELAY_S)
             return -1
+        if again:
+            quality_refresh_waiting(project_id=project_id, claim=False, lease_s=REFRESH_TIME_LIMIT_S)
         return quality_snapshot_refresh(project=project).judgement_count
 
 

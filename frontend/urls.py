@@ -74,6 +74,7 @@ urlpatterns = [
     path("projects/<int:pk>/dashboard/", dashboard.project_dashboard, name="dashboard"),
     path("projects/<int:pk>/dashboard/settings", dashboard.dashboard_settings, name="dashboard-settings"),
     path("projects/<int:pk>/dashboard/refresh", dashboard.dashboard_refresh, name="dashboard-refresh"),
+    path("projects/<int:pk>/dashboard/snapshot.json", dashboard.dashboard_snapshot, name="dashboard-snapshot"),
     path(
         "projects/<int:pk>/dashboard/members/<int:membership_id>",
         dashboard.dashboard_membership,

@@ -281,3 +281,10 @@ def mark_clips_ready(trajectories) -> None:
         width=256,
         height=256,
     )
+
+
+def quality_computed(project):
+    """What the quality worker does after votes: compute and store the project's snapshot (pages only show it)."""
+    from annotation.quality.snapshot import quality_snapshot_refresh
+
+    return quality_snapshot_refresh(project=project)

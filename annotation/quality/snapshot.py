@@ -19,7 +19,9 @@ log = logging.getLogger(__name__)
 
 #: Seconds between a pair's aggregation and the refresh it queues (one per project in that time).
 QUALITY_REFRESH_DELAY_S = 20
-#: An out-of-date snapshot younger than this is shown as it is (a refresh is queued or running).
+#: Seconds between two refreshes asked to start at once (by pages, or the PM's button), one per project.
+QUALITY_REFRESH_NOW_S = 5
+#: A page that shows an out-of-date snapshot older than this queues its refresh to start at once.
 QUALITY_STALE_OK_S = 120
 
 
@@ -50,24 +52,24 @@ def quality_snapshot_refresh(*, project: Project, force: bool = False) -> Qualit
     return snapshot
 
 
-def quality_snapshot_for_page(*, project: Project) -> tuple[QualitySnapshot, int]:
-    """The snapshot a page should show, and the project's judgement count now.
+def quality_snapshot_for_page(*, project: Project) -> tuple[QualitySnapshot | None, int]:
+    """The stored snapshot a page should show (None before the first one), and the project's judgement count now.
 
-    Current, or out of date but younger than QUALITY_STALE_OK_S (then a refresh is queued);
-    otherwise, or when stored in an older layout (SNAPSHOT_VERSION), computed here and now.
+    Never computes: at a million pairs a refresh takes minutes of CPU, which no request can
+    wait for. When the stored snapshot is out of date, or missing, or stored in an older layout
+    (SNAPSHOT_VERSION; the page cannot read it), a refresh is queued on the quality queue and the
+    page shows the stored one with its age, or says that the first figures are being computed.
     """
     count = project_judgement_count(project=project)
     snapshot = QualitySnapshot.objects.filter(project=project).first()
-    if snapshot is not None and _is_current(snapshot, count):
-        return snapshot, count
-    if (
-        snapshot is not None
-        and snapshot.data.get("version") == SNAPSHOT_VERSION
-        and timezone.now() - snapshot.computed_at < timedelta(seconds=QUALITY_STALE_OK_S)
-    ):
-        quality_refresh_soon(project_id=project.pk)
-        return snapshot, count
-    return quality_snapshot_refresh(project=project), count
+    if snapshot is not None and snapshot.data.get("version") != SNAPSHOT_VERSION:
+        snapshot = None
+    if snapshot is None:
+        quality_refresh_soon(project_id=project.pk, countdown=0)
+    elif snapshot.judgement_count != count:
+        stale = timezone.now() - snapshot.computed_at > timedelta(seconds=QUALITY_STALE_OK_S)
+        quality_refresh_soon(project_id=project.pk, countdown=0 if stale else QUALITY_REFRESH_DELAY_S)
+    return snapshot, count
 
 
 def _is_current(snapshot: QualitySnapshot, count: int) -> bool:
@@ -79,23 +81,33 @@ def _is_current(snapshot: QualitySnapshot, count: int) -> bool:
 _refresh_seen: dict[int, float] = {}
 
 
-def quality_refresh_soon(*, project_id: int) -> bool:
-    """Queue a refresh of the project's figures in QUALITY_REFRESH_DELAY_S, unless one is queued already.
+def quality_refresh_soon(*, project_id: int, countdown: float = QUALITY_REFRESH_DELAY_S) -> bool:
+    """Queue a refresh of the project's figures in countdown seconds, unless one is queued already.
 
-    Called after commit; a broker that cannot be reached is logged, never raised: the votes are
-    stored and the dashboard computes the figures itself when they are too old. A process that
-    queued or saw a queued refresh for the project in the last QUALITY_REFRESH_DELAY_S does not
-    even ask Redis again (the hot path aggregates a pair every third vote).
+    Called after commit, and by pages whose figures are out of date (countdown 0 when there are
+    none yet or they are older than QUALITY_STALE_OK_S). A broker that cannot be reached is
+    logged, never raised: the votes are stored, and the page shows the last figures with their
+    age. A process that queued or saw a queued refresh for the project in the last
+    QUALITY_REFRESH_DELAY_S does not even ask Redis again (the hot path aggregates a pair every
+    third vote).
     """
     now = time.monotonic()
-    if now - _refresh_seen.get(project_id, -1e9) < QUALITY_REFRESH_DELAY_S:
+    # A refresh asked to start at once does not wait behind one queued for later (by a vote, up to
+    # QUALITY_REFRESH_DELAY_S away): it has its own, shorter debounce.
+    key, seen = (
+        (f"quality-refresh:{project_id}", project_id)
+        if countdown
+        else (f"quality-refresh-now:{project_id}", -project_id)
+    )
+    window = QUALITY_REFRESH_DELAY_S if countdown else QUALITY_REFRESH_NOW_S
+    if now - _refresh_seen.get(seen, -1e9) < window:
         return False
     try:
-        queued = cache.add(f"quality-refresh:{project_id}", 1, timeout=QUALITY_REFRESH_DELAY_S)
-        _refresh_seen[project_id] = now
+        queued = cache.add(key, 1, timeout=window)
+        _refresh_seen[seen] = now
         if not queued:
             return False
-        enqueue_now(TASK_PROJECT_QUALITY_REFRESH, project_id, countdown=QUALITY_REFRESH_DELAY_S)
+        enqueue_now(TASK_PROJECT_QUALITY_REFRESH, project_id, countdown=countdown)
     except Exception:  # noqa: BLE001 - the judgement is stored; the figures can wait
         log.exception("Could not queue a quality refresh of project %s", project_id)
         return False
@@ -130,3 +142,21 @@ def quality_refresh_running(*, project_id: int, lease_s: float) -> Iterator[bool
                 cache.delete(key)
             except Exception:  # noqa: BLE001 - the timeout frees it
                 log.warning("Could not free the quality refresh lock of project %s", project_id)
+
+
+def quality_refresh_waiting(*, project_id: int, claim: bool, lease_s: float) -> bool:
+    """Claim (claim=True) or give up the project's one waiting refresh turn; True when claimed.
+
+    A cache key with a timeout (lease_s), like the running lock: a waiting message lost with its
+    worker frees the turn by itself. A cache that cannot be reached grants the turn (a refresh
+    too many wastes work; one too few leaves the figures behind).
+    """
+    key = f"quality-refresh-waiting:{project_id}"
+    try:
+        if claim:
+            return bool(cache.add(key, 1, timeout=lease_s))
+        cache.delete(key)
+    except Exception:  # noqa: BLE001 - no cache: wait anyway
+        log.warning("No cache for the quality refresh turn of project %s", project_id)
+        return claim
+    return False

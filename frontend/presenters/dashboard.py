@@ -28,8 +28,14 @@ def _share(n: float, d: float) -> float | None:
 
 
 def dashboard_context(*, project: Project) -> dict:
-    """Everything the dashboard page shows about the project, from its quality snapshot and live counts."""
+    """Everything the dashboard page shows about the project, from its quality snapshot and live counts.
+
+    Before the project's first snapshot (being computed on the quality queue; the page never
+    computes it) only the header, with the live judgement count, and a note that waits for it.
+    """
     snapshot, count_now = quality_snapshot_for_page(project=project)
+    if snapshot is None:
+        return {"project": project, "snapshot": None, "judgements_now": count_now, "links": _links(project)}
     data = snapshot.data
     alpha = data["alpha"]
     progress = project_progress(project=project)
@@ -77,21 +83,26 @@ def dashboard_context(*, project: Project) -> dict:
         "rows_flagged": sum(1 for r in rows if r["flags"]),
         "flagged_total": sum(flagged.values()),
         "charts": dashboard_charts(project=project, data=data, rows=rows),
-        "links": {
-            "overlap_pairs": _admin("annotation_pair_changelist", project__id__exact=project.pk, kind__exact="overlap"),
-            "pairs": _admin("annotation_pair_changelist", project__id__exact=project.pk),
-            "judgements": _admin("annotation_judgement_changelist", pair__project__id__exact=project.pk),
-            "flagged": _admin("annotation_judgement_changelist", pair__project__id__exact=project.pk, flagged__exact=1),
-            "preferences": _admin("annotation_preference_changelist", pair__project__id__exact=project.pk),
-            "memberships": _admin("annotation_membership_changelist", project__id__exact=project.pk),
-            "attempts": _admin("qualification_qualificationattempt_changelist", project__id__exact=project.pk),
-            "honeypots": _admin("qualification_honeypotanswer_changelist", project__id__exact=project.pk),
-            "failed_clips": _admin(
-                "annotation_clip_changelist", status__exact="failed", segment__project__id__exact=project.pk
-            ),
-            "project": reverse("project-edit", args=[project.pk]),
-            "reward_models": reverse("project-runs", args=[project.pk]),
-        },
+        "links": _links(project),
+    }
+
+
+def _links(project: Project) -> dict:
+    """The admin lists and pages the dashboard links to."""
+    return {
+        "overlap_pairs": _admin("annotation_pair_changelist", project__id__exact=project.pk, kind__exact="overlap"),
+        "pairs": _admin("annotation_pair_changelist", project__id__exact=project.pk),
+        "judgements": _admin("annotation_judgement_changelist", pair__project__id__exact=project.pk),
+        "flagged": _admin("annotation_judgement_changelist", pair__project__id__exact=project.pk, flagged__exact=1),
+        "preferences": _admin("annotation_preference_changelist", pair__project__id__exact=project.pk),
+        "memberships": _admin("annotation_membership_changelist", project__id__exact=project.pk),
+        "attempts": _admin("qualification_qualificationattempt_changelist", project__id__exact=project.pk),
+        "honeypots": _admin("qualification_honeypotanswer_changelist", project__id__exact=project.pk),
+        "failed_clips": _admin(
+            "annotation_clip_changelist", status__exact="failed", segment__project__id__exact=project.pk
+        ),
+        "project": reverse("project-edit", args=[project.pk]),
+        "reward_models": reverse("project-runs", args=[project.pk]),
     }
 
 

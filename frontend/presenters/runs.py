@@ -101,6 +101,8 @@ def project_synthetic(*, project: Project) -> list[SyntheticAnnotator]:
 def _label_error(*, project: Project) -> dict | None:
     """The labels' estimated error and the noise setting that matches it (annotation.quality.figures.label_error)."""
     snapshot, _ = quality_snapshot_for_page(project=project)
+    if snapshot is None:  # the first figures are being computed
+        return None
     figures = (snapshot.data.get("methods") or {}).get("label_error")
     if not figures or figures.get("suggested_noise") is None:
         return None

@@ -3,6 +3,8 @@
 from decimal import Decimal
 
 from django import template
+from django.utils import timezone
+from django.utils.timesince import timesince
 
 register = template.Library()
 
@@ -48,3 +50,13 @@ def width(value) -> str:
     if value is None:
         return "0"
     return f"{max(0.0, min(1.0, float(value))) * 100:.1f}"
+
+
+@register.filter
+def age(value) -> str:
+    """How long ago a time was: "just now" under a minute, else "3 minutes ago", "2 hours, 5 minutes ago"."""
+    if value is None:
+        return DASH
+    if (timezone.now() - value).total_seconds() < 60:
+        return "just now"
+    return f"{timesince(value)} ago"

@@ -5,15 +5,16 @@ one service. Only project managers get in (``frontend.permissions.pm_required``)
 """
 
 from django.contrib import messages
+from django.http import JsonResponse
 from django.shortcuts import redirect, render
 from django.urls import reverse
 from django.views.decorators.http import require_GET, require_POST
 
 from annotation.access.memberships import membership_set_status
 from annotation.core.errors import ClipwiseError
-from annotation.models import Membership
+from annotation.models import Membership, QualitySnapshot
 from annotation.quality.project_settings import project_quality_settings_update
-from annotation.quality.snapshot import quality_snapshot_refresh
+from annotation.quality.snapshot import quality_refresh_soon
 from frontend.permissions import managed_or_404, managed_project_or_404, pm_required
 from frontend.presenters.dashboard import dashboard_context
 
@@ -53,13 +54,29 @@ def dashboard_settings(request, pk: int):
 @require_POST
 @pm_required
 def dashboard_refresh(request, pk: int):
-    """Recompute the project's quality figures now."""
+    """Queue a refresh of the project's quality figures to start now (the quality queue computes it, not the request)."""
     project = managed_project_or_404(request, pk)
-    snapshot = quality_snapshot_refresh(project=project, force=True)
-    messages.success(
-        request, f"Figures recomputed from {snapshot.judgement_count:,} judgements in {snapshot.compute_ms} ms."
-    )
+    if quality_refresh_soon(project_id=project.pk, countdown=0):
+        last = QualitySnapshot.objects.filter(project=project).values_list("compute_ms", flat=True).first()
+        took = f" (the last one took {last / 1000:,.1f} s)" if last is not None else ""
+        messages.success(request, f"A refresh of the figures is queued{took}; this page shows them when it is done.")
+    else:
+        messages.info(request, "A refresh of the figures is already queued; this page shows them when it is done.")
     return redirect("dashboard", pk=project.pk)
+
+
+@require_GET
+@pm_required
+def dashboard_snapshot(request, pk: int):
+    """When the project's stored figures were computed and from how many judgements, polled by the dashboard."""
+    project = managed_project_or_404(request, pk)
+    row = QualitySnapshot.objects.filter(project=project).values("computed_at", "judgement_count").first()
+    return JsonResponse(
+        {
+            "computed_at": row["computed_at"].isoformat() if row else None,
+            "judgement_count": row and row["judgement_count"],
+        }
+    )
 
 
 @require_POST

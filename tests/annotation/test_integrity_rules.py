@@ -31,7 +31,7 @@ from annotation.labeling.rules import answer_too_early, answer_too_fast, too_fas
 from annotation.models import Assignment, Judgement, Membership, Pair, Project, Slot
 from qualification.services import gold_pair_create
 
-from factories import make_project, make_qualified, make_ready_segments, make_user
+from factories import make_project, make_qualified, make_ready_segments, make_user, quality_computed
 
 pytestmark = pytest.mark.django_db
 
@@ -452,6 +452,7 @@ def test_a_paused_annotator_is_told_their_work_is_under_review_never_their_score
     # The PM still sees the reason.
     pm = make_user("pm", role="project manager")
     client.force_login(pm)
+    quality_computed(project)  # the dashboard's annotator table comes with the quality worker's snapshot
     assert "Honeypot accuracy 3 of 5" in client.get(f"/projects/{project.pk}/dashboard/").content.decode()
 
 

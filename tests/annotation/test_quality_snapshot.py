@@ -60,43 +60,72 @@ def project_with_votes():
     return project, segs
 
 
-def test_the_page_computes_once_and_reuses_the_snapshot_while_it_is_current(project_with_votes, computes):
+@pytest.fixture
+def sent(monkeypatch, project_with_votes):
+    """The tasks published (name, args, countdown), with the project's refresh debounce cleared first."""
+    published = []
+    monkeypatch.setattr(
+        celery_app, "send_task", lambda name, **kw: published.append((name, kw["args"], kw["countdown"]))
+    )
+    monkeypatch.setattr(quality_service, "_refresh_seen", {})
+    _debounce_over(project_with_votes[0])
+    return published
+
+
+def _debounce_over(project) -> None:
+    """As in another process, or once QUALITY_REFRESH_DELAY_S has passed: the next ask queues a refresh."""
+    for seen in (project.pk, -project.pk):
+        quality_service._refresh_seen.pop(seen, None)
+    cache.delete_many([f"quality-refresh{k}:{project.pk}" for k in ("", "-now", "-waiting")])
+
+
+def test_the_page_never_computes_and_queues_the_first_snapshot_at_once(project_with_votes, computes, sent):
     project, _ = project_with_votes
     snapshot, count = quality_snapshot_for_page(project=project)
-    assert (snapshot.judgement_count, count, len(computes)) == (2, 2, 1)
-    again, _ = quality_snapshot_for_page(project=project)
-    assert again.pk == snapshot.pk and len(computes) == 1
-    assert quality_snapshot_refresh(project=project).computed_at == snapshot.computed_at and len(computes) == 1
+    assert (snapshot, count, computes) == (None, 2, [])  # the page says the figures are being computed
+    assert sent == [(TASK_PROJECT_QUALITY_REFRESH, (project.pk,), 0)]
+    stored = quality_snapshot_refresh(project=project)  # what the worker does
+    shown, _ = quality_snapshot_for_page(project=project)
+    assert shown.pk == stored.pk and len(computes) == 1
+    assert len(sent) == 1  # current: nothing more to queue
+    assert quality_snapshot_refresh(project=project).computed_at == stored.computed_at and len(computes) == 1
 
 
-def test_an_out_of_date_snapshot_is_shown_while_young_and_recomputed_when_old(
-    project_with_votes, computes, monkeypatch
-):
+def test_an_out_of_date_snapshot_is_shown_with_its_age_and_a_refresh_queued(project_with_votes, computes, sent):
     project, segs = project_with_votes
-    quality_snapshot_for_page(project=project)
-    queued = []
-    monkeypatch.setattr(quality_service, "quality_refresh_soon", lambda *, project_id: queued.append(project_id))
+    quality_snapshot_refresh(project=project)
     _vote(project, pair_create(project=project, segment_a=segs[2], segment_b=segs[3]), 1)
+    sent.clear()
+    _debounce_over(project)
     snapshot, count = quality_snapshot_for_page(project=project)
-    assert (snapshot.judgement_count, count, len(computes), queued) == (2, 3, 1, [project.pk])
+    assert (snapshot.judgement_count, count, len(computes)) == (2, 3, 1)
+    assert sent == [(TASK_PROJECT_QUALITY_REFRESH, (project.pk,), quality_service.QUALITY_REFRESH_DELAY_S)]
+    # Older than QUALITY_STALE_OK_S: still shown, never computed here; the refresh is asked to start at once.
     QualitySnapshot.objects.filter(pk=snapshot.pk).update(
         computed_at=timezone.now() - timedelta(seconds=QUALITY_STALE_OK_S + 1)
     )
+    _debounce_over(project)
     snapshot, count = quality_snapshot_for_page(project=project)
-    assert (snapshot.judgement_count, count, len(computes)) == (3, 3, 2)
+    assert (snapshot.judgement_count, count, len(computes)) == (2, 3, 1)
+    assert sent[-1] == (TASK_PROJECT_QUALITY_REFRESH, (project.pk,), 0)
 
 
-def test_a_snapshot_stored_by_an_older_layout_is_recomputed_at_once(project_with_votes, computes):
+def test_a_snapshot_stored_by_an_older_layout_is_not_shown_and_refreshed_at_once(project_with_votes, computes, sent):
     """A snapshot from before label_error existed (version 1) is not shown, even when its counts are current."""
     project, _ = project_with_votes
-    snapshot, _ = quality_snapshot_for_page(project=project)
+    snapshot = quality_snapshot_refresh(project=project)
     old = {
         **snapshot.data,
         "version": 1,
         "methods": {k: v for k, v in snapshot.data["methods"].items() if k != "label_error"},
     }
     QualitySnapshot.objects.filter(pk=snapshot.pk).update(data=old, computed_at=timezone.now())
-    fresh, _ = quality_snapshot_for_page(project=project)
+    sent.clear()
+    _debounce_over(project)
+    shown, _ = quality_snapshot_for_page(project=project)
+    assert shown is None and len(computes) == 1
+    assert sent == [(TASK_PROJECT_QUALITY_REFRESH, (project.pk,), 0)]
+    fresh = quality_snapshot_refresh(project=project)  # the worker's refresh: the stored layout is not current
     assert len(computes) == 2 and fresh.data["version"] == SNAPSHOT_VERSION
     assert "label_error" in fresh.data["methods"]
 
@@ -170,19 +199,28 @@ def test_the_sqlite_fallback_gives_the_same_annotator_figures_as_the_postgresql_
         assert portable["last_at"].isoformat() == sql["last_at"]
 
 
-def test_a_refresh_that_finds_another_running_is_queued_again_instead_of_computing(
-    project_with_votes, computes, monkeypatch
+def test_a_refresh_that_finds_another_running_is_queued_again_once_however_many_arrive(
+    project_with_votes, computes, sent
 ):
     project, _ = project_with_votes
-    sent = []
-    monkeypatch.setattr(celery_app, "send_task", lambda name, **kw: sent.append((name, kw["args"], kw["countdown"])))
+    again = (TASK_PROJECT_QUALITY_REFRESH, (project.pk, True), quality_service.QUALITY_REFRESH_DELAY_S)
     with quality_service.quality_refresh_running(project_id=project.pk, lease_s=60) as alone:
         assert alone
         assert tasks.project_quality_refresh(project.pk) == -1  # another refresh holds the project
+        assert sent == [again]  # this one waits its turn
+        for _ in range(5):  # pages and votes keep asking while the long refresh runs
+            assert tasks.project_quality_refresh(project.pk) == -1
+        assert sent == [again]  # one waits; the others are dropped
+        assert tasks.project_quality_refresh(project.pk, True) == -1  # the waiting one comes back too early
+        assert sent == [again, again]
     assert computes == []
-    assert sent == [(TASK_PROJECT_QUALITY_REFRESH, (project.pk,), quality_service.QUALITY_REFRESH_DELAY_S)]
-    assert tasks.project_quality_refresh(project.pk) == 2  # the lock is free again
+    assert tasks.project_quality_refresh(project.pk, True) == 2  # the lock is free: the waiting one computes
     assert len(computes) == 1
+    assert tasks.project_quality_refresh(project.pk) == 2 and len(computes) == 1  # current: not again
+    # Its turn is given up: the next one that finds a refresh running waits again.
+    with quality_service.quality_refresh_running(project_id=project.pk, lease_s=60):
+        assert tasks.project_quality_refresh(project.pk) == -1
+    assert sent[-1] == again and len(sent) == 3
 
 
 def test_quality_refreshes_go_to_their_own_queue_not_the_default_one():

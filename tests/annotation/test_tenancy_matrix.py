@@ -293,6 +293,7 @@ TABLE: dict[str, Entry] = {
     "dashboard": Entry(pm_page, _pk),
     "dashboard-settings": Entry(pm_page, _pk, method="post"),
     "dashboard-refresh": Entry(pm_page, _pk, method="post"),
+    "dashboard-snapshot": Entry(pm_page, _pk),
     "dashboard-membership": Entry(
         pm_page,
         lambda w, p, persona: {"pk": w.project[p].pk, "membership_id": w.membership[p].pk},

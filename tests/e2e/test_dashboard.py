@@ -9,8 +9,10 @@ import pytest
 from quality_fixtures import build_quality_project
 
 from annotation.models import Judgement, Membership, Pair
+from annotation.quality.snapshot import quality_snapshot_refresh
 
 from e2e_helpers import login
+from factories import quality_computed
 
 pytestmark = [pytest.mark.django_db(transaction=True), pytest.mark.browser, pytest.mark.slow]
 
@@ -38,6 +40,15 @@ def test_dashboard_shows_the_figures_and_draws_the_charts(live_server, page):
     login(page, live_server, "pm", "test-pass-123")
     page.goto(f"{live_server.url}/projects/{qp.project.pk}/dashboard/")
     assert page.locator("h1").inner_text().startswith("Dashboard")
+    # The page never computes the figures: it says they are coming, and reloads itself once the
+    # quality worker has stored them (done here as the worker does it).
+    assert page.locator("[data-snapshot-status=pending]").is_visible()
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "dashboard_pending.png"))
+    assert f"{n_judgements:,} judgements so far" in page.locator(".dash-asof").inner_text()
+    with page.expect_navigation(timeout=15_000):
+        quality_computed(qp.project)
+    assert page.locator("[data-snapshot-status=pending]").count() == 0
     assert page.locator("[data-stat=judgements] .value").inner_text().replace(",", "") == str(n_judgements)
     # Alpha as shown equals the package's value on the coders x overlap-pairs matrix built here.
     overlap = Judgement.objects.filter(pair__project=qp.project, pair__kind="overlap").exclude(choice="cant_tell")
@@ -72,6 +83,11 @@ def test_dashboard_shows_the_figures_and_draws_the_charts(live_server, page):
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "dashboard_full.png"), full_page=True)
     page.screenshot(path=str(ARTIFACTS / "dashboard_top.png"))
+    # A newer snapshot while the PM reads: the page says so and offers a reload, rather than jumping.
+    assert page.locator(".dash-newer").is_hidden()
+    quality_snapshot_refresh(project=qp.project, force=True)
+    page.locator(".dash-newer").wait_for(state="visible", timeout=20_000)
+    assert "Newer figures are ready" in page.locator(".dash-newer").inner_text()
 
     # Pause the random annotator from the dashboard: a real POST with the page's CSRF token.
     fay.locator("[data-actions] summary").click()  # the row's compact actions menu

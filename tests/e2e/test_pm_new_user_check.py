@@ -166,6 +166,8 @@ def test_a_pm_sets_up_a_second_project_an_invited_annotator_labels_it_and_the_pm
 
     # 5. The PM opens the annotator's page from the dashboard: their work, with the clips to replay.
     page.goto(f"{live_server.url}/projects/{project.pk}/dashboard/")
+    # The first figures come from the quality worker; the page reloads itself when they are stored.
+    page.wait_for_selector("tr[data-annotator=newbie] a[data-annotator-page]", timeout=60_000)
     with page.expect_navigation():
         page.click("tr[data-annotator=newbie] a[data-annotator-page]")
     assert page.locator("[data-stat=judgements] .value").inner_text() == "4"

@@ -11,7 +11,7 @@ from frontend.presenters.dashboard import quality_account
 from qualification.models import QualificationAttempt
 from reward_models.models import SyntheticAnnotator
 
-from factories import make_project
+from factories import make_project, quality_computed
 
 pytestmark = pytest.mark.django_db
 
@@ -23,10 +23,12 @@ def small():
         {"username": "bea", "accuracy": 0.9},
         {"username": "cal", "accuracy": 0.9},
     ]
-    return build_quality_project(
+    qp = build_quality_project(
         seed=4, n_pairs=24, specs=specs, n_segments=16, spread_days=1, pm_username="boss",
         project_fields={"overlap_votes": 3, "overlap_fraction": 0.25, "price_per_comparison": Decimal("0.10")},
     )  # fmt: skip
+    quality_computed(qp.project)
+    return qp
 
 
 def _row(html: str, username: str) -> str:

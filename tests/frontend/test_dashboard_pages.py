@@ -9,14 +9,18 @@ from html.parser import HTMLParser
 import krippendorff
 import numpy as np
 import pytest
+from django.core.cache import cache
 from django.test import Client
 from quality_fixtures import build_quality_project
 
 from annotation.access.roles import ANNOTATOR, PROJECT_MANAGER
 from annotation.models import Clip, Judgement, Membership, Pair, Preference, Project, QualitySnapshot
+from annotation.quality import snapshot as quality_snapshot
+from config.celery import TASK_PROJECT_QUALITY_REFRESH
+from config.celery import app as celery_app
 from qualification.models import Honeypot, QualificationAttempt
 
-from factories import make_project, make_user
+from factories import make_project, make_user, quality_computed
 
 pytestmark = pytest.mark.django_db
 
@@ -116,6 +120,7 @@ def seeded():
             project=project, annotator=user, number=i + 1, total=20, submitted_at=timezone.now(), passed=passed,
             correct_count=20 if passed else 15, accuracy=1.0 if passed else 0.75,
         )  # fmt: skip
+    quality_computed(project)
     return qp
 
 
@@ -282,6 +287,20 @@ def test_an_empty_project_renders_and_says_what_is_missing(client):
     project = make_project()
     client.force_login(make_user("pm-empty", role=PROJECT_MANAGER))
     response = client.get(f"/projects/{project.pk}/dashboard/")
+    # Before the quality worker's first snapshot: the page says so and waits for it, computing nothing.
+    html = response.content.decode()
+    assert response.status_code == 200 and 'data-snapshot-status="pending"' in html
+    assert "0 judgements so far; their figures are being computed." in html and not QualitySnapshot.objects.exists()
+    assert client.get(f"/projects/{project.pk}/dashboard/snapshot.json").json() == {
+        "computed_at": None,
+        "judgement_count": None,
+    }
+    snapshot = quality_computed(project)
+    assert client.get(f"/projects/{project.pk}/dashboard/snapshot.json").json() == {
+        "computed_at": snapshot.computed_at.isoformat(),
+        "judgement_count": 0,
+    }
+    response = client.get(f"/projects/{project.pk}/dashboard/")
     assert response.status_code == 200
     html = response.content.decode()
     assert 'data-alpha-status="none"' in html and "No judgements yet." in html
@@ -334,14 +353,24 @@ def test_the_pm_sets_the_price_and_the_method_inline(seeded, client):
     assert Project.objects.get(pk=project.pk).price_per_comparison == Decimal("0.1200")
 
 
-def test_recompute_now(seeded, client):
+def test_recompute_now_queues_a_refresh_to_start_at_once(seeded, client, monkeypatch):
+    sent = []
+    monkeypatch.setattr(celery_app, "send_task", lambda name, **kw: sent.append((name, kw["args"], kw["countdown"])))
+    cache.delete(f"quality-refresh-now:{seeded.project.pk}")
+    monkeypatch.setattr(quality_snapshot, "_refresh_seen", {})
     client.force_login(seeded.pm)
     url = f"/projects/{seeded.project.pk}/dashboard/"
-    client.get(url)
-    before = QualitySnapshot.objects.get(project=seeded.project).computed_at
-    response = client.post(f"{url}refresh", follow=True)
-    assert "Figures recomputed from" in response.content.decode()
-    assert QualitySnapshot.objects.get(project=seeded.project).computed_at > before
+    before = QualitySnapshot.objects.get(project=seeded.project)
+    html = client.post(f"{url}refresh", follow=True).content.decode()
+    took = f"{before.compute_ms / 1000:,.1f} s"
+    assert (
+        f"A refresh of the figures is queued (the last one took {took}); this page shows them when it is done." in html
+    )
+    assert sent == [(TASK_PROJECT_QUALITY_REFRESH, (seeded.project.pk,), 0)]
+    assert QualitySnapshot.objects.get(project=seeded.project).computed_at == before.computed_at  # not in the request
+    html = client.post(f"{url}refresh", follow=True).content.decode()
+    assert "A refresh of the figures is already queued" in html and len(sent) == 1
+    cache.delete(f"quality-refresh-now:{seeded.project.pk}")
 
 
 def test_admin_links_open_for_a_superuser(seeded, client):

@@ -14,7 +14,7 @@ from qualification.models import GoldPair
 from qualification.selectors import gold_pool_health, pass_chance_at_accuracy
 from qualification.services import gold_pair_create, gold_pool_settings_set
 
-from factories import make_project, make_ready_segments, make_user
+from factories import make_project, make_ready_segments, make_user, quality_computed
 
 pytestmark = pytest.mark.django_db
 
@@ -104,6 +104,7 @@ def test_the_pm_dashboard_shows_the_pool_check_with_its_warnings():
     pm = make_user("pm", role=PROJECT_MANAGER)
     client = Client()
     client.force_login(pm)
+    quality_computed(project)
     html = client.get(f"/projects/{project.pk}/dashboard/").content.decode()
     assert 'data-panel="gold_pools"' in html
     assert 'data-pool="qualification" data-pool-ok="no"' in html

@@ -17,7 +17,15 @@ from annotation.models import Membership, Project
 from annotation.quality.figures import project_quality_compute
 from reward_models.models import RewardModelRun, SyntheticAnnotator
 
-from factories import make_oracle_preferences, make_project, make_qualified, make_user, mark_clips_ready, wait_until
+from factories import (
+    make_oracle_preferences,
+    make_project,
+    make_qualified,
+    make_user,
+    mark_clips_ready,
+    quality_computed,
+    wait_until,
+)
 
 
 def _project(n_preferences: int = 100) -> Project:
@@ -156,6 +164,9 @@ def test_the_start_form_suggests_a_noise_setting_from_the_labels_and_the_run_kee
     pm = Client()
     pm.force_login(qp.pm)
     html = pm.get(f"/projects/{qp.project.pk}/runs/").content.decode()
+    assert "Dawid-Skene puts" not in html  # no snapshot yet: the page computes none; the worker does
+    quality_computed(qp.project)
+    html = pm.get(f"/projects/{qp.project.pk}/runs/").content.decode()
     estimate = project_quality_compute(project=qp.project)["methods"]["label_error"]
     assert estimate["suggested_noise"] is not None and estimate["error"] > 0
     shown = f"Dawid-Skene puts {100 * estimate['error']:.1f}% of this project's labels wrong; "
@@ -166,7 +177,9 @@ def test_the_start_form_suggests_a_noise_setting_from_the_labels_and_the_run_kee
     run = RewardModelRun.objects.get(project=qp.project)
     assert response.status_code == 302 and run.hyperparameters["noise"] == estimate["suggested_noise"]
     # A project without repeated answers gets the plain explanation instead of a number.
-    plain = pm.get(f"/projects/{_project(n_preferences=12).pk}/runs/").content.decode()
+    plain_project = _project(n_preferences=12)
+    quality_computed(plain_project)
+    plain = pm.get(f"/projects/{plain_project.pk}/runs/").content.decode()
     assert "Dawid-Skene puts" not in plain and "share of answers the model takes as random" in plain
 
 
