@@ -7,8 +7,8 @@ Arms can run in parallel, one process each (own --out, DATABASE_URL and broker),
 ``bench/closed_loop.py --out DIR --combine DIR_TRUE DIR_ONLINE ...`` prints and writes one table
 and picture from them.
 
-Arms (same SB3 PPO and hyperparameters everywhere, rl-zoo's HalfCheetah-v5 settings scaled to
-the step budget; ``PPO_KWARGS``):
+Arms (the same SB3 PPO and hyperparameters in every arm of an environment: rl-zoo's settings,
+HalfCheetah's by default and Hopper's own for Hopper; ``_ppo_settings``):
 
 - ``true``: PPO on the environment's reward (no service).
 - ``online``: PPO on the learned reward; the oracle teacher answers ``--labels`` queries through the
@@ -51,13 +51,31 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-#: rl-zoo (hyperparams/ppo.yml, HalfCheetah-v4/v5): normalize, n_envs 1, policy kwargs; batch and
-#: n_steps as there. The same for every arm.
+#: rl-zoo (hyperparams/ppo.yml, HalfCheetah-v4/v5): n_envs 1, policy kwargs; batch and n_steps as
+#: there (rl-zoo also normalizes observations with VecNormalize; this bench does not). The same
+#: for every arm, and for any environment without its own entry in PPO_SETTINGS.
 PPO_KWARGS = dict(
     n_steps=512, batch_size=64, gamma=0.98, learning_rate=2.0633e-05, ent_coef=0.000401762, clip_range=0.1,
     n_epochs=20, gae_lambda=0.92, max_grad_norm=0.8, vf_coef=0.58096,
 )  # fmt: skip
 POLICY_KWARGS = dict(log_std_init=-2, ortho_init=False, net_arch=dict(pi=[256, 256], vf=[256, 256]))
+#: rl-zoo's own settings for Hopper (hyperparams/ppo.yml, Hopper-v3; ReLU activations): HalfCheetah's
+#: learning rate of 2e-5 left both Hopper arms barely trained at 40,000 steps. The same for every arm.
+HOPPER_PPO_KWARGS = dict(
+    n_steps=512, batch_size=32, gamma=0.999, learning_rate=9.80828e-05, ent_coef=0.00229519, clip_range=0.2,
+    n_epochs=5, gae_lambda=0.99, max_grad_norm=0.7, vf_coef=0.835671,
+)  # fmt: skip
+
+
+def _ppo_settings(env_id: str) -> tuple[dict, dict]:
+    """(PPO keyword arguments, policy keyword arguments) for the environment, the same in every arm."""
+    if env_id.startswith("Hopper-"):
+        import torch
+
+        return HOPPER_PPO_KWARGS, {**POLICY_KWARGS, "activation_fn": torch.nn.ReLU}
+    return PPO_KWARGS, POLICY_KWARGS
+
+
 TEACHERS = {"online": ("oracle", {}), "mistake": ("mistake", {"eps": 0.1}), "offline": ("oracle", {})}
 
 
@@ -109,10 +127,11 @@ def _make_venv(env_id: str, seed: int, episode_steps: int):
     return make_vec_env(lambda: gymnasium.make(env_id, max_episode_steps=episode_steps, **kwargs), n_envs=1, seed=seed)
 
 
-def _ppo(venv, seed: int):
+def _ppo(venv, seed: int, env_id: str):
     from stable_baselines3 import PPO
 
-    return PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, policy_kwargs=POLICY_KWARGS, **PPO_KWARGS)
+    ppo_kwargs, policy_kwargs = _ppo_settings(env_id)
+    return PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs, **ppo_kwargs)
 
 
 def arm_true(args, seed: int) -> dict:
@@ -120,7 +139,7 @@ def arm_true(args, seed: int) -> dict:
     venv = _make_venv(args.env, seed, args.episode_steps)
     recorder = TrueReturns(1)
     t0 = time.monotonic()
-    _ppo(venv, seed).learn(args.steps, callback=_callback(recorder))
+    _ppo(venv, seed, args.env).learn(args.steps, callback=_callback(recorder))
     return {"curve": recorder.points, "labels": 0, "rl_s": time.monotonic() - t0, "runs": []}
 
 
@@ -221,7 +240,7 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
     )  # fmt: skip
     client = Client(service.url, token)
     venv = LearnedRewardVecEnv(_make_venv(args.env, seed, args.episode_steps), zero_reward())
-    model = _ppo(venv, seed)
+    model = _ppo(venv, seed, args.env)
     recorder = TrueReturns(1)
     follower = BundleFollower(client, project_id, Path(args.out) / f"bundles-{arm}-{seed}", every_s=5.0)
     callbacks = CallbackList([
