@@ -40,6 +40,7 @@ import csv
 import importlib.util
 import json
 import os
+import signal
 import sys
 import tempfile
 import threading
@@ -378,6 +379,8 @@ def main() -> None:
     arms = [a.strip() for a in args.arms.split(",") if a.strip()]
     seeds = [int(s) for s in args.seeds.split(",")]
     wall0 = time.monotonic()
+    # A kill (SIGTERM) stops the service too: its server and worker run in sessions of their own.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     service = zero = None
     if any(a != "true" for a in arms):
         service_cls, zero = _service_class()
