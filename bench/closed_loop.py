@@ -322,8 +322,23 @@ def _binned(curve: list[tuple[int, float]], steps: int, bins: int = 10) -> list[
     return out
 
 
+def _by_arm(results: dict, steps: int) -> dict[str, list[float | None]]:
+    """Each arm's binned true-return curve, the mean over its seeds ("online (3 seeds)")."""
+    arms: dict[str, list[list[float | None]]] = {}
+    for name, r in results.items():
+        arms.setdefault(name.split("/")[0], []).append(_binned(r["curve"], steps))
+    mean = {}
+    for arm, curves in arms.items():
+        label = f"{arm} ({len(curves)} seeds)" if len(curves) > 1 else f"{arm} (1 seed)"
+        cols = zip(*curves, strict=True)
+        mean[label] = [float(np.mean(known)) if (known := [v for v in col if v is not None]) else None for col in cols]
+    return mean
+
+
 def _plot(out: Path, results: dict, steps: int) -> str:
+    """One line per arm: its seeds' mean true return per tenth of the steps."""
     xs = np.linspace(0, steps, 11)[1:]
+    curves = _by_arm(results, steps)
     try:
         import matplotlib
 
@@ -334,8 +349,8 @@ def _plot(out: Path, results: dict, steps: int) -> str:
         from frontend import charts
 
         palette = [charts.INK, charts.ACCENT, charts.OK, charts.WARN, charts.ERR]
-        series = [charts.Series(name, _binned(r["curve"], steps), color=palette[i % 5], points=True)
-                  for i, (name, r) in enumerate(results.items())]  # fmt: skip
+        series = [charts.Series(name, ys, color=palette[i % 5], points=True)
+                  for i, (name, ys) in enumerate(curves.items())]  # fmt: skip
         known = [v for s in series for v in s.values if v is not None] or [0.0, 1.0]
         lo, hi = min(known), max(known) + 1e-6
         svg = charts.line_chart(series=series, x_labels=[f"{int(x):,}" for x in xs], label="True return",
@@ -343,8 +358,7 @@ def _plot(out: Path, results: dict, steps: int) -> str:
         (out / "curves.svg").write_text(str(svg))
         return "curves.svg"
     fig, ax = plt.subplots(figsize=(7, 4))
-    for name, r in results.items():
-        ys = _binned(r["curve"], steps)
+    for name, ys in curves.items():
         ax.plot([x for x, y in zip(xs, ys, strict=True) if y is not None], [y for y in ys if y is not None],
                 marker="o", label=name)  # fmt: skip
     ax.set_xlabel("environment steps")
@@ -437,6 +451,14 @@ def _report(out: Path, results: dict[str, dict], args, *, wall: float, render_s:
         print(f"{name:18s} {f if f is not None else float('nan'):18.1f} "
               f"{ratio if ratio is not None else float('nan'):14.2f} {r['labels']:7d} {len(r['runs']):5d} "
               f"{float(acc) if acc is not None else float('nan'):21.3f} {r['wall_s']:7.0f} {args.steps / r['rl_s']:10.0f}")  # fmt: skip
+    per_arm: dict[str, list[float]] = {}
+    for name, f in finals.items():
+        if f is not None:
+            per_arm.setdefault(name.split("/")[0], []).append(f)
+    print("\nby arm: mean final true return over its seeds, and its ratio to the true-reward arm's mean")
+    for arm, values in per_arm.items():
+        ratio = np.mean(values) / true_mean if np.isfinite(true_mean) and true_mean != 0 else float("nan")
+        print(f"  {arm:10s} {np.mean(values):9.1f}  ratio {ratio:5.2f}  ({len(values)} seeds)")
     print(f"\nwall {wall:.0f} s; CPU split: rendering {render_s:.0f} s (clips' render seconds), reward training "
           f"{train_s:.0f} s (runs' durations), RL {rl_s:.0f} s (PPO learn, waits on the service included)")  # fmt: skip
     (out / "summary.json").write_text(json.dumps({
