@@ -153,13 +153,13 @@ def _lease_postgres(*, annotator, project_id: int) -> Lease | None:
     }
     # The lease commits softly in a transaction of its own: the lock, then the lease statement.
     # Inside a caller's transaction the soft commit would spread to the rest of it, so it is not used.
-    window_sql, all_sql = LEASE_SQL[not connection.in_atomic_block]
+    window_sql, wide_sql = LEASE_SQL[not connection.in_atomic_block]
     with transaction.atomic(), connection.cursor() as cur:
         _lease_lock(cur, annotator.pk)
         cur.execute(window_sql, params)
         row = cur.fetchone()
         if row is None:
-            cur.execute(all_sql, params)
+            cur.execute(wide_sql, params)
             row = cur.fetchone()
     if row is None:
         return None

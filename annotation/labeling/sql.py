@@ -127,8 +127,11 @@ WATCH_FROM = f"""(SELECT nullif(greatest(now(), max({WATCHED_AT.format(a="l", p=
     WHERE l.annotator_id = %(user)s AND l.state = 'live' AND l.expires_at >= now() AND lp.project_id = %(project)s)"""
 
 
-def lease_sql(window: int | None, *, soft_commit: bool) -> str:
-    """The lease statement over the first `window` candidate pairs of each branch (None: all of them).
+def lease_sql(window: int, *, soft_commit: bool, last_resort: bool) -> str:
+    """The lease statement over the first `window` candidate pairs of each branch, in serving order.
+
+    last_resort: a honeypot that is not due may be picked too, after every due honeypot and all
+    work (the second, wider statement: it serves honeypots when no work is left for the annotator).
 
     soft_commit: the statement is its own transaction and commits without waiting for the
     WAL flush (synchronous_commit off for this transaction only). A lease is soft state: if
@@ -143,10 +146,13 @@ def lease_sql(window: int | None, *, soft_commit: bool) -> str:
     one round trip. The uncorrelated membership test runs once; when it fails nothing is returned
     and the caller finds out why on the slow path.
     """
-    limit = f"LIMIT {int(window)}" if window else ""
-    # Windowed: honeypots only when one is due. Over all candidates: also as the last resort.
-    # (The LIMIT keeps PostgreSQL from pushing this condition down into the honeypot branch.)
-    served = "AND cand.branch <> 2" if window else ""
+    # Always a LIMIT: PostgreSQL then walks the serving indexes in order and stops (an index walk
+    # whose length is the candidates skipped: pairs this annotator has seen, fully leased, or with a
+    # clip not ready), instead of testing every open pair and sorting them (2.0-2.4 s at a million
+    # pairs, issue 18). The first statement serves honeypots only when one is due; the wide one also
+    # as the last resort. (The LIMIT keeps PostgreSQL from pushing the condition into the branch.)
+    limit = f"LIMIT {int(window)}"
+    served = "" if last_resort else "AND cand.branch <> 2"
     return f"""
 WITH sched AS ({SCHEDULE}
 ), cand AS (
@@ -163,9 +169,13 @@ WITH sched AS ({SCHEDULE}
 )""" + (LEASE_TAIL.replace("FROM lease\n", "FROM lease\nCROSS JOIN soft\n") if soft_commit else LEASE_TAIL)
 
 
-#: A small window finds a slot almost always; when every candidate in it is locked by
-#: other annotators' leases in flight, the statement is run again over all candidates.
+#: A small window finds a slot almost always. When it finds none (every candidate in it locked by
+#: other annotators' leases in flight, or no work left for this annotator), the statement is run
+#: again over a wide window, with honeypots that are not due as the last resort. Only more than
+#: LEASE_WIDE_WINDOW of the best candidates locked at one instant (as many leases in flight on one
+#: project) make a lease come back empty while work is left; the client asks again.
 LEASE_WINDOW = 16
+LEASE_WIDE_WINDOW = 512
 
 LEASE_TAIL = (
     """, expire AS (
@@ -201,9 +211,13 @@ JOIN annotation_clip ca ON ca.segment_id = p.segment_a_id
 JOIN annotation_clip cb ON cb.segment_id = p.segment_b_id
 """
 )
-#: (window, all) statements, by whether the lease may commit without waiting for the flush.
+#: (window, wide) statements, by whether the lease may commit without waiting for the flush.
 LEASE_SQL = {
-    soft: (lease_sql(LEASE_WINDOW, soft_commit=soft), lease_sql(None, soft_commit=soft)) for soft in (True, False)
+    soft: (
+        lease_sql(LEASE_WINDOW, soft_commit=soft, last_resort=False),
+        lease_sql(LEASE_WIDE_WINDOW, soft_commit=soft, last_resort=True),
+    )
+    for soft in (True, False)
 }
 
 

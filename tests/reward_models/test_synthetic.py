@@ -32,6 +32,7 @@ from factories import (
     make_user,
     mark_clips_ready,
     npz_bytes,
+    quality_computed,
     trajectory_arrays,
     wait_until,
 )
@@ -178,6 +179,7 @@ def test_the_dashboard_marks_synthetic_annotators(project):
     make_qualified(person, project)
     synthetic = synthetic_annotator_create(project=project, teacher="mistake", params={"eps": 0.3})
     synthetic_label(synthetic=synthetic, project=project, n=12)
+    quality_computed(project)  # the annotator table comes with the quality worker's snapshot
     client = Client()
     client.force_login(pm)
     html = client.get(f"/projects/{project.pk}/dashboard/").content.decode()
