@@ -51,8 +51,15 @@ def test_dawid_skene_equals_majority_vote_when_everyone_agrees():
 
 @pytest.mark.django_db
 def test_per_annotator_figures_single_out_the_random_annotator():
-    """Three annotators right 95% of the time and one answering at random, through the real services."""
-    qp = build_quality_project(seed=11, n_pairs=48, accuracies=(0.95, 0.95, 0.95, None))
+    """Three annotators right 95% of the time and one answering at random, through the real services.
+
+    Honeypots at 0.3, so that each annotator answers enough of them (their schedule comes from the
+    OS's random source): at the default 0.1 the random one saw about 4, and got them all right in
+    about one run in 16.
+    """
+    qp = build_quality_project(
+        seed=11, n_pairs=48, accuracies=(0.95, 0.95, 0.95, None), project_fields={"honeypot_rate": 0.3}
+    )
     data = project_quality_compute(project=qp.project)
     random_one = str(qp.annotators[3].user.pk)
     good = [str(s.user.pk) for s in qp.annotators[:3]]
@@ -88,6 +95,7 @@ def test_per_annotator_figures_single_out_the_random_annotator():
     }
     assert {"agreement", "alpha"} <= flags[random_one]
     assert all(not flags[uid] for uid in good)
+    assert min(answered for answered, _ in honeypots.values()) >= 10
     assert honeypots[int(random_one)][1] / honeypots[int(random_one)][0] < min(
         honeypots[int(u)][1] / honeypots[int(u)][0] for u in good
     )
