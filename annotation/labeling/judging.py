@@ -22,7 +22,7 @@ from annotation.access.memberships import membership_check
 from annotation.access.roles import user_is_synthetic
 from annotation.core.after_response import after_response
 from annotation.core.errors import ClipwiseError, Conflict, NotAllowed
-from annotation.core.jobs import enqueue_now
+from annotation.core.jobs import publish
 from annotation.core.signals import honeypot_judged
 from annotation.labeling.aggregation import pair_aggregate, pair_aggregated_send
 from annotation.labeling.rules import (
@@ -139,9 +139,9 @@ def honeypot_follow_up(*, pair_id: int, judgement_id: int) -> None:
 
 def _follow_up_queue(*, pair_id: int, judgement_id: int) -> None:
     delay = _random.uniform(0.0, settings.CLIPWISE_HONEYPOT_SCORE_DELAY_S)
-    try:
-        enqueue_now(TASK_VOTE_FOLLOW_UP, pair_id, judgement_id, countdown=delay)
-    except Exception:  # noqa: BLE001 - no broker: score it here rather than wait for beat's backfill
+    # publish: after a broker failure it does not try again for a few seconds, so an unreachable
+    # broker costs one socket timeout, not one per honeypot answer.
+    if not publish(TASK_VOTE_FOLLOW_UP, pair_id, judgement_id, countdown=delay):
         log.warning("Could not queue the follow-up of honeypot answer %s; scoring it in the web process", judgement_id)
         pair_vote_follow_up(pair_id=pair_id, judgement_id=judgement_id)
 

@@ -162,9 +162,11 @@ def test_with_the_broker_unreachable_the_answer_is_scored_in_the_web_process(pro
     def unreachable(name, **kwargs):
         raise ConnectionError("the broker is unreachable")
 
+    from annotation.core import jobs
     from config.celery import app as celery_app
 
     monkeypatch.setattr(celery_app, "send_task", unreachable)
+    monkeypatch.setattr(jobs, "_broker_down_until", 0.0)  # restored after: later tests publish at once
     _close(response)  # the annotator has their 201 already; the web process scores it instead
     monkeypatch.undo()
     assert HoneypotAnswer.objects.get().correct
