@@ -74,31 +74,46 @@ def alpha_bootstrap(
 ) -> tuple[float, float] | None:
     """A percentile bootstrap interval of alpha, resampling units (pairs) with replacement.
 
-    Each resample's coincidence matrix is the resampled units' contributions summed (one matrix
-    product per batch of resamples), so the cost grows with units x resamples, not with a full
-    alpha computation per resample. The draws are the same as resampling the counts themselves.
+    A unit enters alpha only through its value counts, and units with the same counts
+    contribute the same coincidences, so resampling n units with replacement is drawing how
+    many times each distinct count row comes up: one multinomial draw over the distinct rows,
+    with their shares as probabilities (``bootstrap_pattern_weights``). With at most a few
+    answers per unit there are a few dozen distinct rows, so the cost no longer grows with the
+    units: a thousand resamples of 100,000 units take milliseconds, the same as of 1,000. The
+    resampled sets, and so the interval's distribution, are those of drawing units one by one.
+    """
+    patterns, weights = bootstrap_pattern_weights(counts, rng=rng, n_resamples=n_resamples)
+    if patterns is None:
+        return None
+    k = patterns.shape[1]
+    values = alpha_from_coincidences(
+        (weights @ unit_coincidences(patterns).reshape(len(patterns), -1)).reshape(-1, k, k)
+    )
+    draws = values[np.isfinite(values)]
+    if len(draws) == 0:
+        return None
+    tail = (1 - level) / 2
+    lo, hi = np.quantile(draws, [tail, 1 - tail])
+    return float(lo), float(hi)
+
+
+def bootstrap_pattern_weights(
+    counts: np.ndarray, *, rng: np.random.Generator, n_resamples: int
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The distinct count rows of the pairable units, and per resample how often each is drawn.
+
+    Returns (patterns (P, K), weights (n_resamples, P)); each weights row sums to the number of
+    pairable units. (None, None) below two pairable units. Separate from alpha_bootstrap so a
+    test can rebuild every resample as a list of units and recount it.
     """
     counts = np.asarray(counts)
     pairable = counts[counts.sum(axis=1) >= 2]
     n_units = len(pairable)
     if n_units < 2:
-        return None
-    per_unit = unit_coincidences(pairable).reshape(n_units, -1)
-    draws = []
-    batch = max(1, min(n_resamples, 20_000_000 // max(n_units, 1)))
-    for start in range(0, n_resamples, batch):
-        size = min(batch, n_resamples - start)
-        weights = np.empty((size, n_units))
-        for row in range(size):
-            weights[row] = np.bincount(rng.integers(0, n_units, size=n_units), minlength=n_units)
-        k = pairable.shape[1]
-        values = alpha_from_coincidences((weights @ per_unit).reshape(size, k, k))
-        draws.extend(values[np.isfinite(values)].tolist())
-    if not draws:
-        return None
-    tail = (1 - level) / 2
-    lo, hi = np.quantile(np.array(draws), [tail, 1 - tail])
-    return float(lo), float(hi)
+        return None, None
+    patterns, frequency = np.unique(pairable, axis=0, return_counts=True)
+    weights = rng.multinomial(n_units, frequency / n_units, size=n_resamples).astype(np.float64)
+    return patterns, weights
 
 
 def alpha_without_each(
@@ -194,37 +209,46 @@ def dawid_skene(
     prior times the product of its answers' confusion entries. Stops when the log-likelihood
     changes by less than ``tol`` (relative) or after ``max_iter`` rounds.
     """
-    units = np.asarray(units, dtype=np.int64)
-    workers = np.asarray(workers, dtype=np.int64)
-    labels = np.asarray(labels, dtype=np.int64)
+    # Answers sorted by unit, and the posteriors stored class by class ((K, n_units)): every step is
+    # then a bincount, a gather from a small table, or an elementwise pass over contiguous rows
+    # (no per-row reduction over a short last axis). At 2 million answers a round takes ~60 ms.
+    order = np.argsort(np.asarray(units, dtype=np.int64), kind="stable")
+    units = np.asarray(units, dtype=np.int64)[order]
+    workers = np.asarray(workers, dtype=np.int64)[order]
+    labels = np.asarray(labels, dtype=np.int64)[order]
     k = n_classes
-    post = value_counts(units=units, labels=labels, n_units=n_units, n_values=k).astype(float)
-    answered = post.sum(axis=1) > 0
-    post[answered] /= post[answered].sum(axis=1, keepdims=True)
-    post[~answered] = 1.0 / k
+    post = value_counts(units=units, labels=labels, n_units=n_units, n_values=k).astype(float).T.copy()
+    answered = post.sum(axis=0) > 0
+    post[:, answered] /= post[:, answered].sum(axis=0)
+    post[:, ~answered] = 1.0 / k
     cell = workers * k + labels
+    everyone = bool(answered.all())
     previous, log_likelihood, iterations = -np.inf, -np.inf, 0
     for iterations in range(1, max_iter + 1):  # noqa: B007 (reported below)
-        priors = post[answered].sum(axis=0) + smoothing
+        priors = (post.sum(axis=1) if everyone else post[:, answered].sum(axis=1)) + smoothing
         priors /= priors.sum()
-        confusion = np.full((n_workers, k, k), smoothing)
+        confusion = np.empty((n_workers, k, k))
         for true in range(k):
-            confusion[:, true, :] += np.bincount(cell, weights=post[units, true], minlength=n_workers * k).reshape(
+            confusion[:, true, :] = np.bincount(cell, weights=post[true][units], minlength=n_workers * k).reshape(
                 n_workers, k
             )
+        confusion += smoothing
         confusion /= confusion.sum(axis=2, keepdims=True)
-        contrib = np.log(confusion)[workers, :, labels]  # (n_judgements, k)
-        log_post = np.tile(np.log(priors), (n_units, 1))
+        log_confusion = np.log(confusion)
+        log_post = np.empty((k, n_units))
         for true in range(k):
-            log_post[:, true] += np.bincount(units, weights=contrib[:, true], minlength=n_units)
-        top = log_post.max(axis=1, keepdims=True)
+            log_post[true] = np.log(priors[true]) + np.bincount(
+                units, weights=log_confusion[:, true, :].ravel()[cell], minlength=n_units
+            )
+        top = np.maximum.reduce(log_post, axis=0)
         post = np.exp(log_post - top)
-        total = post.sum(axis=1, keepdims=True)
+        total = post.sum(axis=0)
         post /= total
-        log_likelihood = float((top[:, 0] + np.log(total[:, 0]))[answered].sum())
+        log_likelihood = float((top + np.log(total))[answered].sum())
         if abs(log_likelihood - previous) <= tol * max(1.0, abs(log_likelihood)):
             break
         previous = log_likelihood
+    post = post.T.copy()
     out = post.argmax(axis=1)
     out[~answered] = -1
     return DawidSkeneResult(

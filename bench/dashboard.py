@@ -5,7 +5,8 @@ preferences, honeypots and their scores), then times:
 
 - Krippendorff's alpha on the overlap set: the point value, the bootstrap interval and the
   whole overlap figure (per day, per block, per annotator);
-- the full quality computation (what the default-queue task stores as the QualitySnapshot),
+- the full quality computation (what the quality-queue task stores as the QualitySnapshot):
+  one read of the answers, then each figure on its arrays, then the whole refresh,
   for a majority-vote project and once with Dawid-Skene preferences rewritten;
 - the dashboard page through the Django test client: cold (no snapshot), then p50/p95 over
   repeated requests with a current snapshot, and with an out-of-date one (a new vote since);
@@ -98,6 +99,7 @@ def build(*, n_judgements: int, n_annotators: int, seed: int = 0) -> tuple[int, 
     from django.contrib.auth.models import Group
 
     pm.groups.add(Group.objects.get_or_create(name=PROJECT_MANAGER)[0])
+    Membership.objects.create(project=project, user=pm, role=Membership.Role.PM)  # tenancy: the PM is on it
     users = User.objects.bulk_create([User(username=f"annotator{i:03d}", password="!") for i in range(n_annotators)])
     now = datetime.now(UTC).replace(microsecond=0)
     start = now - timedelta(days=14)
@@ -154,8 +156,14 @@ def build(*, n_judgements: int, n_annotators: int, seed: int = 0) -> tuple[int, 
     pair_ids = np.arange(first_pair_id, first_pair_id + n_pairs)
 
     # Who answers each pair: distinct annotators drawn by activity (Gumbel top-k).
-    keys = np.log(rng.random((n_pairs, n_annotators))) / activity
-    chosen = np.argsort(-keys, axis=1)[:, :5]
+    # In chunks of pairs, so a million pairs by 5,000 annotators never needs all the keys at once.
+    chosen = np.empty((n_pairs, 5), dtype=np.int64)
+    chunk = max(1, 20_000_000 // n_annotators)
+    for lo in range(0, n_pairs, chunk):
+        keys = np.log(rng.random((min(chunk, n_pairs - lo), n_annotators))) / activity
+        top = np.argpartition(-keys, 5, axis=1)[:, :5]
+        order = np.argsort(-np.take_along_axis(keys, top, axis=1), axis=1)
+        chosen[lo : lo + len(keys)] = np.take_along_axis(top, order, axis=1)
     rows_pair = np.repeat(np.arange(n_pairs), votes)
     rows_slot = np.concatenate([np.arange(v) for v in votes])
     rows_w = chosen[rows_pair, rows_slot]
@@ -294,8 +302,9 @@ def main() -> None:
 
     from annotation import crowd
     from annotation.models import Judgement, Pair, Project, QualitySnapshot
+    from annotation.quality.answers import work_answers
     from annotation.quality.figures import (
-        _annotator_activity,
+        annotator_activity,
         choice_distribution,
         crowd_comparison,
         overlap_agreement,
@@ -326,25 +335,28 @@ def main() -> None:
         units=units, labels=np.array([{"a": 0, "b": 1, "equal": 2}[r[1]] for r in rows]), n_units=units.max() + 1
     )
     ms, value = timed(lambda: crowd.alpha_nominal(counts), repeat=5)
-    print(f"  alpha point value          {ms:8.1f} ms   alpha = {value:.4f}")
+    print(f"  alpha point value            {ms:8.1f} ms   alpha = {value:.4f}")
     ms, ci = timed(lambda: crowd.alpha_bootstrap(counts, rng=np.random.default_rng(2017), n_resamples=1000))
-    print(f"  bootstrap, 1000 resamples  {ms:8.1f} ms   95% interval {ci[0]:.4f}-{ci[1]:.4f}")
-    ms, figures = timed(lambda: overlap_agreement(project=project))
+    print(f"  bootstrap, 1000 resamples    {ms:8.1f} ms   95% interval {ci[0]:.4f}-{ci[1]:.4f}")
+    ms, answers = timed(lambda: work_answers(project=project))
+    print("\nQuality computation (the quality-queue task, stored as the QualitySnapshot)")
     print(
-        f"  whole overlap figure       {ms:8.1f} ms   (query + alpha + bootstrap + per day/block + {len(figures['per_annotator'])} leave-one-out)"
+        f"  read the answers, one pass   {ms:8.1f} ms   ({len(answers):,} answers on {len(answers.pair_ids):,} pairs)"
     )
-
-    print("\nQuality computation (stored as the QualitySnapshot by the default-queue task)")
+    ms, figures = timed(lambda: overlap_agreement(answers))
+    print(f"  overlap figure               {ms:8.1f} ms   (alpha + bootstrap + per day/block + "
+          f"{len(figures['per_annotator'])} leave-one-out)")  # fmt: skip
     for name, fn in (
-        ("annotator activity (SQL)", lambda: _annotator_activity(project=project)),
-        ("throughput (SQL)", lambda: throughput(project=project)),
-        ("choices (SQL)", lambda: choice_distribution(project=project)),
-        ("Dawid-Skene vs majority", lambda: crowd_comparison(project=project)),
+        ("annotator activity", lambda: annotator_activity(answers)),
+        ("throughput", lambda: throughput(answers)),
+        ("choices", lambda: choice_distribution(answers)),
+        ("Dawid-Skene vs majority", lambda: crowd_comparison(answers)),
     ):
         ms, _ = timed(fn)
-        print(f"  {name:<26} {ms:8.1f} ms")
+        print(f"  {name:<28} {ms:8.1f} ms")
     ms, snapshot = timed(lambda: quality_snapshot_refresh(project=project, force=True))
-    print(f"  full refresh               {ms:8.1f} ms   ({len(str(snapshot.data)) / 1024:.0f} kB of JSON)")
+    print(f"  full refresh                 {ms:8.1f} ms   ({len(str(snapshot.data)) / 1024:.0f} kB of JSON; "
+          f"target under 10 s at 2 million judgements)")  # fmt: skip
 
     client = Client()
     client.force_login(get_user_model().objects.get(pk=pm_id))
@@ -358,7 +370,7 @@ def main() -> None:
 
     print(f"\nDashboard page {url} (Django test client, DEBUG off, PostgreSQL; {args.requests} requests each)")
     QualitySnapshot.objects.filter(project=project).delete()
-    print(f"  cold (no snapshot: computes it)      {get() * 1000:8.1f} ms")
+    print(f"  cold (no snapshot: queues it)       {get() * 1000:8.1f} ms")
     get()
     times = [get() for _ in range(args.requests)]
     with CaptureQueriesContext(connection) as queries:

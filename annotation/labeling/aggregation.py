@@ -8,6 +8,7 @@ honeypot pair that has its votes is closed without a Preference.
 from collections import Counter
 from functools import partial
 
+import numpy as np
 from django.db import transaction
 from django.db.models import F, FloatField, Max
 from django.db.models.functions import Cast, Greatest
@@ -92,8 +93,17 @@ def preferences_apply_dawid_skene(*, project: Project) -> int:
     fit = crowd.dawid_skene(
         units=units, workers=workers, labels=labels, n_units=len(pair_ids), n_workers=int(workers.max()) + 1
     )
+    return preferences_store_dawid_skene(project=project, pair_ids=pair_ids, labels=fit.labels)
+
+
+def preferences_store_dawid_skene(*, project: Project, pair_ids: np.ndarray, labels: np.ndarray) -> int:
+    """Store a Dawid-Skene fit's labels (value codes by pair id, -1 for none) as the outcomes; returns how many changed.
+
+    For a caller that has fitted already (the quality refresh fits once for the preferences and
+    its figures).
+    """
     outcome_of = {
-        int(pid): OUTCOME_OF_CODE[int(label)] for pid, label in zip(pair_ids, fit.labels, strict=True) if label >= 0
+        int(pid): OUTCOME_OF_CODE[int(label)] for pid, label in zip(pair_ids, labels, strict=True) if label >= 0
     }
     return _preferences_store(project=project, outcome_of=outcome_of, method=Preference.Method.DAWID_SKENE)
 
@@ -114,12 +124,16 @@ def preferences_apply_majority(*, project: Project) -> int:
 
 def _preferences_store(*, project: Project, outcome_of: dict[int, str], method: str, force: bool = False) -> int:
     """Write outcomes (by pair id) with one UPDATE per outcome; mu and agreement follow it in SQL."""
-    current = Preference.objects.filter(pair__project=project, pair_id__in=list(outcome_of)).exclude(
+    # The project's preferences, matched to outcome_of here: an IN list of its pairs would pass
+    # one parameter per pair, and PostgreSQL takes at most 65,535.
+    current = Preference.objects.filter(pair__project=project).exclude(
         outcome=Preference.Outcome.INCOMPARABLE, method=Preference.Method.MAJORITY
     )
     groups: dict[str, list[int]] = {}
     for pk, pair_id, outcome, stored_method in current.values_list("pk", "pair_id", "outcome", "method"):
-        new = outcome_of[pair_id]
+        new = outcome_of.get(pair_id)
+        if new is None:
+            continue
         if force or new != outcome or stored_method != method:
             groups.setdefault(new, []).append(pk)
     total = Cast(F("votes_a") + F("votes_b") + F("votes_equal") + F("votes_cant_tell"), FloatField())

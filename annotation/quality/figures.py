@@ -1,25 +1,29 @@
 """A project's quality figures: agreement on the overlap set, Dawid-Skene against majority, throughput, activity."""
 
-from datetime import date, datetime, timedelta
-from itertools import groupby
+from datetime import datetime, timedelta
+from typing import NamedTuple
 
 import numpy as np
-from django.db import connection
-from django.db.models import Count, Max, Min, Q, Sum
-from django.db.models.functions import TruncDate, TruncDay, TruncHour
+from django.db.models import Count, Q, Sum
 from django.utils import timezone
 
 from annotation import crowd
-from annotation.labeling.rules import CODE
-from annotation.labeling.selectors import crowd_judgements
-from annotation.labeling.sql import COUNTED
-from annotation.models import Choice, Judgement, Pair, Preference, Project
+from annotation.models import Choice, Pair, Preference, Project
+from annotation.quality.answers import (
+    CHOICE_CODE,
+    KIND_CODE,
+    OUTCOME_CODE,
+    US,
+    WORK_KINDS,
+    WorkAnswers,
+    as_datetime,
+    local_buckets,
+    work_answers,
+)
 
 #: The layout of project_quality_compute's dict; a stored snapshot of another version is recomputed.
 #: 2: methods.label_error.
 SNAPSHOT_VERSION = 2
-#: Pair kinds whose judgements are the annotators' work (gold pairs are qualification only).
-WORK_KINDS = (Pair.Kind.PRODUCTION, Pair.Kind.OVERLAP, Pair.Kind.HONEYPOT)
 #: Bootstrap of the project-wide alpha: resamples of the overlap pairs, and the seed.
 BOOTSTRAP_RESAMPLES = 1000
 BOOTSTRAP_SEED = 2017
@@ -62,11 +66,17 @@ def project_progress(*, project: Project) -> dict:
     return {"kinds": kinds, **total}
 
 
-def project_quality_compute(*, project: Project) -> dict:
-    """Every figure that reads all of a project's judgements, as a JSON-ready dict (see module docstring)."""
-    annotators = _annotator_activity(project=project)
-    overlap = overlap_agreement(project=project)
-    crowd_figures = crowd_comparison(project=project)
+def project_quality_compute(
+    *, project: Project, answers: WorkAnswers | None = None, fit: crowd.DawidSkeneResult | None = None
+) -> dict:
+    """Every figure that reads all of a project's judgements, as a JSON-ready dict, from one read of them.
+
+    ``answers`` and ``fit`` (Dawid-Skene on ``crowd_answers(answers)``) when the caller has them already.
+    """
+    answers = work_answers(project=project) if answers is None else answers
+    annotators = annotator_activity(answers)
+    overlap = overlap_agreement(answers)
+    crowd_figures = crowd_comparison(answers, fit=fit)
     for uid, figures in overlap.pop("per_annotator").items():
         annotators.setdefault(uid, _empty_activity()).update(figures)
     for uid, figures in crowd_figures.pop("per_annotator").items():
@@ -75,37 +85,30 @@ def project_quality_compute(*, project: Project) -> dict:
         "version": SNAPSHOT_VERSION,
         "alpha": overlap,
         "annotators": annotators,
-        "throughput": throughput(project=project),
-        "choices": choice_distribution(project=project),
+        "throughput": throughput(answers),
+        "choices": choice_distribution(answers),
         "methods": crowd_figures,
     }
 
 
-def overlap_agreement(*, project: Project) -> dict:
+def overlap_agreement(answers: WorkAnswers) -> dict:
     """Alpha on the overlap set: project-wide with a bootstrap interval, over time, and per annotator.
 
     Over time, each point is *windowed*: the overlap pairs that got their last answer in that
     day (or block of N overlap answers), with all their answers. ``cumulative`` beside it is
-    alpha on every overlap answer given up to the end of the window.
+    alpha on every overlap answer given up to the end of the window. Can't-tell answers are
+    missing values.
     """
-    rows = list(
-        Judgement.objects.filter(pair__project=project, pair__kind=Pair.Kind.OVERLAP)
-        .annotate(day=TruncDate("created_at"))
-        .order_by("created_at", "id")
-        .values_list("pair_id", "annotator_id", "choice", "day")
-    )
     empty = {"value": None, "ci": None, "units": 0, "answers": 0, "missing": 0, "by_day": [], "by_block": [],
              "block_size": None, "per_annotator": {}, "resamples": BOOTSTRAP_RESAMPLES, "seed": BOOTSTRAP_SEED}  # fmt: skip
-    if not rows:
+    overlap = answers.kind() == KIND_CODE[Pair.Kind.OVERLAP]
+    if not overlap.any():
         return empty
-    pair_ids = np.array([r[0] for r in rows], dtype=np.int64)
-    annotator_ids = np.array([r[1] for r in rows], dtype=np.int64)
-    codes = np.array([CODE.get(r[2], -1) for r in rows], dtype=np.int64)
-    days = [r[3] for r in rows]
-    valid = codes >= 0
-    unit_ids, units = np.unique(pair_ids, return_inverse=True)
-    worker_ids, workers = np.unique(annotator_ids, return_inverse=True)
-    n_units, n_workers = len(unit_ids), len(worker_ids)
+    codes = answers.choice[overlap].astype(np.int64)
+    valid = codes < crowd.N_VALUES  # a, b, equal; can't tell is missing
+    _, units = np.unique(answers.pair[overlap], return_inverse=True)
+    worker_ids, workers = np.unique(answers.annotator_ids[overlap], return_inverse=True)
+    n_units, n_workers = int(units.max()) + 1, len(worker_ids)
     u, w, lab = units[valid], workers[valid], codes[valid]
     counts = crowd.value_counts(units=u, labels=lab, n_units=n_units)
     value = crowd.alpha_nominal(counts)
@@ -114,10 +117,10 @@ def overlap_agreement(*, project: Project) -> dict:
     agreed, compared = crowd.loo_majority_agreement(
         units=u, workers=w, labels=lab, n_units=n_units, n_workers=n_workers
     )
-    answers = np.bincount(w, minlength=n_workers)
+    n_answers = np.bincount(w, minlength=n_workers)
     per_annotator = {
         str(int(worker_ids[i])): {
-            "overlap_answers": int(answers[i]),
+            "overlap_answers": int(n_answers[i]),
             "alpha_without": None if np.isnan(without[i]) else float(without[i]),
             "overlap_agreed": int(agreed[i]),
             "overlap_compared": int(compared[i]),
@@ -125,6 +128,7 @@ def overlap_agreement(*, project: Project) -> dict:
         for i in range(n_workers)
     }
     block_size, by_block = _alpha_by_block(units=u, labels=lab, n_units=n_units)
+    day, days = local_buckets(answers.created_us[overlap][valid], "date")
     return {
         **empty,
         "value": value,
@@ -132,9 +136,7 @@ def overlap_agreement(*, project: Project) -> dict:
         "units": int(((counts.sum(axis=1)) >= 2).sum()),
         "answers": int(valid.sum()),
         "missing": int((~valid).sum()),
-        "by_day": _alpha_by_day(
-            units=u, labels=lab, days=[d for d, ok in zip(days, valid, strict=True) if ok], n_units=n_units
-        ),
+        "by_day": _alpha_by_day(units=u, labels=lab, day=day, days=days, n_units=n_units),
         "by_block": by_block,
         "block_size": block_size,
         "per_annotator": per_annotator,
@@ -176,26 +178,55 @@ def _alpha_by_block(*, units: np.ndarray, labels: np.ndarray, n_units: int) -> t
     return size, points
 
 
-def _alpha_by_day(*, units: np.ndarray, labels: np.ndarray, days: list[date], n_units: int) -> list[dict]:
-    if not days:
+def _alpha_by_day(*, units: np.ndarray, labels: np.ndarray, day: np.ndarray, days: list, n_units: int) -> list[dict]:
+    if len(day) == 0:
         return []
-    uniq = sorted(set(days))
-    index = {d: i for i, d in enumerate(uniq)}
-    points = _alpha_windows(units=units, labels=labels, window=np.array([index[d] for d in days]), n_units=n_units)
-    for d, point in zip(uniq, points, strict=True):
+    points = _alpha_windows(units=units, labels=labels, window=day, n_units=n_units)
+    for d, point in zip(days, points, strict=True):
         point["label"] = d.isoformat()
     return points
 
 
-def crowd_comparison(*, project: Project) -> dict:
-    """Dawid-Skene against majority vote on the project's complete pairs, and per annotator.
+class CrowdAnswers(NamedTuple):
+    """The answers the crowd model sees: A/B/equal on complete production and overlap pairs."""
+
+    #: (n_units,) index into the answers' pair arrays, and (n_workers,) annotator ids.
+    pairs: np.ndarray
+    annotator_ids: np.ndarray
+    #: (n,) per answer: unit index, worker index, value code.
+    units: np.ndarray
+    workers: np.ndarray
+    labels: np.ndarray
+
+
+def crowd_answers(answers: WorkAnswers) -> CrowdAnswers:
+    """The subset of the answers Dawid-Skene and the leave-one-out majority are computed on."""
+    kind = answers.kind()
+    used = (
+        ((kind == KIND_CODE[Pair.Kind.PRODUCTION]) | (kind == KIND_CODE[Pair.Kind.OVERLAP]))
+        & answers.pair_complete[answers.pair]
+        & (answers.choice < crowd.N_VALUES)
+    )
+    pairs, units = np.unique(answers.pair[used], return_inverse=True)
+    annotator_ids, workers = np.unique(answers.annotator_ids[used], return_inverse=True)
+    return CrowdAnswers(pairs, annotator_ids, units.astype(np.int64), workers.astype(np.int64),
+                        answers.choice[used].astype(np.int64))  # fmt: skip
+
+
+def crowd_fit(subset: CrowdAnswers) -> crowd.DawidSkeneResult:
+    """Dawid-Skene on the crowd subset."""
+    return crowd.dawid_skene(units=subset.units, workers=subset.workers, labels=subset.labels,
+                             n_units=len(subset.pairs), n_workers=len(subset.annotator_ids))  # fmt: skip
+
+
+def crowd_comparison(answers: WorkAnswers, *, fit: crowd.DawidSkeneResult | None = None) -> dict:
+    """Dawid-Skene against majority vote on the project's complete production and overlap pairs, and per annotator.
 
     Per annotator: agreement with the majority of the *other* answers on the same pair, and
     Dawid-Skene's estimate of their accuracy (their confusion matrix's diagonal, weighted by
     the class priors). Pairs whose majority is can't tell are left out: both methods keep
-    them incomparable.
+    them incomparable. ``fit``: Dawid-Skene on ``crowd_answers(answers)``, when the caller has it.
     """
-    pair_ids, annotator_ids, units, workers, labels = crowd_judgements(project=project)
     out = {
         "compared": 0,
         "same": 0,
@@ -206,13 +237,15 @@ def crowd_comparison(*, project: Project) -> dict:
         "per_annotator": {},
         "label_error": dict(NO_LABEL_ERROR),
     }
-    if len(pair_ids) == 0:
+    subset = crowd_answers(answers)
+    if len(subset.labels) == 0:
         return out
-    n_units, n_workers = len(pair_ids), len(annotator_ids)
+    pairs, annotator_ids, units, workers, labels = subset
+    n_units, n_workers = len(pairs), len(annotator_ids)
     agreed, compared = crowd.loo_majority_agreement(
         units=units, workers=workers, labels=labels, n_units=n_units, n_workers=n_workers
     )
-    fit = crowd.dawid_skene(units=units, workers=workers, labels=labels, n_units=n_units, n_workers=n_workers)
+    fit = crowd_fit(subset) if fit is None else fit
     accuracy = np.einsum("wkk,k->w", fit.confusion, fit.priors)
     out["per_annotator"] = {
         str(int(annotator_ids[i])): {
@@ -222,13 +255,9 @@ def crowd_comparison(*, project: Project) -> dict:
         }
         for i in range(n_workers)
     }
-    incomparable = set(
-        Preference.objects.filter(pair__project=project, outcome=Preference.Outcome.INCOMPARABLE).values_list(
-            "pair_id", flat=True
-        )
-    )
-    out["label_error"] = label_error(project=project, pair_ids=pair_ids, units=units, posteriors=fit.posteriors)
-    keep = ~np.isin(pair_ids, np.fromiter(incomparable, dtype=np.int64, count=len(incomparable)))
+    outcome = answers.pair_outcome[pairs]
+    out["label_error"] = label_error(outcome=outcome, units=units, posteriors=fit.posteriors)
+    keep = outcome != OUTCOME_CODE[Preference.Outcome.INCOMPARABLE]
     majority = crowd.majority_labels(crowd.value_counts(units=units, labels=labels, n_units=n_units))[keep]
     ds = fit.labels[keep]
     same = int((majority == ds).sum())
@@ -252,7 +281,7 @@ def crowd_comparison(*, project: Project) -> dict:
 NO_LABEL_ERROR = {"pairs": 0, "multi_answer_pairs": 0, "error": None, "suggested_noise": None}
 
 
-def label_error(*, project: Project, pair_ids: np.ndarray, units: np.ndarray, posteriors: np.ndarray) -> dict:
+def label_error(*, outcome: np.ndarray, units: np.ndarray, posteriors: np.ndarray) -> dict:
     """How often the project's A/B labels are wrong, by Dawid-Skene's posteriors: the noise a reward model should assume.
 
     For each complete pair whose stored outcome is A or B (what training reads), the chance that
@@ -262,56 +291,44 @@ def label_error(*, project: Project, pair_ids: np.ndarray, units: np.ndarray, po
     more answers tell anything about errors: with one answer each, Dawid-Skene cannot see
     disagreement, and no noise is suggested below MIN_MULTI_ANSWER_PAIRS such pairs.
     """
-    outcome_code = {Preference.Outcome.A: 0, Preference.Outcome.B: 1}
-    outcomes = dict(
-        Preference.objects.filter(pair__project=project, outcome__in=list(outcome_code)).values_list(
-            "pair_id", "outcome"
-        )
-    )
-    answers = np.bincount(units, minlength=len(pair_ids))
-    rows = [(i, outcome_code[outcomes[int(pid)]]) for i, pid in enumerate(pair_ids) if int(pid) in outcomes]
-    if not rows:
+    ab = (outcome == OUTCOME_CODE[Preference.Outcome.A]) | (outcome == OUTCOME_CODE[Preference.Outcome.B])
+    if not ab.any():
         return dict(NO_LABEL_ERROR)
-    index, code = (np.array(c, dtype=np.int64) for c in zip(*rows, strict=True))
+    index = np.flatnonzero(ab)
+    code = np.where(outcome[index] == OUTCOME_CODE[Preference.Outcome.A], 0, 1)
     error = float(np.mean(1.0 - posteriors[index, code]))
+    answers = np.bincount(units, minlength=len(outcome))
     multi = int((answers[index] >= 2).sum())
     suggested = None
     if multi >= MIN_MULTI_ANSWER_PAIRS:
         suggested = round(min(MAX_SUGGESTED_NOISE, max(MIN_SUGGESTED_NOISE, 2 * error)), 2)
-    return {"pairs": len(rows), "multi_answer_pairs": multi, "error": error, "suggested_noise": suggested}
+    return {"pairs": len(index), "multi_answer_pairs": multi, "error": error, "suggested_noise": suggested}
 
 
-def throughput(*, project: Project) -> dict:
+def throughput(answers: WorkAnswers) -> dict:
     """Judgements per hour (short projects) or per day, with empty buckets filled in."""
-    work = Judgement.objects.filter(pair__project=project, pair__kind__in=WORK_KINDS)
-    span = work.aggregate(first=Min("created_at"), last=Max("created_at"))
-    if span["first"] is None:
+    if len(answers) == 0:
         return {"bucket": "day", "points": []}
-    hourly = span["last"] - span["first"] <= timedelta(days=HOURLY_UP_TO_DAYS)
-    trunc = TruncHour if hourly else TruncDay
-    rows = dict(work.annotate(t=trunc("created_at")).values("t").annotate(n=Count("id")).values_list("t", "n"))
+    created = answers.created_us
+    hourly = int(created.max() - created.min()) <= HOURLY_UP_TO_DAYS * 86_400 * US
+    bucket, starts = local_buckets(created, "hour" if hourly else "day")
+    rows = dict(zip(starts, np.bincount(bucket, minlength=len(starts)).tolist(), strict=True))
     step = timedelta(hours=1) if hourly else timedelta(days=1)
-    start = min(rows)
     points = []
-    t = start
-    while t <= max(rows):
+    t = starts[0]
+    while t <= starts[-1]:
         points.append({"t": t.isoformat(), "n": rows.get(t, 0)})
         t += step
     return {"bucket": "hour" if hourly else "day", "points": points}
 
 
-def choice_distribution(*, project: Project) -> dict:
+def choice_distribution(answers: WorkAnswers) -> dict:
     """Answers by choice (segment terms) and by screen side, over the work pairs."""
-    rows = (
-        Judgement.objects.filter(pair__project=project, pair__kind__in=WORK_KINDS)
-        .values("choice", "left_is_a")
-        .annotate(n=Count("id"))
-    )
-    out = dict.fromkeys([*Choice.values, "left", "right"], 0)
-    for row in rows:
-        out[row["choice"]] += row["n"]
-        if row["choice"] in (Choice.A, Choice.B):
-            out["left" if (row["choice"] == Choice.A) == row["left_is_a"] else "right"] += row["n"]
+    by_code = np.bincount(answers.choice.astype(np.int64), minlength=len(CHOICE_CODE))
+    out = {choice: int(by_code[code]) for choice, code in CHOICE_CODE.items()}
+    a, b = answers.choice == CHOICE_CODE[Choice.A], answers.choice == CHOICE_CODE[Choice.B]
+    out["left"] = int(((a & answers.left_is_a) | (b & ~answers.left_is_a)).sum())
+    out["right"] = int(((a & ~answers.left_is_a) | (b & answers.left_is_a)).sum())
     return out
 
 
@@ -320,90 +337,62 @@ def _empty_activity() -> dict:
             "median_ms": None, "active_s": 0.0, "first_at": None, "last_at": None}  # fmt: skip
 
 
-_ACTIVITY_SQL = f"""
-WITH j AS (
-    SELECT j.annotator_id AS uid, j.choice, j.left_is_a, j.decision_ms, j.created_at, c.duration_s,
-           j.created_at - lag(j.created_at) OVER (PARTITION BY j.annotator_id ORDER BY j.created_at, j.id) AS gap
-    FROM annotation_judgement j
-    JOIN annotation_pair p ON p.id = j.pair_id
-    LEFT JOIN annotation_clip c ON c.segment_id = p.segment_a_id
-    WHERE p.project_id = %(project)s AND p.kind = ANY(%(kinds)s) AND {COUNTED.format(j="j")}
-)
-SELECT uid, count(*),
-       count(*) FILTER (WHERE choice = 'a'), count(*) FILTER (WHERE choice = 'b'),
-       count(*) FILTER (WHERE choice = 'equal'), count(*) FILTER (WHERE choice = 'cant_tell'),
-       count(*) FILTER (WHERE (choice = 'a' AND left_is_a) OR (choice = 'b' AND NOT left_is_a)),
-       count(decision_ms),
-       count(*) FILTER (WHERE decision_ms < duration_s * 1000),
-       percentile_cont(0.5) WITHIN GROUP (ORDER BY decision_ms),
-       sum(CASE WHEN gap IS NULL OR gap > make_interval(secs => %(brk)s) THEN coalesce(decision_ms, 0) / 1000.0
-                ELSE extract(epoch FROM gap) END),
-       min(created_at), max(created_at)
-FROM j GROUP BY uid
-"""
-_ACTIVITY_KEYS = (
-    "judgements",
-    "a",
-    "b",
-    "equal",
-    "cant_tell",
-    "left",
-    "timed",
-    "too_fast",
-    "median_ms",
-    "active_s",
-    "first_at",
-    "last_at",
-)
+def annotator_activity(answers: WorkAnswers) -> dict[str, dict]:
+    """Per annotator: answers by choice and side, decision times, answers faster than the clips, working time.
 
+    Working time: the gaps between an annotator's consecutive answers, a gap over BREAK_SECONDS
+    (and the first answer) counting as that answer's decision time instead. The median decision
+    time interpolates between the two middle values (SQL's percentile_cont(0.5)).
+    """
+    if len(answers) == 0:
+        return {}
+    annotator_ids, who = np.unique(answers.annotator_ids, return_inverse=True)
+    n = len(annotator_ids)
 
-def _annotator_activity(*, project: Project) -> dict[str, dict]:
-    """Per annotator: answers by choice and side, decision times, answers faster than the clips, working time."""
-    if connection.vendor == "postgresql":
-        with connection.cursor() as cur:
-            cur.execute(_ACTIVITY_SQL, {"project": project.pk, "kinds": list(WORK_KINDS), "brk": BREAK_SECONDS})
-            rows = cur.fetchall()
-    else:
-        rows = _annotator_activity_rows_portable(project=project)
+    def per(mask: np.ndarray) -> np.ndarray:
+        return np.bincount(who, weights=mask, minlength=n).astype(np.int64)
+
+    choice, left_is_a, ms = answers.choice, answers.left_is_a, answers.decision_ms
+    a, b = choice == CHOICE_CODE[Choice.A], choice == CHOICE_CODE[Choice.B]
+    timed = ~np.isnan(ms)
+    with np.errstate(invalid="ignore"):
+        too_fast = ms < answers.pair_duration_ms[answers.pair]
+    # Working time, over each annotator's answers in time order (the arrays are in time order already).
+    order = np.argsort(who, kind="stable")
+    created, mine = answers.created_us[order], who[order]
+    gap_s = np.diff(created, prepend=created[:1]) / US
+    starts = np.r_[True, mine[1:] != mine[:-1]]
+    own_time = np.where(timed[order], ms[order], 0.0) / 1000
+    active = np.where(starts | (gap_s > BREAK_SECONDS), own_time, gap_s)
+    # Median decision time: the timed answers sorted by annotator, then by time taken.
+    timed_order = np.lexsort((ms[timed], who[timed]))
+    sorted_ms, sorted_who = ms[timed][timed_order], who[timed][timed_order]
+    n_timed = np.bincount(sorted_who, minlength=n)
+    first = np.r_[0, np.cumsum(n_timed)[:-1]]
+    lo = np.minimum(first + (n_timed - 1) // 2, max(len(sorted_ms) - 1, 0))
+    hi = np.minimum(first + n_timed // 2, max(len(sorted_ms) - 1, 0))
+    median = (sorted_ms[lo] + sorted_ms[hi]) / 2 if len(sorted_ms) else np.full(n, np.nan)
+    ends = np.r_[starts[1:], True]
+    first_us, last_us = created[starts], created[ends]  # each annotator's answers are in time order
+    columns = {
+        "judgements": np.bincount(who, minlength=n),
+        **{c: per(choice == code) for c, code in CHOICE_CODE.items()},
+        "left": per((a & left_is_a) | (b & ~left_is_a)),
+        "timed": per(timed),
+        "too_fast": per(too_fast),
+        "active_s": np.bincount(mine, weights=active, minlength=n),
+    }
+    counts = {key: values.astype(np.int64).tolist() for key, values in columns.items() if key != "active_s"}
+    active_s, medians = columns["active_s"].tolist(), median.tolist()
+    timed_any, firsts, lasts = (n_timed > 0).tolist(), first_us.tolist(), last_us.tolist()
     out = {}
-    for uid, *values in rows:
-        figures = dict(zip(_ACTIVITY_KEYS, values, strict=True))
-        figures["median_ms"] = None if figures["median_ms"] is None else float(figures["median_ms"])
-        figures["active_s"] = float(figures["active_s"] or 0)
-        figures["first_at"] = figures["first_at"].isoformat() if figures["first_at"] else None
-        figures["last_at"] = figures["last_at"].isoformat() if figures["last_at"] else None
+    for i, uid in enumerate(annotator_ids.tolist()):
+        figures = {key: values[i] for key, values in counts.items()}
+        figures["median_ms"] = medians[i] if timed_any[i] else None
+        figures["active_s"] = active_s[i]
+        figures["first_at"] = as_datetime(firsts[i]).isoformat()
+        figures["last_at"] = as_datetime(lasts[i]).isoformat()
         out[str(uid)] = figures
-    return out
-
-
-def _annotator_activity_rows_portable(*, project: Project) -> list[tuple]:
-    """The rows of _ACTIVITY_SQL computed in numpy, for databases without its functions (the SQLite demo)."""
-    rows = list(
-        Judgement.objects.filter(pair__project=project, pair__kind__in=WORK_KINDS)
-        .order_by("annotator_id", "created_at", "id")
-        .values_list(
-            "annotator_id", "choice", "left_is_a", "decision_ms", "created_at", "pair__segment_a__clip__duration_s"
-        )
-    )
-    out = []
-    for uid, group in groupby(rows, key=lambda r: r[0]):
-        mine = list(group)
-        choice = np.array([r[1] for r in mine])
-        left_is_a = np.array([r[2] for r in mine])
-        ms = np.array([np.nan if r[3] is None else r[3] for r in mine], dtype=float)
-        duration = np.array([np.nan if r[5] is None else r[5] for r in mine], dtype=float)
-        times = [r[4] for r in mine]
-        gaps = [None] + [(b - a).total_seconds() for a, b in zip(times, times[1:], strict=False)]
-        active = sum(
-            (0 if np.isnan(m) else m / 1000) if g is None or g > BREAK_SECONDS else g
-            for g, m in zip(gaps, ms, strict=True)
-        )
-        out.append(
-            (uid, len(mine), *(int((choice == c).sum()) for c in Choice.values),
-             int((((choice == "a") & left_is_a) | ((choice == "b") & ~left_is_a)).sum()),
-             int((~np.isnan(ms)).sum()), int((ms < duration * 1000).sum()),
-             None if np.isnan(ms).all() else float(np.nanmedian(ms)), active, times[0], times[-1])
-        )  # fmt: skip
     return out
 
 

@@ -10,9 +10,16 @@ from django.core.cache import cache
 from django.utils import timezone
 
 from annotation.core.jobs import enqueue_now
-from annotation.labeling.aggregation import project_aggregation_apply
+from annotation.labeling.aggregation import preferences_store_dawid_skene
 from annotation.models import AggregationMethod, Judgement, Project, QualitySnapshot
-from annotation.quality.figures import SNAPSHOT_VERSION, project_judgement_count, project_quality_compute
+from annotation.quality.answers import with_outcomes, work_answers
+from annotation.quality.figures import (
+    SNAPSHOT_VERSION,
+    crowd_answers,
+    crowd_fit,
+    project_judgement_count,
+    project_quality_compute,
+)
 from config.celery import TASK_PROJECT_QUALITY_REFRESH
 
 log = logging.getLogger(__name__)
@@ -35,9 +42,15 @@ def quality_snapshot_refresh(*, project: Project, force: bool = False) -> Qualit
     if current is not None and _is_current(current, count) and not force:
         return current
     started = time.perf_counter()
+    answers, fit = work_answers(project=project), None
     if project.aggregation_method == AggregationMethod.DAWID_SKENE:
-        project_aggregation_apply(project=project)
-    data = project_quality_compute(project=project)
+        # One fit for the preferences and the figures, which then see the outcomes it stored.
+        subset = crowd_answers(answers)
+        if len(subset.labels):
+            fit = crowd_fit(subset)
+            preferences_store_dawid_skene(project=project, pair_ids=answers.pair_ids[subset.pairs], labels=fit.labels)
+            answers = with_outcomes(answers, pairs=subset.pairs, labels=fit.labels)
+    data = project_quality_compute(project=project, answers=answers, fit=fit)
     last_id = Judgement.objects.filter(pair__project=project).order_by("-id").values_list("id", flat=True).first()
     snapshot, _ = QualitySnapshot.objects.update_or_create(
         project=project,

@@ -22,7 +22,8 @@ from annotation.labeling.pairs import pair_create
 from annotation.labeling.selectors import crowd_judgements
 from annotation.labeling.voiding import judgement_void
 from annotation.models import AppendOnlyError, Judgement, JudgementVoid, Pair, Preference, Slot
-from annotation.quality.figures import _annotator_activity, project_judgement_count
+from annotation.quality.answers import work_answers
+from annotation.quality.figures import annotator_activity, project_judgement_count
 
 from factories import make_judged_pairs, make_project, make_qualified, make_ready_segments, make_user
 
@@ -238,14 +239,14 @@ def test_two_pms_voiding_one_judgement_at_once_make_one_void():
 def test_quality_figures_leave_voided_votes_out(voted):
     """The SQL reads (annotator activity, the crowd model's answers) skip voided votes like the ORM ones."""
     project, pair, (a1, a2, b1), pm = voted
-    before_activity = _annotator_activity(project=project)
+    before_activity = annotator_activity(work_answers(project=project))
     assert str(a1.annotator_id) in before_activity
     pair_ids, annotator_ids, *_ = crowd_judgements(project=project)
     assert a1.annotator_id in annotator_ids
 
     judgement_void(judgement_id=a1.pk, author=pm, reason="Bot.")
     _vote(project, pair, ["a"])  # the replacement completes the pair again
-    after_activity = _annotator_activity(project=project)
+    after_activity = annotator_activity(work_answers(project=project))
     assert str(a1.annotator_id) not in after_activity
     assert sum(f["judgements"] for f in after_activity.values()) == 3 == project_judgement_count(project=project)
     pair_ids, annotator_ids, *_ = crowd_judgements(project=project)

@@ -14,6 +14,7 @@ from annotation.labeling.judging import judgement_submit
 from annotation.labeling.leasing import pair_next_for
 from annotation.labeling.pairs import pair_create
 from annotation.models import Judgement, Pair
+from annotation.quality.answers import work_answers
 from annotation.quality.figures import overlap_agreement
 
 from factories import judgements_backdate, make_project, make_qualified, make_ready_segments, make_user
@@ -137,7 +138,7 @@ def test_project_alpha_on_the_overlap_set_equals_alpha_of_its_reliability_matrix
         if choice in code:
             matrix[coder, unit] = code[choice]
     expected = krippendorff.alpha(reliability_data=matrix, level_of_measurement="nominal")
-    figures = overlap_agreement(project=project)
+    figures = overlap_agreement(work_answers(project=project))
     assert figures["value"] == pytest.approx(expected)
     assert figures["answers"] == int((~np.isnan(matrix)).sum())
     assert figures["missing"] == sum(1 for c in answers.values() if c == "cant_tell")
@@ -178,7 +179,7 @@ def test_alpha_over_time_is_windowed_by_each_pairs_last_answer_and_cumulative():
         day = day1 if j.pair_id in (pairs[0].pk, pairs[1].pk) else day1 + timedelta(days=1)
         times[j.pk] = day + timedelta(seconds=k)
     judgements_backdate(times)
-    by_day = overlap_agreement(project=project)["by_day"]
+    by_day = overlap_agreement(work_answers(project=project))["by_day"]
     assert [p["label"] for p in by_day] == [day1.date().isoformat(), (day1 + timedelta(days=1)).date().isoformat()]
     assert by_day[0]["alpha"] == pytest.approx(1.0) and by_day[0]["units"] == 2
     second = krippendorff.alpha(reliability_data=[[1, 2], [2, 3], [1, 1]], level_of_measurement="nominal")
@@ -216,14 +217,33 @@ def test_leave_one_out_alpha_from_one_coincidence_matrix_equals_recounting_each_
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_the_bootstrap_from_unit_contributions_equals_recounting_every_resample(seed):
+def test_the_bootstrap_from_count_patterns_equals_recounting_every_resample(seed):
     rng = np.random.default_rng(seed)
     units, _, labels = _random_answers(rng, 120, 10)
     counts = crowd.value_counts(units=units, labels=labels, n_units=120)
-    pairable = counts[counts.sum(axis=1) >= 2]
-    draw = np.random.default_rng(11)
-    slow = [crowd.alpha_nominal(pairable[draw.integers(0, len(pairable), size=len(pairable))]) for _ in range(150)]
+    patterns, weights = crowd.bootstrap_pattern_weights(counts, rng=np.random.default_rng(11), n_resamples=150)
+    assert (weights.sum(axis=1) == (counts.sum(axis=1) >= 2).sum()).all()  # each resample has as many units
+    slow = [crowd.alpha_nominal(np.repeat(patterns, w.astype(int), axis=0)) for w in weights]
     expected = np.quantile(np.array([v for v in slow if v is not None]), [0.025, 0.975])
     assert crowd.alpha_bootstrap(counts, rng=np.random.default_rng(11), n_resamples=150) == pytest.approx(
         tuple(expected), abs=1e-9
     )
+
+
+def test_the_bootstrap_from_count_patterns_gives_the_interval_of_resampling_units_one_by_one():
+    rng = np.random.default_rng(3)
+    truth = rng.integers(0, 3, size=400)
+    answers = np.where(rng.random((4, 400)) < 0.75, truth, rng.integers(0, 3, size=(4, 400))).astype(float)
+    answers[1:, ::7] = np.nan  # some units with fewer answers, some unpairable
+    answers[0, ::5] = np.nan
+    counts = _counts_from_matrix(answers)
+    pairable = counts[counts.sum(axis=1) >= 2]
+    draw = np.random.default_rng(5)
+    one_by_one = [
+        crowd.alpha_nominal(pairable[draw.integers(0, len(pairable), size=len(pairable))]) for _ in range(3000)
+    ]
+    expected = np.quantile(np.array(one_by_one), [0.025, 0.975])
+    lo, hi = crowd.alpha_bootstrap(counts, rng=np.random.default_rng(6), n_resamples=3000)
+    # Two Monte Carlo estimates of the same quantiles: equal within their sampling error (about 0.004 here).
+    assert lo == pytest.approx(expected[0], abs=0.012)
+    assert hi == pytest.approx(expected[1], abs=0.012)

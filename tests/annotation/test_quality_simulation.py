@@ -1,15 +1,18 @@
 """Simulated annotators of known accuracy: the figures single out a random one; Dawid-Skene beats majority vote."""
 
+import json
+
 import numpy as np
 import pytest
 from quality_fixtures import build_quality_project
 
 from annotation import crowd
-from annotation.labeling.aggregation import preferences_apply_dawid_skene
+from annotation.labeling.aggregation import preferences_apply_dawid_skene, preferences_apply_majority
 from annotation.models import AggregationMethod, Pair, Preference
 from annotation.quality.figures import project_quality_compute
 from annotation.quality.flags import annotator_flags
 from annotation.quality.project_settings import project_quality_settings_update
+from annotation.quality.snapshot import quality_snapshot_refresh
 
 
 def _simulate_answers(*, seed: int, accuracies: list[float], n_items: int, votes: int):
@@ -130,6 +133,12 @@ def test_dawid_skene_preferences_recover_more_truth_than_majority_on_a_project()
     # The dashboard's comparison counts the same difference.
     methods = project_quality_compute(project=project)["methods"]
     assert methods["compared"] == 80 and methods["differ"] > 0
+    # A refresh fits once for the preferences and its figures: they equal figures read afresh.
+    preferences_apply_majority(project=project)  # outcomes the refit must rewrite
+    assert recovered() == by_majority
+    stored = quality_snapshot_refresh(project=project, force=True).data
+    assert set(prefs.values_list("method", flat=True)) == {"dawid_skene"} and recovered() == by_ds
+    assert json.loads(json.dumps(stored)) == json.loads(json.dumps(project_quality_compute(project=project)))
     project_quality_settings_update(project=project, aggregation_method=AggregationMethod.MAJORITY)
     assert set(prefs.values_list("method", flat=True)) == {"majority"}
     assert recovered() == by_majority
@@ -179,3 +188,18 @@ def test_no_noise_is_suggested_while_pairs_have_single_answers():
     estimate = project_quality_compute(project=qp.project)["methods"]["label_error"]
     assert estimate["pairs"] > 20 and estimate["multi_answer_pairs"] == 0
     assert estimate["suggested_noise"] is None
+
+
+@pytest.mark.django_db
+def test_dawid_skene_outcomes_for_more_pairs_than_postgresql_takes_parameters_are_stored():
+    """A 600,000-pair project's refit failed: its outcomes went into one IN list, one parameter per pair."""
+    from annotation.labeling.aggregation import _preferences_store
+
+    qp = build_quality_project(seed=6, n_pairs=12, project_fields={"overlap_fraction": 0.0, "honeypot_rate": 0.0})
+    prefs = Preference.objects.filter(pair__project=qp.project, outcome__in=["a", "b"])
+    flipped = {p.pair_id: "b" if p.outcome == "a" else "a" for p in prefs}
+    # Outcomes for 70,000 more pairs than the project has (the fit's pairs beyond 65,535 parameters).
+    outcome_of = {**{10**9 + i: "a" for i in range(70_000)}, **flipped}
+    changed = _preferences_store(project=qp.project, outcome_of=outcome_of, method=Preference.Method.DAWID_SKENE)
+    assert changed == len(flipped) > 0
+    assert {p.pair_id: p.outcome for p in prefs.model.objects.filter(pair_id__in=list(flipped))} == flipped

@@ -182,21 +182,94 @@ def test_price_and_method_settings(project_with_votes):
     assert project.aggregation_method == "dawid_skene"
 
 
-def test_the_sqlite_fallback_gives_the_same_annotator_figures_as_the_postgresql_aggregate():
+#: PostgreSQL's own per-annotator aggregate (window lag, percentile_cont): the reference the numpy figures must equal.
+_ACTIVITY_REFERENCE_SQL = """
+WITH j AS (
+    SELECT j.annotator_id AS uid, j.choice, j.left_is_a, j.decision_ms, j.created_at, c.duration_s,
+           j.created_at - lag(j.created_at) OVER (PARTITION BY j.annotator_id ORDER BY j.created_at, j.id) AS gap
+    FROM annotation_judgement j
+    JOIN annotation_pair p ON p.id = j.pair_id
+    LEFT JOIN annotation_clip c ON c.segment_id = p.segment_a_id
+    WHERE p.project_id = %(project)s AND p.kind IN ('production', 'overlap', 'honeypot')
+      AND NOT EXISTS (SELECT 1 FROM annotation_judgementvoid v WHERE v.judgement_id = j.id)
+)
+SELECT uid, count(*),
+       count(*) FILTER (WHERE choice = 'a'), count(*) FILTER (WHERE choice = 'b'),
+       count(*) FILTER (WHERE choice = 'equal'), count(*) FILTER (WHERE choice = 'cant_tell'),
+       count(*) FILTER (WHERE (choice = 'a' AND left_is_a) OR (choice = 'b' AND NOT left_is_a)),
+       count(decision_ms),
+       count(*) FILTER (WHERE decision_ms < duration_s * 1000),
+       percentile_cont(0.5) WITHIN GROUP (ORDER BY decision_ms),
+       sum(CASE WHEN gap IS NULL OR gap > make_interval(secs => 600) THEN coalesce(decision_ms, 0) / 1000.0
+                ELSE extract(epoch FROM gap) END),
+       min(created_at), max(created_at)
+FROM j GROUP BY uid
+"""
+
+
+def test_the_annotator_figures_equal_postgresqls_own_aggregate_of_the_same_judgements():
+    from django.db import connection
     from quality_fixtures import build_quality_project
 
-    from annotation.quality.figures import _ACTIVITY_KEYS, _annotator_activity, _annotator_activity_rows_portable
+    from annotation.labeling.voiding import judgement_void
+    from annotation.models import Clip, Judgement
+    from annotation.quality.answers import work_answers
+    from annotation.quality.figures import annotator_activity
 
     qp = build_quality_project(seed=4, n_pairs=24, spread_days=2)
-    in_sql = _annotator_activity(project=qp.project)
-    for uid, *values in _annotator_activity_rows_portable(project=qp.project):
-        portable = dict(zip(_ACTIVITY_KEYS, values, strict=True))
-        sql = in_sql[str(uid)]
-        for key in ("judgements", "a", "b", "equal", "cant_tell", "left", "timed", "too_fast"):
-            assert portable[key] == sql[key], key
-        assert portable["median_ms"] == pytest.approx(sql["median_ms"])
-        assert portable["active_s"] == pytest.approx(sql["active_s"])
-        assert portable["last_at"].isoformat() == sql["last_at"]
+    judgement_void(
+        judgement_id=Judgement.objects.filter(pair__kind="production").order_by("pk").first().pk,
+        author=qp.pm,
+        reason="Test.",
+    )
+    # Half the clips made long, so that the answers on their pairs count as faster than the clips.
+    segments = sorted(Clip.objects.filter(segment__project=qp.project).values_list("segment_id", flat=True))
+    Clip.objects.filter(segment_id__in=segments[::2]).update(duration_s=3600)
+    figures = annotator_activity(work_answers(project=qp.project))
+    with connection.cursor() as cur:
+        cur.execute(_ACTIVITY_REFERENCE_SQL, {"project": qp.project.pk})
+        rows = cur.fetchall()
+    assert len(rows) == len(figures) >= 4
+    keys = ("judgements", "a", "b", "equal", "cant_tell", "left", "timed", "too_fast")
+    for uid, *values in rows:
+        mine = figures[str(uid)]
+        assert [mine[k] for k in keys] == list(values[: len(keys)]), uid
+        median, active, first_at, last_at = values[len(keys) :]
+        assert mine["median_ms"] == pytest.approx(median)
+        assert mine["active_s"] == pytest.approx(float(active))
+        assert (mine["first_at"], mine["last_at"]) == (first_at.isoformat(), last_at.isoformat())
+    too_fast = sum(f["too_fast"] for f in figures.values())
+    assert 0 < too_fast < sum(f["judgements"] for f in figures.values())
+
+
+def test_the_portable_read_gives_the_same_arrays_as_the_postgresql_one():
+    """The SQLite demo reads the answers through the ORM; PostgreSQL in one aggregated round trip per table."""
+    import numpy as np
+    from quality_fixtures import build_quality_project
+
+    from annotation.labeling.voiding import judgement_void
+    from annotation.models import Judgement
+    from annotation.quality import answers as answers_module
+
+    qp = build_quality_project(seed=5, n_pairs=20, spread_days=1)
+    voided = Judgement.objects.filter(pair__kind="overlap").order_by("-pk").first().pk
+    judgement_void(judgement_id=voided, author=qp.pm, reason="Test.")
+    fast_pairs, fast_answers = answers_module._read_aggregated(project_id=qp.project.pk)
+    orm_pairs, orm_answers = answers_module._read_orm(project=qp.project)
+    by_pair, orm_by_pair = np.argsort(fast_pairs[0]), np.argsort(orm_pairs[0])
+    for fast, orm in zip(fast_pairs, orm_pairs, strict=True):
+        np.testing.assert_array_equal(fast[by_pair], orm[orm_by_pair])
+    by_id, orm_by_id = np.argsort(fast_answers[0]), np.argsort(orm_answers[0])
+    for fast, orm in zip(fast_answers, orm_answers, strict=True):
+        np.testing.assert_array_equal(fast[by_id], orm[orm_by_id])
+    assert (
+        len(fast_answers[0])
+        == Judgement.with_voided.filter(pair__project=qp.project).exclude(pair__kind="gold").count()
+    )
+    read = answers_module.work_answers(project=qp.project)
+    assert voided not in read.ids  # a voided answer counts in no figure
+    assert len(read) == Judgement.objects.filter(pair__project=qp.project).exclude(pair__kind="gold").count()
+    assert (np.diff(read.created_us) >= 0).all()  # in time order
 
 
 def test_a_refresh_that_finds_another_running_is_queued_again_once_however_many_arrive(
