@@ -413,6 +413,9 @@ CLIPWISE_RENDER_MAX_ATTEMPTS = env_int("CLIPWISE_RENDER_MAX_ATTEMPTS", 3)
 #: response (annotation.labeling.judging): neither the answer nor the annotator's next request
 #: coincides with the scoring's work (ADR 0034). Pausing comes at most this much later.
 CLIPWISE_HONEYPOT_SCORE_DELAY_S = env_float("CLIPWISE_HONEYPOT_SCORE_DELAY_S", 3.0)
+#: The torch device of reward-model training in the train worker: "auto" (CUDA when the host has
+#: it, else the CPU), "cpu", "cuda" or "cuda:N" (reward_models.services.execute.train_device).
+CLIPWISE_TRAIN_DEVICE = os.environ.get("CLIPWISE_TRAIN_DEVICE", "auto")
 
 # --- Claims and the outbox sweep (docs/OPERATIONS.md, "What each fault does and how it heals") ---
 #: A worker claims a clip, an export or a run and refreshes its heartbeat_at while it works; a

@@ -293,7 +293,7 @@ def _train(run: RewardModelRun, prepared: _Prepared, progress: _RunProgress) -> 
         architecture=run.architecture, encoder_mode=run.encoder_mode, pretrained_path=run.pretrained_weights or None
     )
     make = TrainConfig.finetune if run.init_from_id else TrainConfig
-    config = make(ensemble_size=run.ensemble_size, model=model_cfg, **dict(run.hyperparameters))
+    config = make(ensemble_size=run.ensemble_size, model=model_cfg, device=train_device(), **dict(run.hyperparameters))
     result = train_reward_model(
         config,
         prepared.data,
@@ -302,7 +302,31 @@ def _train(run: RewardModelRun, prepared: _Prepared, progress: _RunProgress) -> 
         on_epoch=progress.on_epoch,
         should_stop=progress.should_stop,
     )
+    # Evaluation, normalisation and the bundle run on the CPU, where the data and the exporters are.
+    result.model.cpu()
+    if result.selected is not None:
+        result.selected.cpu()
     return config, result
+
+
+def train_device(setting: str | None = None) -> str:
+    """The torch device this train worker uses: CLIPWISE_TRAIN_DEVICE, "auto" (default) being CUDA when the host has it.
+
+    The same code on every host: a GPU host runs the train queue on CUDA by itself, a CPU host on
+    its cores. An explicit "cuda" (or "cuda:1") on a host without CUDA is an error that says so,
+    rather than a silent fall back to the CPU.
+    """
+    import torch  # torch: lazy so the web never loads it
+
+    setting = (setting or getattr(settings, "CLIPWISE_TRAIN_DEVICE", "auto")).strip().lower()
+    if setting == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if setting.startswith("cuda") and not torch.cuda.is_available():
+        raise RuntimeError(
+            f"CLIPWISE_TRAIN_DEVICE={setting} but this host has no CUDA device torch can use; "
+            "set it to auto or cpu, or route the train queue to a GPU host."
+        )
+    return setting
 
 
 # -- evaluate -----------------------------------------------------------------------------------
@@ -324,6 +348,7 @@ def _evaluate(result: TrainResult, config: TrainConfig, data: PreferenceData) ->
         metrics["train/refit_pairs"] = int(data.num_pairs)
     metrics["train/stopped_reason"] = str(result.stopped_reason)
     metrics["train/elapsed_s"] = round(result.elapsed_s, 2)
+    metrics["train/device"] = config.device
     metrics["data/pairs"] = int(data.num_pairs)
     metrics["data/val_pairs"] = int(len(result.val_idx))
     return metrics

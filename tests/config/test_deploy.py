@@ -121,3 +121,37 @@ def test_the_roles_share_no_disk_only_the_object_store_whose_keys_are_in_the_env
     assert "proxy_pass http://minio:9000;" in media and "listen 8443 ssl" in media
     for header in ("ETag", "Last-Modified", "x-amz-checksum-crc32"):  # they tell clips apart (issue 15)
         assert f"proxy_hide_header {header};" in media
+
+
+@pytest.fixture(scope="module")
+def k8s() -> dict[tuple[str, str], dict]:
+    docs = [d for d in yaml.safe_load_all((DEPLOY / "k8s" / "clipwise.yaml").read_text()) if d]
+    return {(d["kind"], d["metadata"]["name"]): d for d in docs}
+
+
+def test_the_kubernetes_example_has_one_deployment_per_role_and_a_migration_job(k8s):
+    from config.celery import ALL_QUEUES
+
+    deployments = {name.removeprefix("clipwise-"): d for (kind, name), d in k8s.items() if kind == "Deployment"}
+    assert set(deployments) == {"web", "render", "train", "default", "quality", "beat"}
+    consumed = set()
+    for role, deployment in deployments.items():
+        spec = deployment["spec"]["template"]["spec"]
+        (container,) = spec["containers"]
+        assert container["envFrom"] == [{"secretRef": {"name": "clipwise-env"}}], role  # settings only from the Secret
+        assert not [e for e in container.get("env", []) if re.search("PASSWORD|SECRET|_URL", e["name"])], role
+        assert "volumes" not in spec and "volumeMounts" not in container, f"{role} mounts a disk"  # no shared disk
+        assert deployment["spec"]["selector"]["matchLabels"] == deployment["spec"]["template"]["metadata"]["labels"]
+        command = " ".join(container["command"])
+        if "-Q" in container["command"]:
+            consumed |= set(container["command"][container["command"].index("-Q") + 1].split(","))
+            assert command.startswith("celery -A config worker"), role
+    assert consumed == set(ALL_QUEUES)  # every queue has its workers
+    beat = deployments["beat"]["spec"]
+    assert beat["replicas"] == 1 and beat["strategy"] == {"type": "Recreate"}  # never two schedulers
+    web = deployments["web"]["spec"]["template"]["spec"]["containers"][0]
+    assert "gunicorn config.wsgi" in " ".join(web["command"]) and web["readinessProbe"]
+    assert k8s[("Service", "clipwise-web")]["spec"]["selector"] == {"app": "clipwise", "role": "web"}
+    job = k8s[("Job", "clipwise-migrate")]["spec"]["template"]["spec"]
+    assert job["containers"][0]["command"] == ["python", "manage.py", "migrate", "--noinput"]
+    assert job["restartPolicy"] == "OnFailure"

@@ -49,6 +49,10 @@ def test_a_run_trains_evaluates_and_exports_a_bundle(celery_worker, project):
     assert {"train/loss", "val/accuracy"} <= set(run.history[0])
     assert run.metrics["eval/accuracy"] > 0.75 and run.usable
     assert run.metrics["eval/return_pearson"] > 0.5  # the trajectories carry true rewards
+    import torch
+
+    # CLIPWISE_TRAIN_DEVICE=auto: CUDA on a host that has it, the CPU here; the run says which.
+    assert run.metrics["train/device"] == ("cuda" if torch.cuda.is_available() else "cpu")
     assert len(run.traces) == 20 and all(len(t["rewards"]) == 30 for t in run.traces)
     from reward_models.ml.bundle import load_bundle
 
