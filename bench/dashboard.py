@@ -13,6 +13,7 @@ preferences, honeypots and their scores), then times:
   plus the queries per request.
 
     .venv/bin/python bench/dashboard.py [--judgements 100000] [--annotators 200] [--requests 40] [--keep-db]
+    .venv/bin/python bench/dashboard.py --reuse-db     # time again on the database --keep-db left
 
 It creates (and at the end drops) the database clipwise_bench_dashboard on 127.0.0.1:5432.
 Only 127.0.0.1 is contacted. Results: bench/RESULTS.md, section "dashboard".
@@ -278,6 +279,7 @@ def main() -> None:
     parser.add_argument("--annotators", type=int, default=200)
     parser.add_argument("--requests", type=int, default=40)
     parser.add_argument("--keep-db", action="store_true")
+    parser.add_argument("--reuse-db", action="store_true", help="time on the database a --keep-db run left")
     args = parser.parse_args()
     os.environ.update(
         {
@@ -290,10 +292,34 @@ def main() -> None:
             "LOG_LEVEL": "WARNING",
         }
     )
-    print(f"Building {args.judgements:,} judgements from {args.annotators} annotators in {DB_NAME} ...", flush=True)
-    t0 = time.perf_counter()
-    project_id, pm_id = build(n_judgements=args.judgements, n_annotators=args.annotators)
-    print(f"  built in {time.perf_counter() - t0:.1f} s", flush=True)
+    if args.reuse_db:
+        import django
+
+        django.setup()
+        from django.contrib.auth import get_user_model
+
+        from annotation.labeling.aggregation import preferences_apply_majority
+        from annotation.models import Project
+
+        project = Project.objects.get(name="Dashboard bench")
+        project_id, pm_id = project.pk, get_user_model().objects.get(username="bench-pm").pk
+        if project.aggregation_method != "majority":  # a run stopped during its Dawid-Skene part
+            project.aggregation_method = "majority"
+            project.save(update_fields=["aggregation_method"])
+            preferences_apply_majority(project=project)
+        print(f"Reusing {DB_NAME}", flush=True)
+    else:
+        print(f"Building {args.judgements:,} judgements from {args.annotators} annotators in {DB_NAME} ...", flush=True)
+        t0 = time.perf_counter()
+        project_id, pm_id = build(n_judgements=args.judgements, n_annotators=args.annotators)
+        print(f"  built in {time.perf_counter() - t0:.1f} s", flush=True)
+    # What the build dirtied is written out and vacuumed before anything is timed, as autovacuum and
+    # the checkpointer would have done long before on a live site.
+    import psycopg
+
+    with psycopg.connect(f"postgresql://postgres@127.0.0.1:5432/{DB_NAME}", autocommit=True) as pg:
+        pg.execute("VACUUM (ANALYZE)")
+        pg.execute("CHECKPOINT")
 
     from django.contrib.auth import get_user_model
     from django.db import connection
@@ -338,12 +364,12 @@ def main() -> None:
     print(f"  alpha point value            {ms:8.1f} ms   alpha = {value:.4f}")
     ms, ci = timed(lambda: crowd.alpha_bootstrap(counts, rng=np.random.default_rng(2017), n_resamples=1000))
     print(f"  bootstrap, 1000 resamples    {ms:8.1f} ms   95% interval {ci[0]:.4f}-{ci[1]:.4f}")
-    ms, answers = timed(lambda: work_answers(project=project))
+    ms, answers = timed(lambda: work_answers(project=project), repeat=2)
     print("\nQuality computation (the quality-queue task, stored as the QualitySnapshot)")
     print(
         f"  read the answers, one pass   {ms:8.1f} ms   ({len(answers):,} answers on {len(answers.pair_ids):,} pairs)"
     )
-    ms, figures = timed(lambda: overlap_agreement(answers))
+    ms, figures = timed(lambda: overlap_agreement(answers), repeat=2)
     print(f"  overlap figure               {ms:8.1f} ms   (alpha + bootstrap + per day/block + "
           f"{len(figures['per_annotator'])} leave-one-out)")  # fmt: skip
     for name, fn in (
@@ -352,9 +378,9 @@ def main() -> None:
         ("choices", lambda: choice_distribution(answers)),
         ("Dawid-Skene vs majority", lambda: crowd_comparison(answers)),
     ):
-        ms, _ = timed(fn)
+        ms, _ = timed(fn, repeat=2)
         print(f"  {name:<28} {ms:8.1f} ms")
-    ms, snapshot = timed(lambda: quality_snapshot_refresh(project=project, force=True))
+    ms, snapshot = timed(lambda: quality_snapshot_refresh(project=project, force=True), repeat=2)
     print(f"  full refresh                 {ms:8.1f} ms   ({len(str(snapshot.data)) / 1024:.0f} kB of JSON; "
           f"target under 10 s at 2 million judgements)")  # fmt: skip
 
@@ -389,7 +415,12 @@ def main() -> None:
     project.aggregation_method = "dawid_skene"
     project.save(update_fields=["aggregation_method"])
     ms, _ = timed(lambda: quality_snapshot_refresh(project=project, force=True))
-    print(f"\nDawid-Skene project: refresh with the preferences refitted and rewritten: {ms:.0f} ms")
+    print(f"\nDawid-Skene project, first refresh (every preference rewritten): {ms:.0f} ms")
+    ms, _ = timed(lambda: quality_snapshot_refresh(project=project, force=True), repeat=2)
+    print(f"Dawid-Skene project, a later refresh (refit, changed outcomes rewritten): {ms:.0f} ms")
+    project.aggregation_method = "majority"
+    project.save(update_fields=["aggregation_method"])
+    quality_snapshot_refresh(project=project, force=True)
     target = 300
     ok = pct(times, 0.95) < target
     print(f"\ntarget p95 < {target} ms with a current snapshot: {'met' if ok else 'NOT MET'}")
