@@ -101,15 +101,19 @@ def npz_bytes(**arrays) -> bytes:
     return buf.getvalue()
 
 
-def wait_until(predicate, *, timeout: float = 60.0, interval: float = 0.2, what: str = "condition"):
-    """Poll predicate() until it returns a truthy value, or fail the test after timeout seconds."""
+def wait_until(predicate, *, timeout: float = 60.0, interval: float = 0.2, what="condition"):
+    """Poll predicate() until it returns a truthy value, or fail the test after timeout seconds.
+
+    ``what`` says what was awaited: a string, or a callable called only on failure (so that
+    workers' logs, for example, are read when the wait ends, not when it starts).
+    """
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         value = predicate()
         if value:
             return value
         time.sleep(interval)
-    pytest.fail(f"timed out after {timeout:.0f} s waiting for {what}")
+    pytest.fail(f"timed out after {timeout:.0f} s waiting for {what() if callable(what) else what}")
 
 
 def make_ready_segments(project, n: int, *, seed: int = 0):

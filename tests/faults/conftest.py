@@ -77,7 +77,17 @@ class Workers:
         proc.wait(timeout=10)
 
     def logs(self) -> str:
-        return "\n".join(p.read_text()[-4000:] for p in sorted(self.tmp.glob("*.log")))
+        """The end of each worker's log, after asking the live ones for their threads' stacks.
+
+        Celery's workers dump every thread's stack to their log on SIGUSR1: a worker that hangs
+        shows where.
+        """
+        live = [proc for proc in self.procs if proc.poll() is None]
+        for proc in live:
+            os.kill(proc.pid, signal.SIGUSR1)
+        if live:
+            time.sleep(1.0)
+        return "\n".join(p.read_text()[-12000:] for p in sorted(self.tmp.glob("*.log")))
 
     def stop_all(self) -> None:
         for proc in self.procs:

@@ -87,7 +87,7 @@ def test_with_the_broker_down_work_is_accepted_and_done_once_it_is_back(own_redi
             and RewardModelRun.objects.get(pk=run.json()["id"]).finished
         )
 
-    wait_until(all_done, timeout=120, what=f"the sweep to publish the waiting work again\n{workers.logs()}")
+    wait_until(all_done, timeout=120, what=lambda: f"the sweep to publish the waiting work again\n{workers.logs()}")
     assert RewardModelRun.objects.get(pk=run.json()["id"]).status == RewardModelRun.Status.SUCCEEDED
 
 
@@ -175,7 +175,17 @@ def test_with_the_broker_frozen_uploads_exports_and_runs_answer_at_once_and_fini
             and RewardModelRun.objects.get(pk=run.json()["id"]).finished
         )
 
-    wait_until(all_done, timeout=180, what=f"the waiting work to finish once the broker answers\n{workers.logs()}")
+    def state() -> str:
+        clips = sorted(new_clips.values_list("status", flat=True))
+        export_status = DatasetExport.objects.get(pk=export.json()["id"]).status
+        run_status = RewardModelRun.objects.get(pk=run.json()["id"]).status
+        return f"clips {clips}, export {export_status}, run {run_status}"
+
+    wait_until(
+        all_done,
+        timeout=180,
+        what=lambda: f"the waiting work to finish once the broker answers ({state()})\n{workers.logs()}",
+    )
     assert RewardModelRun.objects.get(pk=run.json()["id"]).status == RewardModelRun.Status.SUCCEEDED
 
 
@@ -205,5 +215,5 @@ def test_with_the_broker_down_synthetic_labeling_is_taken_back_with_a_note_not_a
     wait_until(
         lambda: SyntheticAnnotator.objects.get(pk=synthetic.pk).labels_given == 5,
         timeout=60,
-        what=f"the synthetic annotator to give its labels\n{workers.logs()}",
+        what=lambda: f"the synthetic annotator to give its labels\n{workers.logs()}",
     )

@@ -27,7 +27,7 @@ def test_a_clip_whose_worker_was_killed_mid_render_is_rendered_by_the_next_worke
     workers.start()
     wait_until(
         lambda: Clip.objects.filter(pk=clip.pk, status=Clip.Status.READY).exists(),
-        timeout=90, what=f"the next worker to render the clip\n{workers.logs()}",
+        timeout=90, what=lambda: f"the next worker to render the clip\n{workers.logs()}",
     )  # fmt: skip
     clip.refresh_from_db()
     assert clip.attempts >= 2 and clip.n_frames == 45
@@ -54,7 +54,7 @@ def test_a_run_whose_worker_was_killed_mid_training_is_finished_by_the_next_work
     workers.start()
     wait_until(
         lambda: RewardModelRun.objects.get(pk=run.pk).finished,
-        timeout=120, what=f"the next worker to finish the run\n{workers.logs()}",
+        timeout=120, what=lambda: f"the next worker to finish the run\n{workers.logs()}",
     )  # fmt: skip
     run.refresh_from_db()
     assert run.status == RewardModelRun.Status.SUCCEEDED, run.error

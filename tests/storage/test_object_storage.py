@@ -207,7 +207,7 @@ def test_a_clip_rendered_on_the_render_host_is_served_by_the_web_host_to_its_ann
     assert len(segments) >= 2
     wait_until(
         lambda: Clip.objects.filter(segment__project=project, status=Clip.Status.READY).count() == len(segments),
-        timeout=240, what=f"the render worker to render every clip\n{on_s3.logs()}",
+        timeout=240, what=lambda: f"the render worker to render every clip\n{on_s3.logs()}",
     )  # fmt: skip
     clip = Clip.objects.get(segment=segments[0])
     keys = s3.keys()
@@ -277,7 +277,7 @@ def test_an_export_built_on_the_worker_host_downloads_through_the_web_host_for_p
     export = export_create(project=project, user=pm, filters=DatasetFilters())
     wait_until(
         lambda: DatasetExport.objects.get(pk=export.pk).status == DatasetExport.Status.READY,
-        timeout=120, what=f"the worker to build the export\n{on_s3.logs()}",
+        timeout=120, what=lambda: f"the worker to build the export\n{on_s3.logs()}",
     )  # fmt: skip
     export.refresh_from_db()
     assert export.file.name in s3.keys("exports/")
@@ -306,7 +306,7 @@ def test_a_bundle_trained_on_the_train_host_downloads_through_the_web_host_for_p
     run = run_start(project=project, ensemble_size=1, hyperparameters={"max_epochs": 5, "patience": 5, "seed": 0})
     wait_until(
         lambda: RewardModelRun.objects.get(pk=run.pk).finished, timeout=300,
-        what=f"the train worker to finish the run\n{on_s3.logs()}",
+        what=lambda: f"the train worker to finish the run\n{on_s3.logs()}",
     )  # fmt: skip
     run.refresh_from_db()
     assert run.status == RewardModelRun.Status.SUCCEEDED, run.error
@@ -336,7 +336,7 @@ def test_in_chromium_the_label_page_plays_its_clips_stored_on_the_object_store_u
         trajectory_rollout(project=project, policy=policy, steps=60, seed=seed)
     wait_until(
         lambda: Clip.objects.filter(segment__project=project, status=Clip.Status.READY).count() == 4,
-        timeout=240, what=f"the render worker to render 4 clips\n{on_s3.logs()}",
+        timeout=240, what=lambda: f"the render worker to render 4 clips\n{on_s3.logs()}",
     )  # fmt: skip
     pairs_sample(project=project, n=2, rng=np.random.default_rng(0))
     make_qualified(make_user("s3-viewer", role=ANNOTATOR), project)
