@@ -8,7 +8,6 @@ from django.db import transaction
 
 from annotation.access.tenancy import project_role_grant
 from annotation.core.errors import ClipwiseError
-from annotation.labeling.aggregation import project_aggregation_apply
 from annotation.media.quotas import QUOTA_FIELDS, QUOTA_MAXIMA, site_max_upload_mib
 from annotation.models import AggregationMethod, Membership, Project
 from annotation.quality.snapshot import quality_refresh_soon
@@ -44,8 +43,10 @@ def project_quality_settings_update(
         if fields:
             project.save(update_fields=fields)
         if aggregation_method is not None and changed:
-            project_aggregation_apply(project=project)
-            transaction.on_commit(lambda: quality_refresh_soon(project_id=project.pk))
+            # The quality refresh rewrites the preferences in the new method's outcomes (the quality
+            # worker, at once): at 600,000 pairs that takes half a minute, too long for a request
+            # to hold their rows. Until it has run, exports and training read the old outcomes.
+            transaction.on_commit(lambda: quality_refresh_soon(project_id=project.pk, countdown=0))
     return project
 
 

@@ -10,7 +10,7 @@ from django.core.cache import cache
 from django.utils import timezone
 
 from annotation.core.jobs import enqueue_now
-from annotation.labeling.aggregation import preferences_store_dawid_skene
+from annotation.labeling.aggregation import preferences_apply_majority, preferences_store_dawid_skene
 from annotation.models import AggregationMethod, Judgement, Project, QualitySnapshot
 from annotation.quality.answers import with_outcomes, work_answers
 from annotation.quality.figures import (
@@ -35,13 +35,20 @@ QUALITY_STALE_OK_S = 120
 def quality_snapshot_refresh(*, project: Project, force: bool = False) -> QualitySnapshot:
     """Recompute and store the project's quality figures unless the stored ones are current.
 
-    For a Dawid-Skene project the preferences are refitted first, so the figures describe them.
+    For a Dawid-Skene project the preferences are refitted first, so the figures describe them;
+    for a majority-vote project whose last snapshot was under Dawid-Skene they are put back to
+    their majority outcomes. A PM's switch of the method is applied here, in the quality worker
+    (project_quality_settings_update queues it): a snapshot of the other method is not current.
     """
     count = project_judgement_count(project=project)
     current = QualitySnapshot.objects.filter(project=project).first()
-    if current is not None and _is_current(current, count) and not force:
+    if current is not None and _is_current(current, count, project) and not force:
         return current
     started = time.perf_counter()
+    if project.aggregation_method == AggregationMethod.MAJORITY and (
+        current is None or snapshot_aggregation(current) != AggregationMethod.MAJORITY
+    ):
+        preferences_apply_majority(project=project)  # switched back from Dawid-Skene (or never refreshed)
     answers, fit = work_answers(project=project), None
     if project.aggregation_method == AggregationMethod.DAWID_SKENE:
         # One fit for the preferences and the figures, which then see the outcomes it stored.
@@ -50,7 +57,10 @@ def quality_snapshot_refresh(*, project: Project, force: bool = False) -> Qualit
             fit = crowd_fit(subset)
             preferences_store_dawid_skene(project=project, pair_ids=answers.pair_ids[subset.pairs], labels=fit.labels)
             answers = with_outcomes(answers, pairs=subset.pairs, labels=fit.labels)
-    data = project_quality_compute(project=project, answers=answers, fit=fit)
+    data = {
+        **project_quality_compute(project=project, answers=answers, fit=fit),
+        "aggregation_method": project.aggregation_method,
+    }
     last_id = Judgement.objects.filter(pair__project=project).order_by("-id").values_list("id", flat=True).first()
     snapshot, _ = QualitySnapshot.objects.update_or_create(
         project=project,
@@ -77,17 +87,26 @@ def quality_snapshot_for_page(*, project: Project) -> tuple[QualitySnapshot | No
     snapshot = QualitySnapshot.objects.filter(project=project).first()
     if snapshot is not None and snapshot.data.get("version") != SNAPSHOT_VERSION:
         snapshot = None
-    if snapshot is None:
-        quality_refresh_soon(project_id=project.pk, countdown=0)
+    if snapshot is None or snapshot_aggregation(snapshot) != project.aggregation_method:
+        quality_refresh_soon(project_id=project.pk, countdown=0)  # none yet, or the PM switched the method
     elif snapshot.judgement_count != count:
         stale = timezone.now() - snapshot.computed_at > timedelta(seconds=QUALITY_STALE_OK_S)
         quality_refresh_soon(project_id=project.pk, countdown=0 if stale else QUALITY_REFRESH_DELAY_S)
     return snapshot, count
 
 
-def _is_current(snapshot: QualitySnapshot, count: int) -> bool:
-    """Whether the snapshot holds every judgement, in the layout this code reads."""
-    return snapshot.judgement_count == count and snapshot.data.get("version") == SNAPSHOT_VERSION
+def snapshot_aggregation(snapshot: QualitySnapshot) -> str:
+    """The aggregation method the snapshot's refresh put the preferences in (snapshots before the key: majority)."""
+    return snapshot.data.get("aggregation_method", AggregationMethod.MAJORITY)
+
+
+def _is_current(snapshot: QualitySnapshot, count: int, project: Project) -> bool:
+    """Whether the snapshot holds every judgement, in the layout this code reads, under the project's method."""
+    return (
+        snapshot.judgement_count == count
+        and snapshot.data.get("version") == SNAPSHOT_VERSION
+        and snapshot_aggregation(snapshot) == project.aggregation_method
+    )
 
 
 #: Per process: when this process last saw a refresh queued for a project (monotonic seconds).

@@ -35,6 +35,7 @@ def project_dashboard(request, pk: int):
 def dashboard_settings(request, pk: int):
     """Set the project's price per comparison and aggregation method."""
     project = managed_project_or_404(request, pk)
+    method_before = project.aggregation_method
     try:
         project_quality_settings_update(
             project=project,
@@ -44,9 +45,16 @@ def dashboard_settings(request, pk: int):
     except ClipwiseError as exc:
         messages.error(request, exc.message)
     else:
+        switched = ""
+        if project.aggregation_method != method_before:
+            switched = (
+                f" The quality worker is rewriting the preferences by {project.get_aggregation_method_display()}"
+                " now; exports and training runs started before it finishes use the previous outcomes."
+            )
         messages.success(
             request,
-            f"Saved: {project.price_per_comparison} per comparison, aggregation by {project.get_aggregation_method_display()}.",
+            f"Saved: {project.price_per_comparison} per comparison, aggregation by "
+            f"{project.get_aggregation_method_display()}.{switched}",
         )
     return redirect(reverse("dashboard", args=[project.pk]) + "#settings")
 

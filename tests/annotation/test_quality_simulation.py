@@ -121,6 +121,9 @@ def test_dawid_skene_preferences_recover_more_truth_than_majority_on_a_project()
 
     by_majority = recovered()
     project_quality_settings_update(project=project, aggregation_method=AggregationMethod.DAWID_SKENE)
+    # The PM's request only saves the method; the quality worker's refresh rewrites the preferences.
+    assert set(prefs.values_list("method", flat=True)) == {"majority"}
+    quality_snapshot_refresh(project=project)  # not current any more: its method is majority's
     assert set(prefs.values_list("method", flat=True)) == {"dawid_skene"}
     by_ds = recovered()
     assert by_ds > by_majority
@@ -137,9 +140,12 @@ def test_dawid_skene_preferences_recover_more_truth_than_majority_on_a_project()
     preferences_apply_majority(project=project)  # outcomes the refit must rewrite
     assert recovered() == by_majority
     stored = quality_snapshot_refresh(project=project, force=True).data
+    assert stored.pop("aggregation_method") == "dawid_skene"
     assert set(prefs.values_list("method", flat=True)) == {"dawid_skene"} and recovered() == by_ds
     assert json.loads(json.dumps(stored)) == json.loads(json.dumps(project_quality_compute(project=project)))
     project_quality_settings_update(project=project, aggregation_method=AggregationMethod.MAJORITY)
+    assert set(prefs.values_list("method", flat=True)) == {"dawid_skene"}
+    assert quality_snapshot_refresh(project=project).data["aggregation_method"] == "majority"
     assert set(prefs.values_list("method", flat=True)) == {"majority"}
     assert recovered() == by_majority
 

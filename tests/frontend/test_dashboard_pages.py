@@ -347,6 +347,10 @@ def test_the_pm_sets_the_price_and_the_method_inline(seeded, client):
     assert project.price_per_comparison == Decimal("0.1200") and project.aggregation_method == "dawid_skene"
     n = Judgement.objects.filter(pair__project=project).count()
     assert _parse(response).stats["cost"].startswith(f"{Decimal('0.12') * n:,.2f}")
+    assert "The quality worker is rewriting the preferences by Dawid-Skene" in response.content.decode()
+    # The request did not rewrite them (at 600,000 pairs that takes half a minute); the refresh does.
+    assert set(Preference.objects.filter(pair__project=project).values_list("method", flat=True)) == {"majority"}
+    quality_snapshot.quality_snapshot_refresh(project=project)
     assert set(Preference.objects.filter(pair__project=project).values_list("method", flat=True)) == {"dawid_skene"}
     response = client.post(f"{url}settings", {"price_per_comparison": "cheap"}, follow=True)
     assert "Enter the price per comparison as a number" in response.content.decode()
