@@ -74,9 +74,10 @@ def build(n_prefs: int, n_segments: int) -> int:
     from factories import make_ready_segments, make_user
 
     call_command("migrate", verbosity=0)
-    project = Project.objects.create(  # one upload of all the segments: over the default quota of 200
-        name="bench export", environment="HalfCheetah-v5", max_segments_per_upload=n_segments
-    )
+    project = Project.objects.create(  # one upload of all the segments: over the default quotas
+        name="bench export", environment="HalfCheetah-v5", max_segments_per_upload=n_segments,
+        max_segments=max(n_segments, 10_000), max_render_frames_queued=max(n_segments * 45, 36_000),
+    )  # fmt: skip
     with mock.patch("annotation.media.segments.enqueue"):  # no renders: clips are marked ready
         segments = make_ready_segments(project, n_segments, seed=1)
     seg_ids = np.array([s.pk for s in segments], dtype=np.int64)
