@@ -120,11 +120,11 @@ def _callback(recorder: TrueReturns):
 NO_EARLY_TERMINATION = {"Hopper-v5", "Walker2d-v5", "Ant-v5", "Humanoid-v5"}
 
 
-def _make_venv(env_id: str, seed: int, episode_steps: int):
+def _make_venv(env_id: str, seed: int, episode_steps: int, early_termination: bool = False):
     import gymnasium
     from stable_baselines3.common.env_util import make_vec_env
 
-    kwargs = {"terminate_when_unhealthy": False} if env_id in NO_EARLY_TERMINATION else {}
+    kwargs = {"terminate_when_unhealthy": False} if env_id in NO_EARLY_TERMINATION and not early_termination else {}
     return make_vec_env(lambda: gymnasium.make(env_id, max_episode_steps=episode_steps, **kwargs), n_envs=1, seed=seed)
 
 
@@ -137,7 +137,7 @@ def _ppo(venv, seed: int, env_id: str):
 
 def arm_true(args, seed: int) -> dict:
     """PPO on the environment's own reward."""
-    venv = _make_venv(args.env, seed, args.episode_steps)
+    venv = _make_venv(args.env, seed, args.episode_steps, args.early_termination)
     recorder = TrueReturns(1)
     t0 = time.monotonic()
     _ppo(venv, seed, args.env).learn(args.steps, callback=_callback(recorder))
@@ -240,7 +240,7 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
         selection_strategy="active", random_phase_pairs=min(50, args.labels // 4),
     )  # fmt: skip
     client = Client(service.url, token)
-    venv = LearnedRewardVecEnv(_make_venv(args.env, seed, args.episode_steps), zero_reward())
+    venv = LearnedRewardVecEnv(_make_venv(args.env, seed, args.episode_steps, args.early_termination), zero_reward())
     model = _ppo(venv, seed, args.env)
     recorder = TrueReturns(1)
     follower = BundleFollower(client, project_id, Path(args.out) / f"bundles-{arm}-{seed}", every_s=5.0)
@@ -381,6 +381,11 @@ def main() -> None:
     parser.add_argument("--warm-labels", type=int, default=100,
                         help="online arms: labels on the first upload and a first run before PPO goes on (0: none)")  # fmt: skip
     parser.add_argument("--episode-steps", type=int, default=1000)
+    parser.add_argument(
+        "--early-termination",
+        action="store_true",
+        help="keep the environment's end of episode when the robot falls (NO_EARLY_TERMINATION)",
+    )
     parser.add_argument("--out", default=str(ROOT / "bench" / "out" / f"closed_loop-{int(time.time())}"))
     parser.add_argument("--combine", nargs="+", type=Path, metavar="DIR",
                         help="only report: merge the --out directories of arms run in parallel into --out")  # fmt: skip
