@@ -3,7 +3,7 @@
 from collections.abc import Sequence
 
 import numpy as np
-from django.db import transaction
+from django.db import IntegrityError, transaction
 
 from annotation.models import Clip, Pair, Project, Segment, Slot
 
@@ -80,7 +80,14 @@ def pairs_sample(
     total = len(plan) + len(honeypots)
     for i, (a, b) in enumerate(honeypots):  # positions (i + 1/2) * total / len(honeypots), in order
         plan.insert(min(len(plan), int((i + 0.5) * total / len(honeypots))), (a, b, Pair.Kind.HONEYPOT))
+    created = []
     with transaction.atomic():
-        return [
-            pair_create(project=project, segment_a=a, segment_b=b, kind=kind, priority=priority) for a, b, kind in plan
-        ]
+        for a, b, kind in plan:
+            # A pair another process created since `existing` was read (active selection after a
+            # run, a PM's sampling) is skipped, not an error: its savepoint is rolled back alone.
+            try:
+                created.append(pair_create(project=project, segment_a=a, segment_b=b, kind=kind, priority=priority))
+            except IntegrityError as exc:
+                if "pair_unique_segments" not in str(exc):
+                    raise
+    return created
