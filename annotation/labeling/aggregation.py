@@ -18,7 +18,7 @@ from annotation import crowd
 from annotation.core.signals import pair_aggregated
 from annotation.labeling.rules import MU, OUTCOME_OF_CODE, majority, majority_outcome, outcome_for
 from annotation.labeling.selectors import crowd_judgements
-from annotation.models import AggregationMethod, Choice, Judgement, Pair, Preference, Project, Slot
+from annotation.models import Choice, Judgement, Pair, Preference, Project, Slot
 
 
 def vote_limit(pair: Pair) -> int:
@@ -155,10 +155,3 @@ def _preferences_store(*, project: Project, outcome_of: dict[int, str], method: 
                     agreement=Cast(share[outcome], FloatField()) / total,
                 )
     return changed
-
-
-def project_aggregation_apply(*, project: Project) -> int:
-    """Bring the project's preferences in line with its aggregation method; returns how many changed."""
-    if project.aggregation_method == AggregationMethod.DAWID_SKENE:
-        return preferences_apply_dawid_skene(project=project)
-    return preferences_apply_majority(project=project)

@@ -71,6 +71,9 @@ def work_answers(*, project: Project) -> WorkAnswers:
     pair_ids = pair_ids[pair_order]
     voided = _voided_ids(project=project)
     keep = ~np.isin(ids, voided) if len(voided) else np.ones(len(ids), dtype=bool)
+    # The pairs are read a moment before the answers: an answer on a pair created in between (a
+    # sample, active selection) has no row here and waits for the next refresh.
+    keep &= np.isin(pair_id, pair_ids)
     order = np.lexsort((ids[keep], created_us[keep]))
     pick = np.flatnonzero(keep)[order]
     return WorkAnswers(
