@@ -163,6 +163,10 @@ class Teacher(threading.Thread):
         self.labels = 0
         #: Labels the warm start asks for; raised by warm_labels while its runs are not usable.
         self.warm_target = args.warm_labels
+        #: Set while warming when no run is usable and the uploads so far allow no new pair: the arm
+        #: then lets PPO collect one more upload (Hopper's first 5,000 steps gave 25 segments; their
+        #: ~280 pairs were all labelled and no run on them was usable, so the loop waited forever).
+        self.stalled = threading.Event()
         self.error: BaseException | None = None
 
     def run(self) -> None:
@@ -182,6 +186,7 @@ class Teacher(threading.Thread):
 
         rng = np.random.default_rng(0)
         last_run_at = 0
+        stalled_at = 0  # ready clips when the warm start last asked for more rollouts
         while not self.stop.is_set():
             close_old_connections()
             project = Project.objects.get(pk=self.project_id)
@@ -196,11 +201,13 @@ class Teacher(threading.Thread):
             if self.offline and ready < 20:
                 target = 0
             want = target - self.labels
+            answered = 0
             if want > 0 and ready >= 2:
                 open_pairs = Pair.objects.filter(project=project, state=Pair.State.OPEN, kind="production").count()
                 if open_pairs < want:
                     pairs_sample(project=project, n=want - open_pairs, rng=rng)
-                self.labels += synthetic_label(synthetic=self.synthetic, project=project, n=want)
+                answered = synthetic_label(synthetic=self.synthetic, project=project, n=want)
+                self.labels += answered
             prefs = Preference.objects.filter(pair__project=project).count()
             busy = RewardModelRun.objects.filter(project=project, status__in=RewardModelRun.ACTIVE_STATUSES).exists()
             warming = not self.offline and self.warming.is_set()
@@ -210,11 +217,19 @@ class Teacher(threading.Thread):
                 # The warm start's run on all its labels is not usable (the mistake teacher's 100 labels scored
                 # 0.65 on their 20 held out, under the 0.75 the follower asks for): more labels and another run.
                 self.warm_target = min(self.args.labels, self.warm_target + self.args.warm_labels)
+            # Warming and nothing more to label: every pair the rendered segments allow has its label.
+            pending = Clip.objects.filter(
+                segment__project=project, status__in=[Clip.Status.PENDING, Clip.Status.RENDERING]
+            ).count()
+            exhausted = warming and want > 0 and answered == 0 and pending == 0
+            if exhausted and unusable and (latest.n_preferences or 0) >= prefs and ready > stalled_at:
+                self.stalled.set()  # and a run on all of them was not usable: the arm uploads more rollouts
+                stalled_at = ready
             if self.offline:
                 every = self.args.labels
             else:  # the first run as soon as the warm-start labels are in, then every retrain_every
                 every = self.args.warm_labels if last_run_at == 0 and self.args.warm_labels else self.args.retrain_every
-            due = prefs - last_run_at >= every
+            due = prefs - last_run_at >= every or (exhausted and prefs > last_run_at)
             if prefs >= 20 and due and not busy:
                 run_start(
                     project=project, ensemble_size=3, hyperparameters={"max_epochs": 60, "patience": 10, "seed": 0}
@@ -254,6 +269,7 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
     )
     teacher_thread.start()
     t0 = time.monotonic()
+    warm_uploads = 1
     try:
         if arm == "offline" or args.warm_labels:
             # The first policy's rollouts (one upload), labelled, and a first bundle before the policy
@@ -266,9 +282,17 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
             while time.monotonic() < deadline and not follower.update(venv, force=True):
                 if teacher_thread.error:
                     raise teacher_thread.error
+                if teacher_thread.stalled.is_set() and model.num_timesteps + args.upload_every < args.steps:
+                    # No usable run and no pair left to label: one more upload's rollouts (on the zero
+                    # reward; these steps count), then the teacher goes on with the new segments.
+                    teacher_thread.stalled.clear()
+                    model.learn(args.upload_every, callback=callbacks, reset_num_timesteps=False)
+                    warm_uploads += 1
+                    deadline = time.monotonic() + 1800
+                    continue
                 time.sleep(5)
             teacher_thread.warming.clear()
-            model.learn(args.steps - args.upload_every, callback=callbacks, reset_num_timesteps=False)
+            model.learn(args.steps - model.num_timesteps, callback=callbacks, reset_num_timesteps=False)
         else:
             model.learn(args.steps, callback=callbacks)
     finally:
@@ -282,7 +306,7 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
         for r in RewardModelRun.objects.filter(project_id=project_id, status="succeeded").order_by("pk")
     ]  # fmt: skip
     return {"curve": recorder.points, "labels": teacher_thread.labels, "rl_s": rl_s, "runs": runs,
-            "project": project_id}  # fmt: skip
+            "project": project_id, "warm_uploads": warm_uploads}  # fmt: skip
 
 
 def _on_policy_accuracy(run, n_pairs: int = 300) -> float | None:
@@ -413,7 +437,8 @@ def main() -> None:
                 r["wall_s"] = time.monotonic() - t0
                 results[f"{arm}/seed{seed}"] = r
                 print(f"{arm} seed {seed}: final true return {_final(r['curve'], args.steps)}, "
-                      f"labels {r['labels']}, {r['wall_s']:.0f} s", flush=True)  # fmt: skip
+                      f"labels {r['labels']}, warm-start uploads {r.get('warm_uploads', 0)}, {r['wall_s']:.0f} s",
+                      flush=True)  # fmt: skip
         render_s = 0.0
         if service is not None:
             from annotation.models import Clip
