@@ -190,6 +190,23 @@ class DawidSkeneResult:
     log_likelihood: float
 
 
+def _posteriors(
+    log_confusion: np.ndarray, log_priors: np.ndarray, *, units: np.ndarray, cell: np.ndarray, n_units: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Dawid-Skene's E-step: the (K, n_units) posteriors of the true values, and each unit's log evidence."""
+    k = len(log_priors)
+    log_post = np.empty((k, n_units))
+    for true in range(k):
+        log_post[true] = log_priors[true] + np.bincount(
+            units, weights=log_confusion[:, true, :].ravel()[cell], minlength=n_units
+        )
+    top = np.maximum.reduce(log_post, axis=0)
+    post = np.exp(log_post - top)
+    total = post.sum(axis=0)
+    post /= total
+    return post, top + np.log(total)
+
+
 def dawid_skene(
     *,
     units: np.ndarray,
@@ -201,6 +218,7 @@ def dawid_skene(
     max_iter: int = 100,
     tol: float = 1e-7,
     smoothing: float = 0.01,
+    start: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> DawidSkeneResult:
     """Dawid & Skene (1979): EM over one confusion matrix per annotator, started from the vote shares.
 
@@ -208,6 +226,10 @@ def dawid_skene(
     Dirichlet ``smoothing`` count so no probability is zero). E-step: each unit's posterior is
     prior times the product of its answers' confusion entries. Stops when the log-likelihood
     changes by less than ``tol`` (relative) or after ``max_iter`` rounds.
+
+    ``start``: (confusion (n_workers, K, K), priors (K,)) of an earlier fit (a warm start): the
+    first posteriors are an E-step from them instead of the vote shares. When the answers changed
+    little since that fit, EM is already near its optimum and stops after a few rounds.
     """
     # Answers sorted by unit, and the posteriors stored class by class ((K, n_units)): every step is
     # then a bincount, a gather from a small table, or an elementwise pass over contiguous rows
@@ -223,6 +245,8 @@ def dawid_skene(
     post[:, ~answered] = 1.0 / k
     cell = workers * k + labels
     everyone = bool(answered.all())
+    if start is not None:
+        post = _posteriors(np.log(start[0]), np.log(start[1]), units=units, cell=cell, n_units=n_units)[0]
     previous, log_likelihood, iterations = -np.inf, -np.inf, 0
     for iterations in range(1, max_iter + 1):  # noqa: B007 (reported below)
         priors = (post.sum(axis=1) if everyone else post[:, answered].sum(axis=1)) + smoothing
@@ -234,17 +258,8 @@ def dawid_skene(
             )
         confusion += smoothing
         confusion /= confusion.sum(axis=2, keepdims=True)
-        log_confusion = np.log(confusion)
-        log_post = np.empty((k, n_units))
-        for true in range(k):
-            log_post[true] = np.log(priors[true]) + np.bincount(
-                units, weights=log_confusion[:, true, :].ravel()[cell], minlength=n_units
-            )
-        top = np.maximum.reduce(log_post, axis=0)
-        post = np.exp(log_post - top)
-        total = post.sum(axis=0)
-        post /= total
-        log_likelihood = float((top + np.log(total))[answered].sum())
+        post, log_evidence = _posteriors(np.log(confusion), np.log(priors), units=units, cell=cell, n_units=n_units)
+        log_likelihood = float(log_evidence[answered].sum())
         if abs(log_likelihood - previous) <= tol * max(1.0, abs(log_likelihood)):
             break
         previous = log_likelihood

@@ -30,6 +30,8 @@ os.environ.update(
 import django  # noqa: E402
 
 django.setup()
+from django.core.cache import cache  # noqa: E402
+
 from annotation.models import Project  # noqa: E402
 from annotation.quality.snapshot import quality_snapshot_refresh  # noqa: E402
 
@@ -43,12 +45,20 @@ for method in ("majority", "dawid_skene"):
     except Exception as exc:  # noqa: BLE001 - an old commit may fail at this size: say so
         print(f"{method:12s} refresh FAILED: {type(exc).__name__}: {str(exc)[:160]}")
         continue
-    times = []
+    times, rounds = [], []
     for _ in range(2):
         t0 = time.perf_counter()
-        quality_snapshot_refresh(project=project, force=True)
+        snapshot = quality_snapshot_refresh(project=project, force=True)
         times.append(time.perf_counter() - t0)
-    print(f"{method:12s} refresh best {min(times):6.2f} s  ({', '.join(f'{t:.2f}' for t in times)})")
+        rounds.append(snapshot.data["methods"]["iterations"])
+    print(f"{method:12s} refresh best {min(times):6.2f} s  ({', '.join(f'{t:.2f}' for t in times)}), "
+          f"Dawid-Skene rounds {rounds}")  # fmt: skip
+    if method == "dawid_skene":  # once more without the last fit to start from (a commit that keeps one)
+        cache.delete(f"quality:crowd-start:{project.pk}")
+        t0 = time.perf_counter()
+        snapshot = quality_snapshot_refresh(project=project, force=True)
+        print(f"{method:12s} refresh from the vote shares {time.perf_counter() - t0:6.2f} s, "
+              f"Dawid-Skene rounds {snapshot.data['methods']['iterations']}")  # fmt: skip
 project.aggregation_method = "majority"
 project.save(update_fields=["aggregation_method"])
 quality_snapshot_refresh(project=project, force=True)

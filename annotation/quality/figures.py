@@ -213,10 +213,31 @@ def crowd_answers(answers: WorkAnswers) -> CrowdAnswers:
                         answers.choice[used].astype(np.int64))  # fmt: skip
 
 
-def crowd_fit(subset: CrowdAnswers) -> crowd.DawidSkeneResult:
-    """Dawid-Skene on the crowd subset."""
+class CrowdStart(NamedTuple):
+    """An earlier Dawid-Skene fit of a project, by annotator: where the next refresh's EM starts."""
+
+    #: (w,) sorted user ids; (w, K, K) their confusion matrices; (K,) the class priors.
+    annotator_ids: np.ndarray
+    confusion: np.ndarray
+    priors: np.ndarray
+
+    @classmethod
+    def of(cls, subset: CrowdAnswers, fit: crowd.DawidSkeneResult) -> "CrowdStart":
+        return cls(subset.annotator_ids.astype(np.int64), fit.confusion, fit.priors)
+
+    def for_annotators(self, annotator_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(confusion, priors) for these annotators (sorted ids); one new since the fit gets the others' mean."""
+        at = np.minimum(np.searchsorted(self.annotator_ids, annotator_ids), len(self.annotator_ids) - 1)
+        known = self.annotator_ids[at] == annotator_ids
+        confusion = np.where(known[:, None, None], self.confusion[at], self.confusion.mean(axis=0))
+        return confusion, self.priors
+
+
+def crowd_fit(subset: CrowdAnswers, *, start: CrowdStart | None = None) -> crowd.DawidSkeneResult:
+    """Dawid-Skene on the crowd subset; from an earlier fit of the same project when given (a warm start)."""
+    warm = start.for_annotators(subset.annotator_ids) if start is not None and len(start.annotator_ids) else None
     return crowd.dawid_skene(units=subset.units, workers=subset.workers, labels=subset.labels,
-                             n_units=len(subset.pairs), n_workers=len(subset.annotator_ids))  # fmt: skip
+                             n_units=len(subset.pairs), n_workers=len(subset.annotator_ids), start=warm)  # fmt: skip
 
 
 def crowd_comparison(answers: WorkAnswers, *, fit: crowd.DawidSkeneResult | None = None) -> dict:

@@ -1,11 +1,13 @@
 """The stored quality snapshot of a project: refreshed in the worker after votes, read by the dashboard."""
 
+import io
 import logging
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import timedelta
 
+import numpy as np
 from django.core.cache import cache
 from django.utils import timezone
 
@@ -15,6 +17,7 @@ from annotation.models import AggregationMethod, Judgement, Project, QualitySnap
 from annotation.quality.answers import with_outcomes, work_answers
 from annotation.quality.figures import (
     SNAPSHOT_VERSION,
+    CrowdStart,
     crowd_answers,
     crowd_fit,
     project_judgement_count,
@@ -50,11 +53,14 @@ def quality_snapshot_refresh(*, project: Project, force: bool = False) -> Qualit
     ):
         preferences_apply_majority(project=project)  # switched back from Dawid-Skene (or never refreshed)
     answers, fit = work_answers(project=project), None
-    if project.aggregation_method == AggregationMethod.DAWID_SKENE:
-        # One fit for the preferences and the figures, which then see the outcomes it stored.
-        subset = crowd_answers(answers)
-        if len(subset.labels):
-            fit = crowd_fit(subset)
+    # One Dawid-Skene fit, started from the last refresh's (a warm start: a few rounds instead of ~30),
+    # for the figures' comparison of the methods and, in a Dawid-Skene project, for the preferences,
+    # which the figures then see with the outcomes it stored.
+    subset = crowd_answers(answers)
+    if len(subset.labels):
+        fit = crowd_fit(subset, start=_crowd_start_load(project.pk))
+        _crowd_start_save(project.pk, CrowdStart.of(subset, fit))
+        if project.aggregation_method == AggregationMethod.DAWID_SKENE:
             preferences_store_dawid_skene(project=project, pair_ids=answers.pair_ids[subset.pairs], labels=fit.labels)
             answers = with_outcomes(answers, pairs=subset.pairs, labels=fit.labels)
     data = {
@@ -73,6 +79,40 @@ def quality_snapshot_refresh(*, project: Project, force: bool = False) -> Qualit
         },
     )
     return snapshot
+
+
+#: How long a Dawid-Skene fit is kept as the next refresh's start (a warm start only saves time).
+CROWD_START_TTL_S = 30 * 24 * 3600
+
+
+def _crowd_start_key(project_id: int) -> str:
+    return f"quality:crowd-start:{project_id}"
+
+
+def _crowd_start_load(project_id: int) -> CrowdStart | None:
+    """The project's last Dawid-Skene fit from the cache, or None (first fit, evicted, or no cache: a cold start)."""
+    try:
+        blob = cache.get(_crowd_start_key(project_id))
+        if blob is None:
+            return None
+        with np.load(io.BytesIO(blob)) as arrays:
+            start = CrowdStart(arrays["annotator_ids"], arrays["confusion"], arrays["priors"])
+    except Exception:  # noqa: BLE001 - an unreadable or unreachable start costs only time
+        log.warning("No Dawid-Skene start for project %s; fitting from the vote shares", project_id, exc_info=True)
+        return None
+    k = start.priors.shape[0]
+    if start.confusion.shape != (len(start.annotator_ids), k, k):
+        return None
+    return start
+
+
+def _crowd_start_save(project_id: int, start: CrowdStart) -> None:
+    buffer = io.BytesIO()
+    np.savez(buffer, annotator_ids=start.annotator_ids, confusion=start.confusion, priors=start.priors)
+    try:
+        cache.set(_crowd_start_key(project_id), buffer.getvalue(), timeout=CROWD_START_TTL_S)
+    except Exception:  # noqa: BLE001 - the next refresh starts cold
+        log.warning("Could not keep the Dawid-Skene start of project %s", project_id, exc_info=True)
 
 
 def quality_snapshot_for_page(*, project: Project) -> tuple[QualitySnapshot | None, int]:

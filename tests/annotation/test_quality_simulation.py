@@ -4,12 +4,13 @@ import json
 
 import numpy as np
 import pytest
+from django.core.cache import cache
 from quality_fixtures import build_quality_project
 
 from annotation import crowd
 from annotation.labeling.aggregation import preferences_apply_dawid_skene, preferences_apply_majority
 from annotation.models import AggregationMethod, Pair, Preference
-from annotation.quality.figures import project_quality_compute
+from annotation.quality.figures import CrowdStart, project_quality_compute
 from annotation.quality.flags import annotator_flags
 from annotation.quality.project_settings import project_quality_settings_update
 from annotation.quality.snapshot import quality_snapshot_refresh
@@ -142,12 +143,81 @@ def test_dawid_skene_preferences_recover_more_truth_than_majority_on_a_project()
     stored = quality_snapshot_refresh(project=project, force=True).data
     assert stored.pop("aggregation_method") == "dawid_skene"
     assert set(prefs.values_list("method", flat=True)) == {"dawid_skene"} and recovered() == by_ds
-    assert json.loads(json.dumps(stored)) == json.loads(json.dumps(project_quality_compute(project=project)))
+    # Figures read afresh fit Dawid-Skene from the vote shares; the refresh started from its last fit
+    # (a warm start): the same optimum, to EM's tolerance, in fewer rounds.
+    _assert_close(json.loads(json.dumps(stored)), json.loads(json.dumps(project_quality_compute(project=project))))
     project_quality_settings_update(project=project, aggregation_method=AggregationMethod.MAJORITY)
     assert set(prefs.values_list("method", flat=True)) == {"dawid_skene"}
     assert quality_snapshot_refresh(project=project).data["aggregation_method"] == "majority"
     assert set(prefs.values_list("method", flat=True)) == {"majority"}
     assert recovered() == by_majority
+
+
+def _assert_close(got, want, path="") -> None:
+    """JSON values equal, counts exactly, floats to 1% (two EM runs stop at slightly different points of a
+    flat optimum: Dawid-Skene's estimates moved by 3e-4), Dawid-Skene's round count aside."""
+    if isinstance(want, dict):
+        assert set(got) == set(want), path
+        for key in want:
+            if key != "iterations":
+                _assert_close(got[key], want[key], f"{path}.{key}")
+    elif isinstance(want, list):
+        assert len(got) == len(want), path
+        for i, (g, w) in enumerate(zip(got, want, strict=True)):
+            _assert_close(g, w, f"{path}[{i}]")
+    elif isinstance(want, float):
+        assert got == pytest.approx(want, rel=1e-2, abs=1e-4), path
+    else:
+        assert got == want, path
+
+
+def test_a_warm_started_dawid_skene_reaches_the_cold_fit_in_fewer_rounds():
+    """The refresh starts EM from the project's last fit: with 5% more answers since, the same labels."""
+    accuracies = [0.95] + [0.55] * 6 + [0.8] * 5
+    truth, units, workers, labels = _simulate_answers(seed=3, accuracies=accuracies, n_items=2000, votes=3)
+    earlier = units < 1900  # the fit of the last refresh saw the first 1,900 pairs; one annotator is new since
+    earlier &= workers != 11
+    old_workers = np.unique(workers[earlier])
+    remap = np.searchsorted(old_workers, workers[earlier])
+    old = crowd.dawid_skene(units=units[earlier], workers=remap, labels=labels[earlier], n_units=1900,
+                            n_workers=len(old_workers))  # fmt: skip
+    start = CrowdStart(old_workers, old.confusion, old.priors)
+    cold = crowd.dawid_skene(units=units, workers=workers, labels=labels, n_units=2000, n_workers=len(accuracies))
+    warm = crowd.dawid_skene(units=units, workers=workers, labels=labels, n_units=2000, n_workers=len(accuracies),
+                             start=start.for_annotators(np.arange(len(accuracies))))  # fmt: skip
+    assert warm.iterations < cold.iterations / 2, (warm.iterations, cold.iterations)
+    assert (warm.labels == cold.labels).mean() > 0.998
+    assert warm.log_likelihood == pytest.approx(cold.log_likelihood, rel=1e-5)
+    np.testing.assert_allclose(warm.confusion, cold.confusion, atol=5e-3)  # EM stops on a flat ridge
+    # The new annotator started from the others' mean and was estimated like the rest.
+    assert np.einsum("kk,k->", warm.confusion[11], warm.priors) == pytest.approx(
+        np.einsum("kk,k->", cold.confusion[11], cold.priors), abs=2e-3
+    )
+
+
+@pytest.mark.django_db
+def test_a_dawid_skene_projects_refresh_starts_from_its_last_fit_and_stores_the_same_outcomes():
+    specs = [{"accuracy": 0.95}] + [{"accuracy": 0.6}] * 4
+    qp = build_quality_project(
+        seed=7, n_pairs=60, specs=specs, n_segments=30,
+        project_fields={"votes_per_pair": 3, "max_votes_per_pair": 3, "overlap_fraction": 0.0, "honeypot_rate": 0.0},
+    )  # fmt: skip
+    project = qp.project
+    outcomes = lambda: dict(Preference.objects.filter(pair__project=project).values_list("pair_id", "outcome"))  # noqa: E731
+    key = f"quality:crowd-start:{project.pk}"
+    quality_snapshot_refresh(project=project)  # majority: its figures compare with a Dawid-Skene fit, kept
+    assert cache.get(key) is not None
+    cache.delete(key)
+    project_quality_settings_update(project=project, aggregation_method=AggregationMethod.DAWID_SKENE)
+    first = quality_snapshot_refresh(project=project).data["methods"]["iterations"]
+    from_vote_shares = outcomes()
+    second = quality_snapshot_refresh(project=project, force=True).data["methods"]["iterations"]
+    assert second < first and outcomes() == from_vote_shares
+    cache.delete(key)  # evicted, or the cache was down: a cold start
+    assert quality_snapshot_refresh(project=project, force=True).data["methods"]["iterations"] == first
+    cache.set(key, b"not an npz", timeout=60)  # unreadable: cold, not an error
+    assert quality_snapshot_refresh(project=project, force=True).data["methods"]["iterations"] == first
+    assert outcomes() == from_vote_shares
 
 
 def _wrong_label_rate(qp) -> tuple[float, int]:
