@@ -102,6 +102,33 @@ class TrueReturns:
             self.running[i] = 0.0
 
 
+def _wait_for_reward(teacher, max_lag: int):
+    """An SB3 callback that holds PPO while the newest finished run is more than max_lag labels behind.
+
+    The loop's three processes run at their own pace, as in the paper; on a shared 2-core box
+    a reward-model run took 2 min on a quiet machine and 8 beside other work, and PPO stepped
+    on with the old reward meanwhile (Hopper's first seed trained its last 70,000 steps on a
+    model of the first 295 labels). Holding PPO while the models lag makes the result
+    depend on the labels, not on the machine's load. ``waited_s`` is the time held.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Wait(BaseCallback):
+        waited_s = 0.0
+
+        def _on_step(self) -> bool:
+            if max_lag and self.n_calls % 500 == 0:
+                t0 = time.monotonic()
+                while teacher.labels - teacher.trained > max_lag and not teacher.stop.is_set():
+                    if teacher.error:
+                        raise teacher.error
+                    time.sleep(1.0)
+                self.waited_s += time.monotonic() - t0
+            return True
+
+    return _Wait()
+
+
 def _callback(recorder: TrueReturns):
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -161,6 +188,8 @@ class Teacher(threading.Thread):
         #: Set by the arm while PPO waits for the warm start's first usable bundle.
         self.warming = threading.Event()
         self.labels = 0
+        #: Labels the newest finished (succeeded or failed) run was given.
+        self.trained = 0
         #: Labels the warm start asks for; raised by warm_labels while its runs are not usable.
         self.warm_target = args.warm_labels
         #: Set while warming when no run is usable and the uploads so far allow no new pair: the arm
@@ -212,6 +241,11 @@ class Teacher(threading.Thread):
             busy = RewardModelRun.objects.filter(project=project, status__in=RewardModelRun.ACTIVE_STATUSES).exists()
             warming = not self.offline and self.warming.is_set()
             latest = RewardModelRun.objects.filter(project=project).order_by("-pk").first()
+            finished = (
+                RewardModelRun.objects.filter(project=project, status__in=["succeeded", "failed"])
+                .order_by("-pk").values_list("n_preferences", flat=True).first()
+            )  # fmt: skip
+            self.trained = finished or 0
             unusable = latest is not None and not busy and not (latest.metrics or {}).get("eval/usable")
             if warming and unusable and (latest.n_preferences or 0) >= self.warm_target:
                 # The warm start's run on all its labels is not usable (the mistake teacher's 100 labels scored
@@ -259,14 +293,16 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
     model = _ppo(venv, seed, args.env)
     recorder = TrueReturns(1)
     follower = BundleFollower(client, project_id, Path(args.out) / f"bundles-{arm}-{seed}", every_s=5.0)
-    callbacks = CallbackList([
-        _callback(recorder),
-        ClipwiseUploadCallback(client, project_id, upload_every=args.upload_every, policy_name=f"ppo-{arm}-{seed}"),
-        BundleFollowerCallback(follower, venv, check_every=1000),
-    ])  # fmt: skip
     teacher_thread = Teacher(
         service, project_id, synthetic[0], args=args, offline=arm == "offline", progress=lambda: model.num_timesteps
     )
+    wait = _wait_for_reward(teacher_thread, 0 if arm == "offline" else args.max_label_lag)
+    callbacks = CallbackList([
+        _callback(recorder),
+        wait,
+        ClipwiseUploadCallback(client, project_id, upload_every=args.upload_every, policy_name=f"ppo-{arm}-{seed}"),
+        BundleFollowerCallback(follower, venv, check_every=1000),
+    ])  # fmt: skip
     teacher_thread.start()
     t0 = time.monotonic()
     warm_uploads = 1
@@ -306,7 +342,7 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
         for r in RewardModelRun.objects.filter(project_id=project_id, status="succeeded").order_by("pk")
     ]  # fmt: skip
     return {"curve": recorder.points, "labels": teacher_thread.labels, "rl_s": rl_s, "runs": runs,
-            "project": project_id, "warm_uploads": warm_uploads}  # fmt: skip
+            "project": project_id, "warm_uploads": warm_uploads, "held_s": wait.waited_s}  # fmt: skip
 
 
 def _on_policy_accuracy(run, n_pairs: int = 300) -> float | None:
@@ -404,6 +440,9 @@ def main() -> None:
     parser.add_argument("--upload-every", type=int, default=5000)
     parser.add_argument("--warm-labels", type=int, default=100,
                         help="online arms: labels on the first upload and a first run before PPO goes on (0: none)")  # fmt: skip
+    parser.add_argument("--max-label-lag", type=int, default=200,
+                        help="online arms: hold PPO while the newest finished run has more than this many labels"
+                             " fewer than were given (0: never hold; the processes then race the machine's load)")  # fmt: skip
     parser.add_argument("--episode-steps", type=int, default=1000)
     parser.add_argument(
         "--early-termination",
@@ -437,7 +476,8 @@ def main() -> None:
                 r["wall_s"] = time.monotonic() - t0
                 results[f"{arm}/seed{seed}"] = r
                 print(f"{arm} seed {seed}: final true return {_final(r['curve'], args.steps)}, "
-                      f"labels {r['labels']}, warm-start uploads {r.get('warm_uploads', 0)}, {r['wall_s']:.0f} s",
+                      f"labels {r['labels']}, warm-start uploads {r.get('warm_uploads', 0)}, "
+                      f"PPO held {r.get('held_s', 0):.0f} s for the reward model, {r['wall_s']:.0f} s",
                       flush=True)  # fmt: skip
         render_s = 0.0
         if service is not None:
