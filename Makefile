@@ -10,15 +10,20 @@ DEB_RENDER := libegl1 libopengl0 libgl1-mesa-dri
 # ... and Chromium for the browser tests.
 DEB_TEST := chromium fonts-dejavu-core
 PYTEST_ARGS ?=
+# Which tests `make test-distributed` runs again on S3 and RabbitMQ (pytest -m).
+DISTRIBUTED_MARK ?= worker or browser
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test lint format schema venv system-deps test-deps lock clean-demo
+.PHONY: demo test test-distributed lint format schema venv system-deps test-deps lock clean-demo
 
 demo: venv system-deps  ## Build the demo project, render its clips, serve http://127.0.0.1:8000
 	DJANGO_SETTINGS_MODULE=config.settings.dev $(BIN)/python manage.py demo
 
 test: venv system-deps test-deps  ## The whole suite on PostgreSQL and Redis, with a real Celery worker
 	DJANGO_SETTINGS_MODULE=config.settings.test $(BIN)/python -m pytest $(PYTEST_ARGS)
+
+test-distributed: venv system-deps test-deps  ## The worker and browser tests again: media on S3 (moto), RabbitMQ, no shared disk
+	DJANGO_SETTINGS_MODULE=config.settings.test $(BIN)/python tests/distributed.py -m "$(DISTRIBUTED_MARK)" $(PYTEST_ARGS)
 
 lint: venv  ## ruff, and the import contracts of docs/ARCHITECTURE.md (pyproject.toml [tool.importlinter])
 	$(BIN)/ruff check .

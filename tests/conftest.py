@@ -76,6 +76,8 @@ def celery_worker(django_db_setup, django_db_blocker):
         "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
         "CLIPWISE_RENDER_MAX_ATTEMPTS": str(settings.CLIPWISE_RENDER_MAX_ATTEMPTS),
     }
+    if os.environ.get("CLIPWISE_TEST_WORKER_MEDIA_ROOT"):  # tests/distributed.py: no disk shared with this process
+        env["CLIPWISE_TEST_MEDIA_ROOT"] = os.environ["CLIPWISE_TEST_WORKER_MEDIA_ROOT"]
     app.control.purge()
     log_path = ROOT / "var" / f"test-worker-{os.getpid()}.log"
     log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -153,6 +155,10 @@ def pytest_collection_modifyitems(session, config, items) -> None:
     """Run tests/storage/, then tests/faults/ last: they point this process's Celery app at a Redis of their
     own (tests/own_services.py ``point_app_at``), stop it and kill workers; whatever they leave behind (the
     kombu pool leak was one) then cannot reach the tests that need the suite's worker."""
+    worker = pytest.mark.worker
+    for item in items:  # what tests/distributed.py selects: every test that uses the suite's worker
+        if "celery_worker" in getattr(item, "fixturenames", ()) and not item.get_closest_marker("worker"):
+            item.add_marker(worker)
     faults = [item for item in items if "/tests/faults/" in str(item.path)]
     # tests/storage/ points this process's Celery app at a Redis of its own too (then back): before the faults.
     own_broker = [item for item in items if "/tests/storage/" in str(item.path)]

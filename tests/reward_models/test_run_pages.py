@@ -6,6 +6,7 @@ import zipfile
 
 import numpy as np
 import pytest
+import requests
 from django.db import transaction
 from django.test import Client
 from quality_fixtures import build_quality_project
@@ -92,8 +93,14 @@ def test_a_pm_starts_watches_and_downloads_a_run(celery_worker):
     assert "Usable" in done and "Download bundle" in done
 
     bundle = pm.get(f"/runs/{run.pk}/bundle.zip")
-    assert bundle.status_code == 200 and bundle["Content-Disposition"].startswith("attachment")
-    names = set(zipfile.ZipFile(io.BytesIO(b"".join(bundle.streaming_content))).namelist())
+    if bundle.status_code == 302:  # media on an object store (tests/distributed.py): a presigned URL for the PM
+        got = requests.get(bundle["Location"], timeout=60)
+        assert got.status_code == 200 and got.headers["Content-Disposition"].startswith("attachment")
+        content = got.content
+    else:
+        assert bundle.status_code == 200 and bundle["Content-Disposition"].startswith("attachment")
+        content = b"".join(bundle.streaming_content)
+    names = set(zipfile.ZipFile(io.BytesIO(content)).namelist())
     assert {f"run-{run.pk}/{f}" for f in ("model.safetensors", "config.json", "reward.onnx", "README.md")} <= names
 
     listing = pm.get(f"/projects/{project.pk}/runs/").content.decode()
