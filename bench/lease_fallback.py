@@ -11,7 +11,7 @@ calls it, for three annotators:
 - done: has seen every pair but the last 10 in serving order (the first window walks past all
   the others), then every pair (both statements find nothing: "no pair is waiting").
 
-    .venv/bin/python bench/lease_fallback.py [--pairs 20000] [--runs 30]
+    .venv/bin/python bench/lease_fallback.py [--pairs 20000] [--runs 30] [--history-pairs 980000]
 
 Run it in a checkout of each commit to compare. Uses the database clipwise_bench (BENCH_DB names
 another) on 127.0.0.1:5432, dropped at the end. Results: bench/RESULTS.md, section "lease_fallback".
@@ -36,10 +36,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pairs", type=int, default=20000)
     parser.add_argument("--runs", type=int, default=30)
+    parser.add_argument("--history-pairs", type=int, default=0,
+                        help="a project with a past first (annotate_load's; 980000: a 1M-pair project)")  # fmt: skip
+    parser.add_argument("--history-complete", type=int, default=700_000)
     args = parser.parse_args()
     import annotate_load
 
-    project_id, _ = annotate_load.setup_database(args.pairs, 3)
+    history = None
+    if args.history_pairs:
+        history = {"n_pairs": args.history_pairs, "n_complete": min(args.history_complete, args.history_pairs),
+                   "n_annotators": 5000}  # fmt: skip
+    project_id, _ = annotate_load.setup_database(args.pairs, 3, history)
     import psycopg
     from django.db import connection
 
@@ -47,7 +54,8 @@ def main() -> None:
     from annotation.models import Assignment, Membership, Project, Slot
 
     project = Project.objects.get(pk=project_id)
-    fresh, locked, done = (m.user for m in Membership.objects.filter(project=project).order_by("user_id"))
+    members = Membership.objects.filter(project=project, user__username__startswith="bench").order_by("user_id")
+    fresh, locked, done = (m.user for m in members)  # the history's annotators are "history<n>"
     order = "p.priority DESC, p.kind_rank, p.remaining, p.id"
     with connection.cursor() as cur:
         cur.execute(f"SELECT p.id FROM annotation_pair p WHERE p.project_id = %s AND p.state = 'open' ORDER BY {order}",
