@@ -475,6 +475,8 @@ def main() -> None:
                 r = arm_true(args, seed) if arm == "true" else arm_clipwise(args, seed, arm, service, zero)
                 r["wall_s"] = time.monotonic() - t0
                 results[f"{arm}/seed{seed}"] = r
+                # Each arm-seed as it ends (a run stopped later keeps it): curve, runs, labels, times.
+                (out / f"{arm}-seed{seed}.json").write_text(json.dumps(r, default=float))
                 print(f"{arm} seed {seed}: final true return {_final(r['curve'], args.steps)}, "
                       f"labels {r['labels']}, warm-start uploads {r.get('warm_uploads', 0)}, "
                       f"PPO held {r.get('held_s', 0):.0f} s for the reward model, {r['wall_s']:.0f} s",
