@@ -87,8 +87,13 @@ def test_pair_plays_in_lockstep_loops_pauses_and_slows_together(celery_worker, l
             """() => { const [L, R] = ['left', 'right'].map(s => document.querySelector(`[data-pair-player] video[data-side=${s}]`));
                        R.currentTime = (L.currentTime + 0.2) % Math.min(L.duration, R.duration); }"""
         )
-        page.wait_for_timeout(300)
-        recovered = _analyse(page.evaluate(SAMPLE_JS, [50, 20]), fps)
+        # Within a few frames on a quiet machine; a loaded one (the CI box beside benchmarks) took longer
+        # than 300 ms once (46 ms off after it), so the pull-back gets up to 1.2 s, looked at every 300 ms.
+        for _ in range(4):
+            page.wait_for_timeout(300)
+            recovered = _analyse(page.evaluate(SAMPLE_JS, [50, 20]), fps)
+            if recovered["drift"] <= 1 / fps + 0.005:
+                break
         print(f"after knock {knock}:", recovered)
         assert recovered["drift"] <= 1 / fps + 0.005, (
             f"after knock {knock} the clip stayed {recovered['drift'] * 1000:.0f} ms off"

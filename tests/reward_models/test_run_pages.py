@@ -92,15 +92,7 @@ def test_a_pm_starts_watches_and_downloads_a_run(celery_worker):
     assert f"{run.metrics['eval/accuracy']:.3f}" in done
     assert "Usable" in done and "Download bundle" in done
 
-    bundle = pm.get(f"/runs/{run.pk}/bundle.zip")
-    if bundle.status_code == 302:  # media on an object store (tests/distributed.py): a presigned URL for the PM
-        got = requests.get(bundle["Location"], timeout=60)
-        assert got.status_code == 200 and got.headers["Content-Disposition"].startswith("attachment")
-        content = got.content
-    else:
-        assert bundle.status_code == 200 and bundle["Content-Disposition"].startswith("attachment")
-        content = b"".join(bundle.streaming_content)
-    names = set(zipfile.ZipFile(io.BytesIO(content)).namelist())
+    names = set(zipfile.ZipFile(io.BytesIO(_download(pm, f"/runs/{run.pk}/bundle.zip"))).namelist())
     assert {f"run-{run.pk}/{f}" for f in ("model.safetensors", "config.json", "reward.onnx", "README.md")} <= names
 
     listing = pm.get(f"/projects/{project.pk}/runs/").content.decode()
@@ -117,9 +109,20 @@ def test_a_pm_starts_watches_and_downloads_a_run(celery_worker):
     assert refit and run.metrics["train/refit_epochs"] == len(refit) == refit[-1]["refit/epochs"]
     assert len(run.history) == run.epoch + len(refit)  # run.epoch counts the selection pass
     assert f"refit {len(refit)} on all pairs" in done and "then the model was refit on all of them" in done
-    card = zipfile.ZipFile(io.BytesIO(b"".join(pm.get(f"/runs/{run.pk}/bundle.zip").streaming_content)))
+    card = zipfile.ZipFile(io.BytesIO(_download(pm, f"/runs/{run.pk}/bundle.zip")))
     readme = card.read(f"run-{run.pk}/README.md").decode()
     assert f"for the {len(refit)} epochs that pass chose" in readme
+
+
+def _download(client, url: str) -> bytes:
+    """A download's bytes, sent as an attachment: by Django, or by the object store behind a presigned redirect."""
+    response = client.get(url)
+    if response.status_code == 302:  # media on an object store (tests/distributed.py): a presigned URL for the PM
+        got = requests.get(response["Location"], timeout=60)
+        assert got.status_code == 200 and got.headers["Content-Disposition"].startswith("attachment")
+        return got.content
+    assert response.status_code == 200 and response["Content-Disposition"].startswith("attachment")
+    return b"".join(response.streaming_content)
 
 
 @pytest.mark.django_db(transaction=True)
