@@ -12,6 +12,7 @@ DEB_TEST := chromium fonts-dejavu-core
 PYTEST_ARGS ?=
 # Which tests `make test-distributed` runs again on S3 and RabbitMQ (pytest -m).
 DISTRIBUTED_MARK ?= worker or browser
+DISTRIBUTED_ARGS ?=
 export MUJOCO_GL ?= egl
 
 .PHONY: demo test test-distributed lint format schema venv system-deps test-deps lock clean-demo
@@ -23,7 +24,7 @@ test: venv system-deps test-deps  ## The whole suite on PostgreSQL and Redis, wi
 	DJANGO_SETTINGS_MODULE=config.settings.test $(BIN)/python -m pytest $(PYTEST_ARGS)
 
 test-distributed: venv system-deps test-deps  ## The worker and browser tests again: media on S3 (moto), RabbitMQ, no shared disk
-	DJANGO_SETTINGS_MODULE=config.settings.test $(BIN)/python tests/distributed.py -m "$(DISTRIBUTED_MARK)" $(PYTEST_ARGS)
+	DJANGO_SETTINGS_MODULE=config.settings.test $(BIN)/python tests/distributed.py -m "$(DISTRIBUTED_MARK)" $(DISTRIBUTED_ARGS) $(PYTEST_ARGS)
 
 lint: venv  ## ruff, and the import contracts of docs/ARCHITECTURE.md (pyproject.toml [tool.importlinter])
 	$(BIN)/ruff check .
