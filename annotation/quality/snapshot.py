@@ -12,6 +12,7 @@ from django.core.cache import cache
 from django.utils import timezone
 
 from annotation.core.jobs import enqueue_now
+from annotation.crowd import N_VALUES
 from annotation.labeling.aggregation import preferences_apply_majority, preferences_store_dawid_skene
 from annotation.models import AggregationMethod, Judgement, Project, QualitySnapshot
 from annotation.quality.answers import with_outcomes, work_answers
@@ -101,8 +102,8 @@ def _crowd_start_load(project_id: int) -> CrowdStart | None:
         log.warning("No Dawid-Skene start for project %s; fitting from the vote shares", project_id, exc_info=True)
         return None
     k = start.priors.shape[0]
-    if start.confusion.shape != (len(start.annotator_ids), k, k):
-        return None
+    if k != N_VALUES or start.confusion.shape != (len(start.annotator_ids), k, k):
+        return None  # another layout (a release that counts the values otherwise): start cold
     return start
 
 
