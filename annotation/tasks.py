@@ -14,6 +14,7 @@ from annotation.quality.snapshot import (
     quality_refresh_running,
     quality_refresh_waiting,
     quality_snapshot_refresh,
+    quality_switches_apply,
 )
 from config.celery import (
     TASK_CLIP_RENDER,
@@ -67,9 +68,14 @@ def trajectory_rollout(project_id: int, policy: str, steps: int, seed: int, poli
 
 @shared_task(name=TASK_LEASES_EXPIRE, acks_late=True, soft_time_limit=60, time_limit=90)
 def leases_expire() -> int:
-    """Free the slots of expired leases, and finish votes whose follow-up died (beat, every minute); idempotent."""
+    """Free the slots of expired leases, finish votes whose follow-up died, and apply method switches (beat, each minute).
+
+    Idempotent. A method switch whose refresh was never queued (the broker was down) gets it here:
+    quality_switches_apply.
+    """
     freed = leasing.leases_expire()
     judging.pairs_follow_up_due()
+    quality_switches_apply()
     return freed
 
 

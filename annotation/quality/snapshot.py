@@ -9,6 +9,9 @@ from datetime import timedelta
 
 import numpy as np
 from django.core.cache import cache
+from django.db.models import F, Value
+from django.db.models.fields.json import KeyTextTransform
+from django.db.models.functions import Coalesce
 from django.utils import timezone
 
 from annotation.core.jobs import enqueue_now
@@ -134,6 +137,29 @@ def quality_snapshot_for_page(*, project: Project) -> tuple[QualitySnapshot | No
         stale = timezone.now() - snapshot.computed_at > timedelta(seconds=QUALITY_STALE_OK_S)
         quality_refresh_soon(project_id=project.pk, countdown=0 if stale else QUALITY_REFRESH_DELAY_S)
     return snapshot, count
+
+
+def quality_switches_apply() -> list[int]:
+    """Queue the refresh of every project whose preferences are not yet in its aggregation method (beat, each minute).
+
+    A PM's switch queues that refresh at once, and the dashboard queues it again when it shows a
+    snapshot of the other method. When the broker was unreachable at both, a finished project
+    nobody opens would keep its old outcomes, and exports and a retrain started by beat would
+    read them: this sweep closes that gap. A project without a snapshot has majority outcomes.
+    Returns the projects' ids (their refreshes are debounced as quality_refresh_soon's are).
+    """
+    stored = Coalesce(
+        KeyTextTransform("aggregation_method", "quality_snapshot__data"), Value(AggregationMethod.MAJORITY.value)
+    )
+    pending = list(
+        Project.objects.annotate(stored_method=stored)
+        .exclude(aggregation_method=F("stored_method"))
+        .order_by("pk")
+        .values_list("pk", flat=True)
+    )
+    for project_id in pending:
+        quality_refresh_soon(project_id=project_id, countdown=0)
+    return pending
 
 
 def snapshot_aggregation(snapshot: QualitySnapshot) -> str:

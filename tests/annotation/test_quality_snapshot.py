@@ -300,3 +300,38 @@ def test_quality_refreshes_go_to_their_own_queue_not_the_default_one():
     route = celery_app.amqp.router.route({}, TASK_PROJECT_QUALITY_REFRESH, (), {})
     assert route["queue"].name == "quality"
     assert celery_app.amqp.router.route({}, "annotation.tasks.leases_expire", (), {})["queue"].name == "default"
+
+
+def test_a_method_switch_made_while_the_broker_was_down_is_applied_by_the_minutely_sweep(
+    project_with_votes, monkeypatch, django_capture_on_commit_callbacks
+):
+    """Neither the switch nor a dashboard view could queue the rewrite: beat's sweep queues it, once it is done no more."""
+    project, segs = project_with_votes
+    _vote(project, pair_create(project=project, segment_a=segs[2], segment_b=segs[3]), 3)  # a complete pair
+    quality_snapshot_refresh(project=project)
+    prefs = project.pairs.filter(preference__isnull=False)
+    assert prefs.count() == 1
+
+    def down(name, **kw):
+        raise ConnectionError("broker down")
+
+    monkeypatch.setattr(celery_app, "send_task", down)
+    monkeypatch.setattr(quality_service, "_refresh_seen", {})
+    _debounce_over(project)
+    with django_capture_on_commit_callbacks(execute=True):  # the switch's own queueing fails
+        project_quality_settings_update(project=project, aggregation_method=AggregationMethod.DAWID_SKENE)
+    published = []
+    monkeypatch.setattr(
+        celery_app, "send_task", lambda name, **kw: published.append((name, kw["args"], kw["countdown"]))
+    )
+    _debounce_over(project)
+    other = make_project(name="Untouched")  # majority, no snapshot: its preferences are in its method already
+    tasks.leases_expire()
+    assert published == [(TASK_PROJECT_QUALITY_REFRESH, (project.pk,), 0)]
+    assert other.pk not in [args[0] for _, args, _ in published]
+    tasks.project_quality_refresh(project.pk)  # what the quality worker then runs
+    assert set(prefs.values_list("preference__method", flat=True)) == {"dawid_skene"}
+    published.clear()
+    _debounce_over(project)
+    tasks.leases_expire()
+    assert published == []
