@@ -30,6 +30,7 @@ Only 127.0.0.1 is contacted. Results: bench/RESULTS.md, section "annotate_load".
 import argparse
 import http.client
 import json
+import math
 import os
 import re
 import resource
@@ -218,16 +219,25 @@ def setup_database(n_pairs: int, n_users: int, history: dict | None = None) -> t
     project = Project.objects.create(
         name="Load test", environment="HalfCheetah-v5", require_watching=False, too_fast_window=0
     )
+    # 200 segments make 39,800 distinct ordered pairs; a larger pool gets enough segments for its pairs
+    # (their clips share the 200 files).
+    n_segs = max(200, math.isqrt(2 * n_pairs) + 2)
     traj = Trajectory.objects.create(
-        project=project, source="upload", data="bench/none.npz", sha256="0" * 64, length=30 * 200, obs_dim=17, act_dim=6
+        project=project,
+        source="upload",
+        data="bench/none.npz",
+        sha256="0" * 64,
+        length=30 * n_segs,
+        obs_dim=17,
+        act_dim=6,
     )
     segs = Segment.objects.bulk_create(
-        [Segment(trajectory=traj, project=project, start=30 * i, length=30) for i in range(200)]
+        [Segment(trajectory=traj, project=project, start=30 * i, length=30) for i in range(n_segs)]
     )
     Clip.objects.bulk_create(
         [
-            Clip(segment=s, status="ready", video=f"bench-clips/{i}.mp4", poster=f"bench-clips/{i}.jpg", frames=f"bench-clips/{i}.npy",
-                 fps=30, duration_s=1.5, n_frames=45, width=256, height=256)
+            Clip(segment=s, status="ready", video=f"bench-clips/{i % 200}.mp4", poster=f"bench-clips/{i % 200}.jpg",
+                 frames=f"bench-clips/{i % 200}.npy", fps=30, duration_s=1.5, n_frames=45, width=256, height=256)
             for i, s in enumerate(segs)
         ]
     )  # fmt: skip
@@ -242,7 +252,7 @@ def setup_database(n_pairs: int, n_users: int, history: dict | None = None) -> t
         pairs = []
         seen = set()
         while len(pairs) < n_pairs:
-            i, j = (int(x) for x in rng.choice(200, size=2, replace=False))
+            i, j = (int(x) for x in rng.choice(n_segs, size=2, replace=False))
             if (i, j) in seen:
                 continue
             seen.add((i, j))

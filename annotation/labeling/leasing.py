@@ -57,7 +57,10 @@ def pair_next_for(*, annotator, project: Project | int) -> Lease | None:
     """Lease the next pair for an annotator, or None when nothing is waiting for them.
 
     Order: highest priority first, overlap pairs first, then the pairs closest to
-    their required votes. A pair the annotator was already shown is never offered.
+    their required votes. A pair the annotator was already shown is never offered. On
+    PostgreSQL the search reads a bounded number of pairs (docs/adr/0036-lease-walks-are-bounded.md):
+    an annotator who has seen the whole front of the order gets the best pair of the order's end
+    or of a random stretch, and may be told nothing is waiting while a few pairs elsewhere are left.
     Honeypots are not in that order: each annotator has a countdown (Membership.honeypot_due_in,
     rules.honeypot_gap: a random gap around 1 / honeypot_rate, the first within
     FIRST_HONEYPOT_WITHIN pairs), and when it has run out the next pair is a honeypot if one is
@@ -150,6 +153,7 @@ def _lease_postgres(*, annotator, project_id: int) -> Lease | None:
         "left_is_a": bool(secrets.randbits(1)),
         "first_u": _draw.random(),
         "gap_u": _draw.random(),
+        "sample_u": _draw.random(),  # where the wide statement's random stretch starts
     }
     # The lease commits softly in a transaction of its own: the lock, then the lease statement.
     # Inside a caller's transaction the soft commit would spread to the rest of it, so it is not used.

@@ -7,7 +7,7 @@ tests/annotation/test_aggregation.py and test_labeling_rules.py keep them equal.
 from django.contrib.auth import get_user_model
 
 from annotation.access.roles import SYNTHETIC_ANNOTATOR
-from annotation.labeling.rules import FIRST_HONEYPOT_WITHIN, MAX_HONEYPOT_GAP, MU, WATCH_TOLERANCE
+from annotation.labeling.rules import FIRST_HONEYPOT_WITHIN, MAX_HONEYPOT_GAP, MU, WATCH_TOLERANCE, WORK_KINDS
 
 #: The judgement `{j}` counts: no PM voided it (annotation.labeling.voiding). Every SQL read of votes has it.
 COUNTED = "NOT EXISTS (SELECT 1 FROM annotation_judgementvoid jv WHERE jv.judgement_id = {j}.id)"
@@ -62,15 +62,52 @@ CANDIDATE_CHECKS = f"""
       AND EXISTS (SELECT 1 FROM annotation_clip c WHERE c.segment_id = p.segment_b_id AND c.status = 'ready')
 """
 
-#: Work pairs (production and overlap, %(kinds)s) in serving order, along pair_serving_idx; branch 1.
-CANDIDATES = f"""
+#: Work pairs (production and overlap, %(kinds)s) in serving order, along pair_serving_idx.
+SERVING_ORDER = "ORDER BY p.priority DESC, p.kind_rank, p.remaining, p.id"
+#: The same order backwards: pair_serving_idx walked from its end.
+TAIL_ORDER = "ORDER BY p.priority, p.kind_rank DESC, p.remaining DESC, p.id DESC"
+PAIR_COLUMNS = "p.id, p.priority, p.kind_rank, p.remaining, p.segment_a_id, p.segment_b_id"
+OPEN_WORK = "p.project_id = %(project)s AND p.state = 'open' AND p.kind = ANY(%(kinds)s)"
+#: The open work pairs as pair_open_work_idx's condition says it (a literal list, so the planner
+#: can use the partial index; WORK_KINDS).
+OPEN_WORK_LITERAL = (
+    "p.project_id = %(project)s AND p.state = 'open' AND p.kind IN ("
+    + ", ".join(f"'{kind}'" for kind in WORK_KINDS)
+    + ")"
+)
+
+
+def walked_sql(rows: str, *, walk: int, window: int) -> str:
+    """Branch 1 (work): at most `window` candidates among the first `walk` pairs that `rows` lists.
+
+    The walk, not the candidates, is bounded: an annotator who has seen every pair it passes costs
+    `walk` probes, whatever the project's size (issue 18: the first 300,000 pairs of the serving
+    order all seen would be 300,000 probes, about 0.4 s, on every lease).
+    """
+    return f"""
     SELECT p.id, p.priority, p.kind_rank, p.remaining, 1 AS branch
-    FROM annotation_pair p
-    WHERE p.project_id = %(project)s AND p.state = 'open' AND p.kind = ANY(%(kinds)s)
-      AND (SELECT sched.may_lease FROM sched)
+    FROM ({rows} LIMIT {int(walk)}) p
+    WHERE (SELECT sched.may_lease FROM sched)
     {CANDIDATE_CHECKS}
-    ORDER BY p.priority DESC, p.kind_rank, p.remaining, p.id
-"""
+    LIMIT {int(window)}"""
+
+
+#: The open work pairs from the best, and from the last (a heavy annotator has walked the serving
+#: order: what is left for them is at its end).
+SERVING_ROWS = f"SELECT {PAIR_COLUMNS} FROM annotation_pair p WHERE {OPEN_WORK} {SERVING_ORDER}"
+TAIL_ROWS = f"SELECT {PAIR_COLUMNS} FROM annotation_pair p WHERE {OPEN_WORK} {TAIL_ORDER}"
+#: The open work pairs in id order from a random one (the start CTE), wrapping round to the
+#: first: for an annotator who has seen most pairs everywhere in the order, a random stretch.
+SAMPLE_ROWS = (
+    f"(SELECT {PAIR_COLUMNS} FROM annotation_pair p WHERE {OPEN_WORK_LITERAL} AND p.id >= (SELECT id FROM start) "
+    "ORDER BY p.id LIMIT {walk}) UNION ALL "
+    f"(SELECT {PAIR_COLUMNS} FROM annotation_pair p WHERE {OPEN_WORK_LITERAL} AND p.id < (SELECT id FROM start) "
+    "ORDER BY p.id LIMIT {walk})"
+)
+#: Where the random stretch starts: an id drawn uniformly (%(sample_u)s) between the first and the
+#: last open work pair's (two probes of pair_open_work_idx).
+START = f"""SELECT min(p.id) + floor(%(sample_u)s * (max(p.id) - min(p.id) + 1))::bigint AS id
+    FROM annotation_pair p WHERE {OPEN_WORK_LITERAL}"""
 
 
 def honeypot_gap_sql(*, u: str, rate: str, first: bool) -> str:
@@ -127,11 +164,16 @@ WATCH_FROM = f"""(SELECT nullif(greatest(now(), max({WATCHED_AT.format(a="l", p=
     WHERE l.annotator_id = %(user)s AND l.state = 'live' AND l.expires_at >= now() AND lp.project_id = %(project)s)"""
 
 
-def lease_sql(window: int, *, soft_commit: bool, last_resort: bool) -> str:
+def lease_sql(window: int, *, walk: int, soft_commit: bool, last_resort: bool, sample: int = 0) -> str:
     """The lease statement over the first `window` candidate pairs of each branch, in serving order.
 
-    last_resort: a honeypot that is not due may be picked too, after every due honeypot and all
-    work (the second, wider statement: it serves honeypots when no work is left for the annotator).
+    walk: the work pairs read in serving order (at most; `window` candidates among them).
+
+    last_resort: the second, wider statement. Besides the best pairs it reads the last `walk` of
+    the serving order and, when `sample` > 0, `sample` pairs in id order from a random one (up to
+    LEASE_FAR_WINDOW candidates each: they stop as soon as they have found that many), so that an annotator who has seen the first `walk` pairs still
+    finds work at a bounded cost; and a honeypot that is not due may be picked, after every due
+    honeypot and all work (it serves honeypots when no work is left for the annotator).
 
     soft_commit: the statement is its own transaction and commits without waiting for the
     WAL flush (synchronous_commit off for this transaction only). A lease is soft state: if
@@ -146,19 +188,27 @@ def lease_sql(window: int, *, soft_commit: bool, last_resort: bool) -> str:
     one round trip. The uncorrelated membership test runs once; when it fails nothing is returned
     and the caller finds out why on the slow path.
     """
-    # Always a LIMIT: PostgreSQL then walks the serving indexes in order and stops (an index walk
-    # whose length is the candidates skipped: pairs this annotator has seen, fully leased, or with a
-    # clip not ready), instead of testing every open pair and sorting them (2.0-2.4 s at a million
-    # pairs, issue 18). The first statement serves honeypots only when one is due; the wide one also
-    # as the last resort. (The LIMIT keeps PostgreSQL from pushing the condition into the branch.)
+    # Always a LIMIT: PostgreSQL then walks the serving indexes in order and stops, instead of
+    # testing every open pair and sorting them (2.0-2.4 s at a million pairs, issue 18). The work
+    # walks are bounded by rows read, not by candidates found (walked_sql); the honeypots' walk is
+    # bounded by the honeypot pool. The first statement serves honeypots only when one is due; the
+    # wide one also as the last resort. (The LIMIT keeps PostgreSQL from pushing the condition
+    # into the branch.)
     limit = f"LIMIT {int(window)}"
     served = "" if last_resort else "AND cand.branch <> 2"
+    work = [walked_sql(SERVING_ROWS, walk=walk, window=window)]
+    if last_resort:
+        work.append(walked_sql(TAIL_ROWS, walk=walk, window=LEASE_FAR_WINDOW))
+        if sample > 0:
+            work.append(walked_sql(SAMPLE_ROWS.format(walk=int(sample)), walk=sample, window=LEASE_FAR_WINDOW))
+    start = f"), start AS ({START}\n" if last_resort and sample > 0 else ""
+    legs = "\n    UNION ALL\n    ".join(f"({leg})" for leg in work)
     return f"""
 WITH sched AS ({SCHEDULE}
-), cand AS (
+{start}), cand AS (
     ({HONEYPOT_CANDIDATES} {limit})
     UNION ALL
-    ({CANDIDATES} {limit})
+    {legs}
 ), pick AS (
     SELECT s.id AS slot_id, s.pair_id, s.holder_id AS old_holder, cand.branch
     FROM cand JOIN annotation_slot s ON s.pair_id = cand.id
@@ -170,12 +220,19 @@ WITH sched AS ({SCHEDULE}
 
 
 #: A small window finds a slot almost always. When it finds none (every candidate in it locked by
-#: other annotators' leases in flight, or no work left for this annotator), the statement is run
-#: again over a wide window, with honeypots that are not due as the last resort. Only more than
-#: LEASE_WIDE_WINDOW of the best candidates locked at one instant (as many leases in flight on one
-#: project) make a lease come back empty while work is left; the client asks again.
+#: other annotators' leases in flight, or no work left for this annotator within the walk), the
+#: statement is run again over a wide window and longer walks, with honeypots that are not due as
+#: the last resort. Only more than LEASE_WIDE_WINDOW of the best candidates locked at one instant
+#: (as many leases in flight on one project) make a lease come back empty while work is left
+#: within the walks; beyond them, the random stretch finds a pair the annotator has not seen with
+#: a chance that grows with how many are left (docs/adr/0036-lease-walks-are-bounded.md).
 LEASE_WINDOW = 16
 LEASE_WIDE_WINDOW = 512
+#: Work pairs the first statement reads at most, and each of the wide statement's three walks.
+LEASE_WALK = 1024
+LEASE_WIDE_WALK = 8192
+#: Candidates the wide statement's walks from the end and from a random pair stop at.
+LEASE_FAR_WINDOW = 4
 
 LEASE_TAIL = (
     """, expire AS (
@@ -214,8 +271,8 @@ JOIN annotation_clip cb ON cb.segment_id = p.segment_b_id
 #: (window, wide) statements, by whether the lease may commit without waiting for the flush.
 LEASE_SQL = {
     soft: (
-        lease_sql(LEASE_WINDOW, soft_commit=soft, last_resort=False),
-        lease_sql(LEASE_WIDE_WINDOW, soft_commit=soft, last_resort=True),
+        lease_sql(LEASE_WINDOW, walk=LEASE_WALK, soft_commit=soft, last_resort=False),
+        lease_sql(LEASE_WIDE_WINDOW, walk=LEASE_WIDE_WALK, soft_commit=soft, last_resort=True, sample=LEASE_WIDE_WALK),
     )
     for soft in (True, False)
 }

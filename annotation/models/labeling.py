@@ -85,6 +85,12 @@ class Pair(models.Model):
                 condition=Q(state="open", kind="honeypot"),
                 name="pair_honeypot_serving_idx",
             ),
+            # The wide lease's random stretch of open work pairs in id order (sql.SAMPLE_ROWS, sql.START).
+            models.Index(
+                fields=["project", "id"],
+                condition=Q(state="open", kind__in=["production", "overlap"]),
+                name="pair_open_work_idx",
+            ),
             # The beat sweep's "open with all its votes" pairs: a vote whose follow-up is pending
             # (a split, a honeypot, a race) or died. Nearly always empty, so the sweep reads nothing.
             models.Index(
