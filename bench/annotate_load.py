@@ -514,7 +514,7 @@ def explain(project_id: int, session: str) -> dict[str, str]:
     store = import_module(settings.SESSION_ENGINE).SessionStore(session_key=session)
     user = int(store["_auth_user_id"])
     lease = {"project": project_id, "kinds": list(WORK_KINDS), "user": user, "token": _uuid.uuid4(),
-             "left_is_a": True, "first_u": 0.5, "gap_u": 0.5}  # fmt: skip
+             "left_is_a": True, "first_u": 0.5, "gap_u": 0.5, "sample_u": 0.5}  # fmt: skip
     plans = {}
     with connection.cursor() as cur:
         for name, sql in (("lease (first window)", LEASE_SQL[False][0]), ("lease (wide window)", LEASE_SQL[False][1])):

@@ -98,6 +98,10 @@ SERVING_ROWS = f"SELECT {PAIR_COLUMNS} FROM annotation_pair p WHERE {OPEN_WORK} 
 TAIL_ROWS = f"SELECT {PAIR_COLUMNS} FROM annotation_pair p WHERE {OPEN_WORK} {TAIL_ORDER}"
 #: The open work pairs in id order from a random one (the start CTE), wrapping round to the
 #: first: for an annotator who has seen most pairs everywhere in the order, a random stretch.
+#: An index-only scan of pair_open_work_idx, which carries the columns read here: reading whole
+#: rows in id order, PostgreSQL preferred the primary key and filtered out complete pairs as it
+#: went (6 rows read a pair found at a million pairs), a walk as long as the complete pairs in
+#: the stretch.
 SAMPLE_ROWS = (
     f"(SELECT {PAIR_COLUMNS} FROM annotation_pair p WHERE {OPEN_WORK_LITERAL} AND p.id >= (SELECT id FROM start) "
     "ORDER BY p.id LIMIT {walk}) UNION ALL "

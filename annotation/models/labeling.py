@@ -85,9 +85,11 @@ class Pair(models.Model):
                 condition=Q(state="open", kind="honeypot"),
                 name="pair_honeypot_serving_idx",
             ),
-            # The wide lease's random stretch of open work pairs in id order (sql.SAMPLE_ROWS, sql.START).
+            # The wide lease's random stretch of open work pairs in id order (sql.SAMPLE_ROWS, sql.START),
+            # read by an index-only scan: it carries what the lease reads of each candidate.
             models.Index(
                 fields=["project", "id"],
+                include=["priority", "kind_rank", "remaining", "segment_a", "segment_b"],
                 condition=Q(state="open", kind__in=["production", "overlap"]),
                 name="pair_open_work_idx",
             ),
