@@ -15,6 +15,7 @@ import os
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -55,12 +56,18 @@ def measure(settings: str, root: Path = ROOT) -> tuple[float, bool]:
         while True:
             try:
                 for path in ("/accounts/login/", "/api/v1/schema"):
-                    with urllib.request.urlopen(f"http://127.0.0.1:{PORT}{path}", timeout=30) as resp:
-                        resp.read()
+                    try:
+                        with urllib.request.urlopen(f"http://127.0.0.1:{PORT}{path}", timeout=30) as resp:
+                            resp.read()
+                    except urllib.error.HTTPError as exc:  # answered: the schema asks for a sign-in
+                        exc.read()
                 break
             except OSError:
                 if server.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError(f"gunicorn did not answer: {server.stderr.read().decode()[-2000:]}") from None
+                    server.terminate()
+                    raise RuntimeError(
+                        f"gunicorn did not answer: {server.communicate(timeout=30)[1].decode()[-2000:]}"
+                    ) from None
                 time.sleep(0.3)
         (worker,) = _children(server.pid)
         return _rss_mib(worker), _loaded_torch(worker)

@@ -1,5 +1,7 @@
 """Rendering a segment's clip: claim it under a row lock, render outside the lock, store once."""
 
+from __future__ import annotations
+
 import logging
 import tempfile
 import time
@@ -7,6 +9,7 @@ from collections.abc import Callable
 from datetime import timedelta
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from django.conf import settings
@@ -20,9 +23,11 @@ from annotation.media.arrays import segment_window, trajectory_arrays_load
 from annotation.models import Clip, Project
 from annotation.rendering.encode import cbr_bitrate, clip_padded_size, poster_padded_size
 from annotation.rendering.mjcf import MAX_MJCF_BYTES
-from annotation.rendering.renderer import RenderConfig, get_renderer
 from annotation.sim.envs import env_spec
 from config.celery import QUEUE_RENDER, TASK_CLIP_RENDER
+
+if TYPE_CHECKING:
+    from annotation.rendering.renderer import RenderConfig
 
 logger = logging.getLogger(__name__)
 
@@ -43,6 +48,8 @@ class RenderOutcome:
 
 def render_config_for(project: Project) -> RenderConfig:
     """The render settings a project asks for."""
+    from annotation.rendering.renderer import RenderConfig  # the renderer (MuJoCo, EGL) only where it is used
+
     return RenderConfig(width=project.render_width, height=project.render_height, fps=project.fps)
 
 
@@ -136,6 +143,8 @@ def _render_and_store(clip: Clip, *, config: RenderConfig) -> None:
         start=segment.start,
         length=segment.length,
     )
+    from annotation.rendering.renderer import get_renderer  # only here: it loads MuJoCo and the encoders
+
     renderer = get_renderer(project.environment, config, xml=mjcf_xml_for(project))
     _heartbeat(clip)  # the renderer may have taken a while to create (EGL, model compile)
     with tempfile.TemporaryDirectory(prefix="clipwise-render-") as tmp:

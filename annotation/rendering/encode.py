@@ -16,9 +16,10 @@ import os
 from fractions import Fraction
 from pathlib import Path
 
-import av
-import cv2
 import numpy as np
+
+# PyAV and OpenCV (about 55 MB) are imported where frames are encoded: the web tier imports this
+# module only for the padded sizes.
 
 #: Bits per pixel and frame of the constant bit rate (256x256 at 30 fps: 236 kbit/s).
 CBR_BITS_PER_PIXEL = 0.12
@@ -95,6 +96,8 @@ class ClipEncoder:
         self.frames = 0
         self.fps = Fraction(fps)
         self.bitrate = bitrate
+        import av
+
         self._container = av.open(os.fspath(self.path), mode="w", format="mp4", options={"movflags": "+faststart"})
         try:
             stream = self._container.add_stream("libx264", rate=Fraction(fps))
@@ -125,6 +128,8 @@ class ClipEncoder:
             raise ValueError(
                 f"expected uint8 frame of shape {(self.height, self.width, 3)}, got {rgb.dtype} {rgb.shape}"
             )
+        import av
+
         frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
         for packet in self._stream.encode(frame):
             self._container.mux(packet)
@@ -147,11 +152,15 @@ class ClipEncoder:
 
 def shrink(rgb: np.ndarray, size: int) -> np.ndarray:
     """Resize an RGB frame to (size, size, 3) with area averaging (aspect ratio not kept)."""
+    import cv2
+
     return cv2.resize(rgb, (size, size), interpolation=cv2.INTER_AREA)
 
 
 def save_poster(path: str | os.PathLike, rgb: np.ndarray, *, quality: int = 85, padded: bool = False) -> None:
     """Write an RGB frame as a JPEG; ``padded``: exactly ``poster_padded_size`` bytes (quality lowered if need be)."""
+    import cv2
+
     bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
     size = poster_padded_size(width=rgb.shape[1], height=rgb.shape[0])
     quality = int(quality)

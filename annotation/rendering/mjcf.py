@@ -30,10 +30,12 @@ from __future__ import annotations
 
 import re
 import xml.etree.ElementTree as ET
-
-import mujoco
+from typing import TYPE_CHECKING
 
 from annotation.sim.envs import env_spec, mujoco_warnings_to_logging
+
+if TYPE_CHECKING:
+    import mujoco
 
 #: Largest MJCF file accepted; a hand-written model is a few tens of kilobytes.
 MAX_MJCF_BYTES = 2 * 2**20
@@ -113,6 +115,8 @@ def mjcf_compile(xml: bytes | str) -> mujoco.MjModel:
             f"The MJCF file refers to other files ({shown}); upload one self-contained model: "
             "inline included parts and use built-in textures and primitive geoms instead of mesh or image files."
         )
+    import mujoco  # here, not at the top: the web tier imports this module for MAX_MJCF_BYTES and the checks
+
     try:
         with mujoco_warnings_to_logging():
             return mujoco.MjModel.from_xml_string(text, assets={})

@@ -7,11 +7,15 @@ import functools
 import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import gymnasium as gym
-import mujoco
 import numpy as np
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+# Gymnasium and MuJoCo (about 70 MB of a process) are imported by the functions that need them,
+# so that a web process that only serves annotators never loads them (tests/architecture).
 
 logger = logging.getLogger(__name__)
 
@@ -87,6 +91,8 @@ def mujoco_warnings_to_logging() -> Iterator[None]:
     Without this MuJoCo prints them and appends them to MUJOCO_LOG.TXT in the current
     directory. The previous handler is restored afterwards.
     """
+    import mujoco
+
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(_log_mujoco_warning)
     try:
@@ -103,6 +109,8 @@ def make_env(env_id: str, **kwargs: Any) -> gym.Env:
     exclude_current_positions_from_observation) make the environment disagree with
     env_spec(env_id); Clipwise itself always uses the defaults.
     """
+    import gymnasium as gym
+
     check_env_id(env_id)
     kwargs.setdefault("disable_env_checker", True)
     with mujoco_warnings_to_logging():
@@ -120,6 +128,8 @@ def env_spec(env_id: str) -> EnvSpec:
     Raises:
         UnknownEnvironment: env_id is not in SUPPORTED_ENVS.
     """
+    from gymnasium.spaces import Box
+
     check_env_id(env_id)
     env = make_env(env_id)
     try:
@@ -127,7 +137,7 @@ def env_spec(env_id: str) -> EnvSpec:
         obs_shape = env.observation_space.shape
         act_space = env.action_space
         assert obs_shape is not None and len(obs_shape) == 1, obs_shape
-        assert isinstance(act_space, gym.spaces.Box) and len(act_space.shape) == 1
+        assert isinstance(act_space, Box) and len(act_space.shape) == 1
         return EnvSpec(
             env_id=env_id,
             nq=int(model.nq),

@@ -5,13 +5,15 @@ from __future__ import annotations
 import io
 import os
 from dataclasses import dataclass
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
-import mujoco
 import numpy as np
 
 from annotation.sim.envs import env_spec, make_env
 from annotation.sim.policies import Policy
+
+if TYPE_CHECKING:
+    import mujoco
 
 #: Reacher-v5 counts as a success while the fingertip is this close (metres, in the
 #: plane) to the target.
@@ -143,6 +145,8 @@ def _success_fn(env_id: str, model: mujoco.MjModel):
     """A qpos -> bool success test for envs that have one, else None."""
     if env_id != "Reacher-v5":
         return None
+    import mujoco
+
     scratch = mujoco.MjData(model)
     tip = model.body("fingertip").id
     target = model.body("target").id

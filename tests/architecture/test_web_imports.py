@@ -1,4 +1,9 @@
-"""The web process never loads torch: what it imports (URLs, views, admin, services) keeps torch out."""
+"""The web process never loads torch: what it imports (URLs, views, admin, services) keeps torch out.
+
+Nor the simulator, the renderer's encoders or Gymnasium (about 100 MB of a process between them):
+a web process that serves annotators and PMs loads them only when a request needs them (an
+upload's sizes, an MJCF check).
+"""
 
 import os
 import subprocess
@@ -28,6 +33,7 @@ PROBE = textwrap.dedent(
     for module in sys.argv[2:]:
         __import__(module)
     print("torch loaded" if "torch" in sys.modules else "torch not loaded")
+    print("heavy:", sorted(m for m in ("mujoco", "gymnasium", "cv2", "av", "OpenGL") if m in sys.modules))
     """
 )
 
@@ -49,3 +55,8 @@ def test_loading_the_url_configuration_does_not_import_torch():
 def test_a_worker_that_imports_the_reward_model_tasks_does_not_import_torch_until_it_trains():
     out = _import_in_fresh_process("reward_models.tasks")
     assert "torch not loaded" in out, out
+
+
+def test_loading_the_url_configuration_does_not_import_the_simulator_or_the_encoders():
+    out = _import_in_fresh_process("config.urls", "annotation.datasets.exports")
+    assert "heavy: []" in out, out
