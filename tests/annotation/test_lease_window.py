@@ -168,3 +168,16 @@ def test_a_honeypot_is_the_last_resort_when_no_work_is_left():
     first = pair_next_for(annotator=user, project=project)
     second = pair_next_for(annotator=user, project=project)
     assert (first.pair_id, second.pair_id) == (work.pk, honeypot.pk)
+
+
+def test_the_random_stretch_index_covers_exactly_the_work_kinds_the_lease_serves():
+    """pair_open_work_idx is used only while its condition matches the statement's literal list of kinds."""
+    from annotation.labeling.rules import WORK_KINDS
+    from annotation.models import Pair
+
+    (index,) = [i for i in Pair._meta.indexes if i.name == "pair_open_work_idx"]
+    assert dict(index.condition.children) == {"state": "open", "kind__in": list(WORK_KINDS)}
+    assert "p.kind IN ('production', 'overlap')" in sql.OPEN_WORK_LITERAL and set(WORK_KINDS) == {
+        "production",
+        "overlap",
+    }
