@@ -24,6 +24,7 @@ from datetime import datetime
 from functools import lru_cache
 
 from django.conf import settings
+from django.db import connection
 from django.urls import reverse
 from django.utils import timezone
 
@@ -116,22 +117,31 @@ def side_file_name(*, left_is_a: bool, side: str, names: dict[str, str]) -> str:
     return names["a"] if (side == "l") == left_is_a else names["b"]
 
 
+#: The one clip a lease's grant opens, in one round trip: the lease is the user's, live, and its project
+#: still admits them; the clip is the side's (A or B as the lease put them on the screen). Raw SQL
+#: because this runs twice a labelled pair: the ORM's four-join query cost about 1.5 ms of Python to
+#: build each time, a quarter of the web's CPU per pair (bench/RESULTS.md#annotate_load).
+_LEASE_CLIP_SQL = """
+SELECT c.video, c.poster
+  FROM annotation_assignment a
+  JOIN annotation_pair p ON p.id = a.pair_id
+  JOIN annotation_membership m ON m.project_id = p.project_id AND m.user_id = a.annotator_id AND m.status = %s
+  JOIN annotation_clip c ON c.segment_id = CASE WHEN a.left_is_a = %s THEN p.segment_a_id ELSE p.segment_b_id END
+ WHERE a.token = %s AND a.annotator_id = %s AND a.state = %s AND a.expires_at > %s
+"""
+
+
 def lease_media_name(*, grant: MediaGrant, user) -> str | None:
     """The stored name the grant opens, if its lease is the user's, live, and they may still work on the project."""
-    field = FILES[grant.file]
-    row = (
-        Assignment.objects.filter(
-            token=grant.holder,
-            annotator_id=user.pk,
-            state=Assignment.State.LIVE,
-            expires_at__gt=timezone.now(),
-            pair__project__memberships__user_id=user.pk,
-            pair__project__memberships__status=Membership.Status.ACTIVE,
+    token = Assignment._meta.get_field("token").get_db_prep_value(uuid.UUID(hex=grant.holder), connection)
+    now = connection.ops.adapt_datetimefield_value(timezone.now())
+    with connection.cursor() as cur:
+        cur.execute(
+            _LEASE_CLIP_SQL,
+            [Membership.Status.ACTIVE.value, grant.side == "l", token, user.pk, Assignment.State.LIVE.value, now],
         )
-        .values_list("left_is_a", f"pair__segment_a__clip__{field}", f"pair__segment_b__clip__{field}")
-        .first()
-    )
+        row = cur.fetchone()
     if row is None:
         return None
-    left_is_a, a, b = row
-    return side_file_name(left_is_a=left_is_a, side=grant.side, names={"a": a, "b": b}) or None
+    video, poster = row
+    return (video if FILES[grant.file] == "video" else poster) or None

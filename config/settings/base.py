@@ -153,9 +153,11 @@ MIDDLEWARE = [
     "django.contrib.auth.middleware.AuthenticationMiddleware",
     # Who made each audited change (the signed-in user, or the API token's once DRF has authenticated it).
     "annotation.access.audit.AuditActorMiddleware",
-    "django.contrib.messages.middleware.MessageMiddleware",
+    # Django's, with the message storage made on first use (annotation/core/middleware.py).
+    "annotation.core.middleware.LazyMessageMiddleware",
     "django.middleware.clickjacking.XFrameOptionsMiddleware",
-    "csp.middleware.CSPMiddleware",
+    # django-csp's, with the settings' policy built once a process (annotation/core/middleware.py).
+    "annotation.core.middleware.ConstantPolicyCSPMiddleware",
     # Last, as django-axes asks: turns a locked-out sign-in into annotation.access.auth_backends.lockout_response.
     "axes.middleware.AxesMiddleware",
 ]
