@@ -288,6 +288,8 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
         votes_per_pair=1, max_votes_per_pair=1, honeypot_rate=0.0, overlap_fraction=0.0,
         selection_strategy="active", random_phase_pairs=min(50, args.labels // 4),
     )  # fmt: skip
+    if args.segment_seconds:
+        Project.objects.filter(pk=project_id).update(segment_seconds=args.segment_seconds)
     client = Client(service.url, token)
     venv = LearnedRewardVecEnv(_make_venv(args.env, seed, args.episode_steps, args.early_termination), zero_reward())
     model = _ppo(venv, seed, args.env)
@@ -444,6 +446,8 @@ def main() -> None:
                         help="online arms: hold PPO while the newest finished run has more than this many labels"
                              " fewer than were given (0: never hold; the processes then race the machine's load)")  # fmt: skip
     parser.add_argument("--episode-steps", type=int, default=1000)
+    parser.add_argument("--segment-seconds", type=float, default=None,
+                        help="learned-reward arms: the project's segment length (default: the project's, 1.5 s)")  # fmt: skip
     parser.add_argument(
         "--early-termination",
         action="store_true",
