@@ -37,13 +37,15 @@ from config.celery import (
     max_retries=None,
 )
 def clip_render(self, clip_id: int) -> str:
-    """Render one clip (render queue); idempotent, retried with backoff after a failure."""
+    """Render one clip (render queue): this one, or its project's newest waiting one; retried with backoff."""
     try:
         return clips.clip_render(clip_id=clip_id)
     except Exception as exc:
         if self.request.retries + 1 >= settings.CLIPWISE_RENDER_MAX_ATTEMPTS:
             raise
-        raise self.retry(exc=exc, countdown=min(60, 2 ** (self.request.retries + 1)))
+        # The retry names the clip that failed: the message may have rendered a newer one (clips._claim).
+        failed = getattr(exc, "clip_id", clip_id)
+        raise self.retry(args=(failed,), exc=exc, countdown=min(60, 2 ** (self.request.retries + 1)))
 
 
 @shared_task(

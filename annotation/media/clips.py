@@ -78,19 +78,40 @@ def _trajectory_arrays(name: str, created: float):
 
 
 def _claim(clip_id: int) -> Clip | None:
-    """Mark the clip as rendering unless it is done or another worker's claim still beats."""
+    """Claim a clip to render for this message, under a row lock; None when there is nothing to do.
+
+    A message is one render turn for its clip's project. A clip that is being retried (it failed,
+    or its worker died) is rendered by its own message. Otherwise the turn goes to the project's
+    newest clip that has not been tried yet, which is the message's own clip unless newer uploads
+    came after it: under a backlog the newest segments render first, and they are the ones the next
+    queries are chosen among (a training policy's old rollouts describe behaviour it has left; in a
+    300,000-step closed loop on two cores, first-come rendering had not reached the second half's
+    uploads when training ended). Every message still renders one clip while any is waiting, so the
+    older ones follow. Claimed clips are rendering, so no two workers take the same one.
+    """
     with transaction.atomic():
         clip = (
             Clip.objects.select_for_update(of=("self",)).select_related("segment__trajectory__project").get(pk=clip_id)
         )
-        if clip.status == Clip.Status.READY:
-            return None
         now = timezone.now()
-        if (
+        live_claim = (
             clip.status == Clip.Status.RENDERING
             and now - (clip.heartbeat_at or clip.updated_at) < render_claim_expiry()
-        ):
-            return None
+        )
+        retry = clip.status == Clip.Status.FAILED or (
+            clip.status != Clip.Status.READY and clip.attempts and not live_claim
+        )
+        if not retry:
+            newest = (
+                Clip.objects.select_for_update(of=("self",), skip_locked=True)
+                .select_related("segment__trajectory__project")
+                .filter(segment__project_id=clip.segment.project_id, status=Clip.Status.PENDING, attempts=0)
+                .order_by("-pk")
+                .first()
+            )
+            if newest is None:
+                return None  # nothing waits: this clip is ready, or being rendered
+            clip = newest
         if clip.status == Clip.Status.RENDERING:
             logger.warning(
                 "clip %s: the claim of attempt %s expired (worker lost); taking it over", clip.pk, clip.attempts
@@ -110,11 +131,12 @@ def _heartbeat(clip: Clip) -> None:
 
 
 def clip_render(*, clip_id: int) -> str:
-    """Render one clip if it still needs it; safe to call again for the same clip.
+    """Render a clip for this message (``_claim``: its own, or its project's newest untried one); safe to repeat.
 
     Returns:
         One of the RenderOutcome values. A failure is recorded on the clip with its
-        error (status failed) and re-raised, so the task can retry.
+        error (status failed) and re-raised with the clip's id as ``clip_id``, so the task retries that
+        clip.
     """
     clip = _claim(clip_id)
     if clip is None:
@@ -128,6 +150,7 @@ def clip_render(*, clip_id: int) -> str:
             status=Clip.Status.FAILED, error=f"{type(exc).__name__}: {exc}"[:4000], updated_at=timezone.now()
         )
         logger.exception("render of clip %s failed (attempt %s)", clip.pk, clip.attempts)
+        exc.clip_id = clip.pk  # the clip this message rendered, which its retry must name
         raise
     logger.info("rendered clip %s in %.2fs", clip.pk, time.perf_counter() - started)
     return RenderOutcome.RENDERED

@@ -1,4 +1,4 @@
-"""Rendering through the real Celery worker: real clips, idempotent redelivery, recorded failures."""
+"""Rendering through the real Celery worker: real clips, idempotent redelivery, recorded failures, newest first."""
 
 import av
 import numpy as np
@@ -71,3 +71,17 @@ def test_failed_render_is_recorded_with_its_error_then_retried(celery_worker):
 
     wait_until(failed_for_good, timeout=90, what="the clip to fail after its retries")
     assert "FileNotFoundError" in clip.error or "No such file" in clip.error
+
+
+def test_under_a_backlog_the_newest_upload_renders_first_and_the_older_follow(celery_worker):
+    project = make_project()
+    with transaction.atomic():  # both uploads' renders are queued at once, the older upload's first
+        older = trajectory_rollout(project=project, policy="random", steps=120, seed=7)  # 4 clips
+        newer = trajectory_rollout(project=project, policy="gait", steps=120, seed=8)
+    wait_until(lambda: _ready(project, 8), timeout=180, what="all 8 clips rendered")
+    clips = Clip.objects.filter(segment__project=project).select_related("segment")
+    first = {traj: min(c.claimed_at for c in clips if c.segment.trajectory_id == traj.pk) for traj in (older, newer)}
+    last = {traj: max(c.claimed_at for c in clips if c.segment.trajectory_id == traj.pk) for traj in (older, newer)}
+    # The newer upload's clips were all started before any of the older's (two worker processes).
+    assert last[newer] < first[older], (first, last)
+    assert all(c.attempts == 1 and c.n_frames == 45 for c in clips)  # each rendered once
