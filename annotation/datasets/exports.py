@@ -9,6 +9,7 @@ from collections.abc import Callable
 from datetime import datetime, timedelta
 from typing import BinaryIO
 
+from celery import current_app
 from django.conf import settings
 from django.core.files import File
 from django.core.files.storage import default_storage
@@ -170,8 +171,9 @@ def exports_republish_due() -> int:
     """Outbox sweep of exports: publish again the builds whose message was lost; returns how many.
 
     A build whose heartbeat is older than its expiry (its worker died) goes back to pending and is
-    published at once; exports pending longer than CLIPWISE_OUTBOX_REPUBLISH_AFTER_S while the
-    default queue is empty are published again (the broker was down when they were created).
+    published at once; exports pending longer than CLIPWISE_OUTBOX_REPUBLISH_AFTER_S while nothing
+    but beat's periodic tasks waits in the default queue are published again (the broker was down
+    when they were created).
     """
     now = timezone.now()
     expired = Q(status=DatasetExport.Status.RUNNING, heartbeat_at__lt=now - build_claim_expiry())
@@ -180,7 +182,13 @@ def exports_republish_due() -> int:
         DatasetExport.objects.filter(expired, pk__in=stale).update(status=DatasetExport.Status.PENDING)
         logger.warning("export builds' claims expired (worker lost), published again: exports %s", stale)
     due = stale
-    if broker_queue_length(QUEUE_DEFAULT) == 0:
+    waiting_messages = broker_queue_length(QUEUE_DEFAULT)
+    # "Nothing waits" allows for one tick of beat's periodic tasks: they travel through the default
+    # queue and are sent together, so the other sweeps of this tick are often still in it. Requiring
+    # zero never republished here while beat ran (each tick saw the tick's other sweeps), and an
+    # export whose message was lost stayed pending. A duplicate build message is harmless: builds
+    # are claimed.
+    if waiting_messages is not None and waiting_messages <= len(current_app.conf.beat_schedule):
         after = now - timedelta(seconds=settings.CLIPWISE_OUTBOX_REPUBLISH_AFTER_S)
         waiting = DatasetExport.objects.filter(status=DatasetExport.Status.PENDING, created_at__lt=after).filter(
             Q(heartbeat_at__isnull=True) | Q(heartbeat_at__lt=after)
