@@ -10,8 +10,9 @@ Every step it records, per environment, the MuJoCo state the observation was tak
 reward (``info["true_reward"]`` under LearnedRewardWrapper, else the step's reward). Every
 ``upload_every`` steps each environment's finished stretch (an episode, or the steps so far
 if at least one segment long) goes up as one trajectory .npz, tagged with the training step.
-Works with DummyVecEnv (and plain environments SB3 wraps in one); VecNormalize is handled by
-recording the original observations. A finished episode shorter than one segment is not uploaded
+Works with DummyVecEnv (and plain environments SB3 wraps in one); under VecNormalize it records
+the original observations (``get_original_obs``), not the normalised ones the policy sees, for
+on-policy (PPO, A2C) and off-policy (SAC, TD3) algorithms alike. A finished episode shorter than one segment is not uploaded
 (each upload logs how many were dropped): make environments that end episodes when the robot falls
 (Hopper, Walker2d, Ant) with ``terminate_when_unhealthy=False``, as Christiano et al. 2017 did.
 """
@@ -92,6 +93,9 @@ class ClipwiseUploadCallback(BaseCallback):
         self._stretches: list[_Stretch] = []
         self._finished: list[_Stretch] = []
         self._last_upload = 0
+        self._normalize = None
+        #: Under VecNormalize: the original observation of each environment's current step.
+        self._original_obs: np.ndarray | None = None
 
     def _read_state(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         data = self._envs[i].unwrapped.data
@@ -103,10 +107,19 @@ class ClipwiseUploadCallback(BaseCallback):
             self.min_steps = int(self.client.project(self.project_id)["spec"]["segment_steps"])
         self._state = [self._read_state(i) for i in range(len(self._envs))]
         self._stretches = [_Stretch() for _ in self._envs]
+        # SB3 keeps _last_original_obs up to date only in off-policy algorithms (PPO's stays the first
+        # reset's), so the callback follows VecNormalize's original observations itself.
+        self._normalize = self.model.get_vec_normalize_env()
+        self._original_obs = None if self._normalize is None else np.array(self._normalize.get_original_obs())
 
     def _last_observations(self) -> np.ndarray:
-        original = getattr(self.model, "_last_original_obs", None)
-        return np.asarray(original if original is not None else self.model._last_obs)
+        """The observations the step's actions were chosen on, as the environments made them."""
+        if self._normalize is None:
+            return np.asarray(self.model._last_obs)  # o_t: SB3 moves it on after the callback
+        obs = self._original_obs
+        # After step (and any auto-reset) VecNormalize holds the next step's original observations.
+        self._original_obs = np.array(self._normalize.get_original_obs())
+        return obs
 
     def _on_step(self) -> bool:
         obs = self._last_observations()

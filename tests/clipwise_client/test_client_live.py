@@ -164,18 +164,27 @@ class _RecordingClient(Client):
 
 
 @pytest.mark.slow
-def test_sb3_callback_records_the_state_each_observation_was_taken_in():
+@pytest.mark.parametrize("algorithm, normalize", [("PPO", False), ("PPO", True), ("SAC", True)])
+def test_sb3_callback_records_the_state_each_observation_was_taken_in(algorithm, normalize):
+    """Also under VecNormalize (rl-zoo's setting): the environment's own observations go up, not the policy's
+    normalised ones, and each one of its own step (PPO's _last_original_obs stays the first reset's)."""
     pytest.importorskip("stable_baselines3")
     import gymnasium
-    from stable_baselines3 import PPO
+    import stable_baselines3
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
 
     from clipwise_client.sb3 import ClipwiseUploadCallback
 
     venv = make_vec_env(lambda: gymnasium.make("HalfCheetah-v5", max_episode_steps=50), n_envs=2, seed=0)
+    if normalize:
+        venv = VecNormalize(venv)
     client = _RecordingClient()
     callback = ClipwiseUploadCallback(client, project_id=1, upload_every=64, policy_name="ppo-test")
-    PPO("MlpPolicy", venv, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu").learn(128, callback=callback)
+    settings = dict(n_steps=32, batch_size=32, n_epochs=1) if algorithm == "PPO" else dict(learning_starts=32)
+    model = getattr(stable_baselines3, algorithm)("MlpPolicy", venv, seed=0, device="cpu", **settings)
+    model.learn(64, callback=callback)
+    model.learn(64, callback=callback, reset_num_timesteps=False)  # a second call goes on where the first ended
     assert client.payloads, "nothing was uploaded"
     for payload, kwargs in client.payloads:
         arrays = validate_npz(payload, "HalfCheetah-v5")  # what the server will check
