@@ -18,6 +18,12 @@ SECRET_KEY = os.environ.get("SECRET_KEY") or "clipwise-insecure-dev-key-never-us
 CLIPWISE_ANONYMISATION_KEY = os.environ.get("CLIPWISE_ANONYMISATION_KEY") or SECRET_KEY
 ALLOWED_HOSTS = env_list("ALLOWED_HOSTS", ["127.0.0.1", "localhost"])
 
+# No persistent connections under the development server: it runs each request in a new thread and
+# never closes that thread's connection, so with base's CONN_MAX_AGE of 60 every request left an idle
+# PostgreSQL connection open until garbage collection (bench/closed_loop.py's two loops filled
+# max_connections in 45 minutes). Django's docs say as much; gunicorn's sync workers keep theirs.
+DATABASES["default"]["CONN_MAX_AGE"] = 0
+
 if DATABASES["default"]["ENGINE"].endswith("sqlite3"):
     # The demo runs a worker and the synthetic annotators beside the web process's threads:
     # - WAL (set on each new connection, below): readers never wait for the writer, nor it for them;
@@ -25,7 +31,6 @@ if DATABASES["default"]["ENGINE"].endswith("sqlite3"):
     #   never both read and then fail to upgrade ("database is locked" without waiting);
     # - a 30 s busy timeout: a writer waits (SQLite retries) for the one before it instead of failing.
     DATABASES["default"].setdefault("OPTIONS", {}).update(timeout=30, transaction_mode="IMMEDIATE")
-    DATABASES["default"]["CONN_MAX_AGE"] = 0
 
     from django.db.backends.signals import connection_created
 
