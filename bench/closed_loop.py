@@ -259,6 +259,11 @@ class Teacher(threading.Thread):
             if exhausted and unusable and (latest.n_preferences or 0) >= prefs and ready > stalled_at:
                 self.stalled.set()  # and a run on all of them was not usable: the arm uploads more rollouts
                 stalled_at = ready
+            if self.offline and want > 0 and ready >= 20 and answered == 0 and pending == 0 and ready > stalled_at:
+                # Offline, the first upload's segments allow fewer pairs than the budget (Hopper's 25 allow
+                # 300 of 700): the arm collects one more upload of the first policy's rollouts.
+                self.stalled.set()
+                stalled_at = ready
             if self.offline:
                 every = self.args.labels
             else:  # the first run as soon as the warm-start labels are in, then every retrain_every
