@@ -19,7 +19,7 @@ HalfCheetah's by default and Hopper's own for Hopper; ``_ppo_settings``):
 - ``mistake``: the same with the mistake teacher (10% flipped).
 - ``offline``: all ``--labels`` labels on the first policy's rollouts, one run, then PPO on it.
 
-The service (examples/closed_loop.Service: runserver, a Celery worker on every queue with
+The service (examples/closed_loop.Service: gunicorn, a Celery worker on every queue with
 rendering on; PostgreSQL and Redis from DATABASE_URL / CELERY_BROKER_URL) cuts and renders every
 upload. The agent side uses only clipwise_client: ``ClipwiseUploadCallback`` uploads every
 ``--upload-every`` steps and ``BundleFollowerCallback`` swaps in the newest usable bundle

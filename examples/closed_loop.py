@@ -8,8 +8,8 @@ The loop of Christiano et al. 2017, with each side doing what it does in product
   ``LearnedRewardWrapper(env, bundle)``; ``ClipwiseUploadCallback`` uploads its rollouts; the client
   waits for their clips, starts reward-model training, follows its progress, downloads the bundle
   and swaps it into the wrapper for the next round.
-- **Service**: a Clipwise server this script starts for itself (Django dev server, Celery worker on
-  every queue; SQLite and a file-system broker under a temporary CLIPWISE_VAR_DIR, as ``make demo``
+- **Service**: a Clipwise server this script starts for itself (gunicorn, as in production, and a
+  Celery worker on every queue; SQLite and a file-system broker under a temporary CLIPWISE_VAR_DIR, as ``make demo``
   does; DATABASE_URL / CELERY_BROKER_URL are honoured when set). Pairs of the uploaded segments are
   sampled (``annotation.labeling.pairs.pairs_sample``, what a PM triggers) and **synthetic annotators**
   label them through the real judgement service: each is a qualified annotator account that leases
@@ -48,7 +48,7 @@ def _free_port() -> int:
 
 
 class Service:
-    """The Clipwise side: a dev server and a worker in subprocesses, and Django in this process for the PM's steps."""
+    """The Clipwise side: gunicorn and a worker in subprocesses, and Django in this process for the PM's steps."""
 
     def __init__(self, var_dir: Path) -> None:
         os.environ.setdefault("DJANGO_SETTINGS_MODULE", "config.settings.dev")
@@ -65,7 +65,10 @@ class Service:
         log = open(var_dir / "service.log", "wb")  # noqa: SIM115 (kept open for the subprocesses' lifetime)
         env = {**os.environ}
         self.procs = [
-            subprocess.Popen([sys.executable, "manage.py", "runserver", f"127.0.0.1:{self.port}", "--noreload"],
+            # gunicorn with deploy/'s configuration and this script's settings; a longer timeout than
+            # deploy's 60 s for an upload on a 2-core box that also renders, trains and runs the agent.
+            subprocess.Popen([sys.executable, "-m", "gunicorn", "config.wsgi", "-c", "deploy/gunicorn.conf.py",
+                              "--bind", f"127.0.0.1:{self.port}", "--timeout", "180", "--access-logfile", os.devnull],
                              cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True),
             subprocess.Popen([sys.executable, "-m", "celery", "-A", "config", "worker", "-Q", "default,quality,render,train",
                               "-c", "2", "--loglevel", "WARNING"],
