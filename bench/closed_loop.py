@@ -268,7 +268,13 @@ class Teacher(threading.Thread):
                 every = self.args.labels
             else:  # the first run as soon as the warm-start labels are in, then every retrain_every
                 every = self.args.warm_labels if last_run_at == 0 and self.args.warm_labels else self.args.retrain_every
-            due = prefs - last_run_at >= every or (exhausted and prefs > last_run_at)
+            # Warming with every label the warm start asked for, and the last run started before the
+            # last of them came in: a run on all of them. (The mistake arm's sixth run started at 295
+            # of 300 labels and was not usable; the warm target only grows after a run on all of them
+            # and the next retrain was 100 labels away, so PPO waited 30 minutes, then went on on the
+            # zero reward.)
+            complete = warming and self.labels >= self.warm_target
+            due = prefs - last_run_at >= every or ((exhausted or complete) and prefs > last_run_at)
             if prefs >= 20 and due and not busy:
                 run_start(
                     project=project, ensemble_size=3, hyperparameters={"max_epochs": 60, "patience": 10, "seed": 0}
