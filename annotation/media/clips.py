@@ -16,11 +16,12 @@ from django.conf import settings
 from django.core.files import File
 from django.core.files.storage import default_storage
 from django.db import transaction
+from django.db.models import Exists, F, OuterRef
 from django.utils import timezone
 
 from annotation.core.jobs import broker_queue_length, publish
 from annotation.media.arrays import segment_window, trajectory_arrays_load
-from annotation.models import Clip, Project
+from annotation.models import Clip, Project, RenderTurn
 from annotation.rendering.encode import cbr_bitrate, clip_padded_size, poster_padded_size
 from annotation.rendering.mjcf import MAX_MJCF_BYTES
 from annotation.sim.envs import env_spec
@@ -80,14 +81,14 @@ def _trajectory_arrays(name: str, created: float):
 def _claim(clip_id: int) -> Clip | None:
     """Claim a clip to render for this message, under a row lock; None when there is nothing to do.
 
-    A message is one render turn for its clip's project. A clip that is being retried (it failed,
-    or its worker died) is rendered by its own message. Otherwise the turn goes to the project's
-    newest clip that has not been tried yet, which is the message's own clip unless newer uploads
-    came after it: under a backlog the newest segments render first, and they are the ones the next
-    queries are chosen among (a training policy's old rollouts describe behaviour it has left; in a
-    300,000-step closed loop on two cores, first-come rendering had not reached the second half's
-    uploads when training ended). Every message still renders one clip while any is waiting, so the
-    older ones follow. Claimed clips are rendering, so no two workers take the same one.
+    A message is one render turn. A clip that is being retried (it failed, or its worker died) is
+    rendered by its own message. Otherwise the turn goes to the project whose last turn is the
+    oldest among those with a clip waiting (``_next_untried``), and there to its newest clip not yet
+    tried: projects sharing the workers take turns, so one project's backlog does not hold up
+    another's upload (ADR 0038), and within a project the newest segments render first, which are
+    the ones the next queries are chosen among (a training policy's old rollouts describe behaviour
+    it has left; ADR 0037). Every message still renders one clip while any is waiting, so every
+    waiting clip gets its turn. Claimed clips are rendering, so no two workers take the same one.
     """
     with transaction.atomic():
         clip = (
@@ -102,16 +103,9 @@ def _claim(clip_id: int) -> Clip | None:
             clip.status != Clip.Status.READY and clip.attempts and not live_claim
         )
         if not retry:
-            newest = (
-                Clip.objects.select_for_update(of=("self",), skip_locked=True)
-                .select_related("segment__trajectory__project")
-                .filter(segment__project_id=clip.segment.project_id, status=Clip.Status.PENDING, attempts=0)
-                .order_by("-pk")
-                .first()
-            )
-            if newest is None:
+            clip = _next_untried()
+            if clip is None:
                 return None  # nothing waits: this clip is ready, or being rendered
-            clip = newest
         if clip.status == Clip.Status.RENDERING:
             logger.warning(
                 "clip %s: the claim of attempt %s expired (worker lost); taking it over", clip.pk, clip.attempts
@@ -120,7 +114,37 @@ def _claim(clip_id: int) -> Clip | None:
         clip.attempts += 1
         clip.claimed_at = clip.heartbeat_at = now
         clip.save(update_fields=["status", "attempts", "claimed_at", "heartbeat_at", "updated_at"])
+        RenderTurn.objects.bulk_create(  # an upsert: two workers' first turns for a project do not collide
+            [RenderTurn(project_id=clip.segment.project_id, served_at=now)],
+            update_conflicts=True,
+            unique_fields=["project"],
+            update_fields=["served_at"],
+        )
         return clip
+
+
+def _next_untried() -> Clip | None:
+    """The newest untried clip of the waiting project served longest ago, locked (SKIP LOCKED); None if none waits.
+
+    Two workers that read the same project at once both take its newest clips, one each; a project
+    whose waiting clips are all being claimed by others gives way to the newest untried clip anywhere.
+    """
+    untried = Clip.objects.filter(status=Clip.Status.PENDING, attempts=0)
+    project_id = (
+        Project.objects.filter(Exists(untried.filter(segment__project_id=OuterRef("pk"))))
+        .order_by(F("render_turn__served_at").asc(nulls_first=True), "pk")
+        .values_list("pk", flat=True)
+        .first()
+    )
+    if project_id is None:
+        return None
+    locked = Clip.objects.select_for_update(of=("self",), skip_locked=True).select_related(
+        "segment__trajectory__project"
+    )
+    return (
+        locked.filter(segment__project_id=project_id, status=Clip.Status.PENDING, attempts=0).order_by("-pk").first()
+        or locked.filter(status=Clip.Status.PENDING, attempts=0).order_by("-pk").first()
+    )
 
 
 def _heartbeat(clip: Clip) -> None:
@@ -131,7 +155,7 @@ def _heartbeat(clip: Clip) -> None:
 
 
 def clip_render(*, clip_id: int) -> str:
-    """Render a clip for this message (``_claim``: its own, or its project's newest untried one); safe to repeat.
+    """Render a clip for this message (``_claim`` says which); safe to repeat.
 
     Returns:
         One of the RenderOutcome values. A failure is recorded on the clip with its

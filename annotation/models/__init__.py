@@ -11,7 +11,7 @@ from annotation.models.labeling import (
     Preference,
     Slot,
 )
-from annotation.models.media import Clip, Segment, Trajectory
+from annotation.models.media import Clip, RenderTurn, Segment, Trajectory
 from annotation.models.outputs import DatasetExport, ExportCounter, QualitySnapshot
 from annotation.models.projects import AggregationMethod, Invitation, Membership, Project
 
@@ -32,6 +32,7 @@ __all__ = [
     "Preference",
     "Project",
     "QualitySnapshot",
+    "RenderTurn",
     "Segment",
     "Slot",
     "Trajectory",

@@ -118,3 +118,17 @@ class Clip(models.Model):
 
     def __str__(self) -> str:
         return f"clip of {self.segment} ({self.status})"
+
+
+class RenderTurn(models.Model):
+    """When a render turn last went to a project: the next turn goes to the project served longest ago.
+
+    Its own row, not a field on Project: an upload holds the project's row lock while it cuts its
+    segments, and a render worker must not wait on that to record its turn.
+    """
+
+    project = models.OneToOneField(Project, on_delete=models.CASCADE, primary_key=True, related_name="render_turn")
+    served_at = models.DateTimeField()
+
+    def __str__(self) -> str:
+        return f"render turn of project {self.project_id} at {self.served_at:%Y-%m-%d %H:%M:%S}"

@@ -1,4 +1,4 @@
-"""Rendering through the real Celery worker: real clips, idempotent redelivery, recorded failures, newest first."""
+"""Rendering through the real Celery worker: real clips, idempotent redelivery, recorded failures, turn order."""
 
 import av
 import numpy as np
@@ -85,3 +85,21 @@ def test_under_a_backlog_the_newest_upload_renders_first_and_the_older_follow(ce
     # The newer upload's clips were all started before any of the older's (two worker processes).
     assert last[newer] < first[older], (first, last)
     assert all(c.attempts == 1 and c.n_frames == 45 for c in clips)  # each rendered once
+
+
+def test_projects_take_turns_so_a_backlog_does_not_hold_up_another_projects_upload(celery_worker):
+    busy, other = make_project(), make_project()
+    with transaction.atomic():  # queued at once: the busy project's 8 renders, then the other's 4
+        for seed in (7, 8):
+            trajectory_rollout(project=busy, policy="random", steps=120, seed=seed)
+        trajectory_rollout(project=other, policy="gait", steps=120, seed=9)
+    wait_until(lambda: _ready(busy, 8) and _ready(other, 4), timeout=300, what="all 12 clips rendered")
+    claimed = {
+        project: sorted(Clip.objects.filter(segment__project=project).values_list("claimed_at", flat=True))
+        for project in (busy, other)
+    }
+    # Turns alternate between the two projects (two worker processes may both take one project's
+    # turn at once): the other project's four clips were all started before the busy project's
+    # sixth, where first come, first served would have started them after all eight.
+    assert claimed[other][-1] < claimed[busy][5], claimed
+    assert Clip.objects.filter(segment__project__in=(busy, other), attempts=1).count() == 12  # each rendered once
