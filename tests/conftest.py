@@ -160,7 +160,11 @@ def pytest_collection_modifyitems(session, config, items) -> None:
         if "celery_worker" in getattr(item, "fixturenames", ()) and not item.get_closest_marker("worker"):
             item.add_marker(worker)
     faults = [item for item in items if "/tests/faults/" in str(item.path)]
-    # tests/storage/ points this process's Celery app at a Redis of its own too (then back): before the faults.
-    own_broker = [item for item in items if "/tests/storage/" in str(item.path)]
+    # tests/storage/ and the other users of own_redis point this process's Celery app at a Redis of their own
+    # too (then back): after the rest, before the faults.
+    own_broker = [
+        item for item in items
+        if item not in faults and ("/tests/storage/" in str(item.path) or "own_redis" in getattr(item, "fixturenames", ()))
+    ]  # fmt: skip
     if faults or own_broker:
         items[:] = [item for item in items if item not in faults and item not in own_broker] + own_broker + faults

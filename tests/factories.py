@@ -1,8 +1,10 @@
 """Factories and small helpers for tests: real rows made through the real services."""
 
+import importlib.util
 import io
 import time
 from datetime import datetime
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -292,3 +294,12 @@ def quality_computed(project):
     from annotation.quality.snapshot import quality_snapshot_refresh
 
     return quality_snapshot_refresh(project=project)
+
+
+def closed_loop_service():
+    """examples/closed_loop.py's Service class (the example is a script, not a package)."""
+    path = Path(__file__).resolve().parents[1] / "examples" / "closed_loop.py"
+    spec = importlib.util.spec_from_file_location("closed_loop_example", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.Service

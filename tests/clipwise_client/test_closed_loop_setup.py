@@ -5,28 +5,18 @@ group but on no project, so the agent's first call (the project's segment spec) 
 bench/closed_loop.py's online arms stopped at their first step.
 """
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 from django.test import Client
 
+from factories import closed_loop_service
+
 pytestmark = pytest.mark.django_db
-
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _service_class():
-    spec = importlib.util.spec_from_file_location("closed_loop_example", ROOT / "examples" / "closed_loop.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.Service
 
 
 def test_the_loops_token_reads_its_project_and_no_other():
     from annotation.models import Project
 
-    project_id, secret, synthetic = _service_class().setup("HalfCheetah-v5", 2, "oracle", {})
+    project_id, secret, synthetic = closed_loop_service().setup("HalfCheetah-v5", 2, "oracle", {})
     api = Client(HTTP_AUTHORIZATION=f"Token {secret}")
     spec = api.get(f"/api/v1/projects/{project_id}")
     assert spec.status_code == 200, spec.content[:300]
