@@ -2764,10 +2764,11 @@ components:
           type: object
           additionalProperties: {}
           description: 'Overrides of: lr, batch_size, max_epochs, patience, val_fraction,
-            noise, weight_decay, seed, refit. Bounds: lr above 0 and at most 1; batch_size
-            at least 1; max_epochs between 1 and 10000; patience at least 1; val_fraction
-            at least 0 and below 1; noise at least 0 and below 1 (the share of answers
-            taken as random); weight_decay at least 0.'
+            noise, weight_decay, seed, refit, head_only. Bounds: lr above 0 and at
+            most 1; batch_size at least 1; max_epochs between 1 and 10000; patience
+            at least 1; val_fraction at least 0 and below 1; noise at least 0 and
+            below 1 (the share of answers taken as random); weight_decay at least
+            0.'
         base_run:
           type: integer
           maximum: 9223372036854775807
@@ -2781,7 +2782,9 @@ components:
           minimum: 1
           format: int64
           nullable: true
-          description: A finished run to fine-tune (head only).
+          description: 'A finished run to go on from: its head only, or every layer
+            with hyperparameters {"head_only": false} (continual training). Only pairs
+            labelled after it are held out.'
     RunStatusEnum:
       enum:
       - queued

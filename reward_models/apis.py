@@ -149,7 +149,8 @@ class RunStartApi(MlApi):
             allow_null=True,
             min_value=1,
             max_value=MAX_ID,
-            help_text="A finished run to fine-tune (head only).",
+            help_text="A finished run to go on from: its head only, or every layer with hyperparameters "
+            '{"head_only": false} (continual training). Only pairs labelled after it are held out.',
         )
 
     @extend_schema(

@@ -41,6 +41,12 @@ def training_preferences(
     return list(qs.order_by("pk").values_list("pair__segment_a_id", "pair__segment_b_id", "mu_a"))
 
 
+def preference_pairs_since(*, project: Project, since) -> set[tuple[int, int]]:
+    """(segment_a_id, segment_b_id) of the project's preferences aggregated after ``since``."""
+    qs = Preference.objects.filter(pair__project=project, created_at__gt=since)
+    return set(qs.values_list("pair__segment_a_id", "pair__segment_b_id"))
+
+
 def project_agreement(*, project: Project) -> dict[str, Any]:
     """How much the project's aggregated preferences agree: their count, unanimous share and mean agreement."""
     agg = Preference.objects.filter(pair__project=project).aggregate(

@@ -22,6 +22,7 @@ RUNS_LISTED = 50
 HP_NAMES = {
     "lr": "Learning rate", "batch_size": "Batch size", "max_epochs": "Max epochs", "patience": "Patience (epochs)",
     "val_fraction": "Held-out share", "noise": "Preference noise", "weight_decay": "Weight decay", "seed": "Seed",
+    "head_only": "Head only", "refit": "Refit on every pair",
 }  # fmt: skip
 
 

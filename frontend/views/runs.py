@@ -20,7 +20,7 @@ from reward_models.services.runs import run_cancel, run_start
 from reward_models.services.synthetic import NOT_QUEUED, TEACHER_PARAMS, synthetic_labeling_start
 
 #: Form fields that become run hyperparameters.
-HP_FIELDS = ("lr", "max_epochs", "patience", "noise", "seed")
+HP_FIELDS = ("lr", "max_epochs", "patience", "noise", "seed", "head_only")
 
 
 def _int(value, *, default: int | None = None, name: str = "id") -> int | None:

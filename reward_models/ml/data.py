@@ -315,18 +315,29 @@ def _check_each_segment(ids: list[SegmentId], **arrays: Mapping[SegmentId, Any] 
                 )
 
 
-def split_pairs(n_pairs: int, val_fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def split_pairs(
+    n_pairs: int, val_fraction: float, rng: np.random.Generator, candidates: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Seeded random split of pair indices into (train, val); val gets round(n * fraction).
 
-    With val_fraction > 0 and at least 2 pairs, both parts get at least one pair.
+    With val_fraction > 0 and at least 2 pairs, both parts get at least one pair. ``candidates``
+    (pair indices) limits the validation pairs to those, and to at most all of them: a model that
+    continues another holds out only pairs its start model never saw.
     """
     if not 0.0 <= val_fraction < 1.0:
         raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
-    perm = rng.permutation(n_pairs)
     n_val = int(round(n_pairs * val_fraction))
     if val_fraction > 0 and n_pairs >= 2:
         n_val = min(max(n_val, 1), n_pairs - 1)
-    return np.sort(perm[n_val:]), np.sort(perm[:n_val])
+    if candidates is None:
+        perm = rng.permutation(n_pairs)
+        return np.sort(perm[n_val:]), np.sort(perm[:n_val])
+    candidates = np.unique(np.asarray(candidates, dtype=np.int64))
+    if len(candidates) and (candidates[0] < 0 or candidates[-1] >= n_pairs):
+        raise ValueError(f"validation candidates must be pair indices below {n_pairs}")
+    n_val = min(n_val, len(candidates), max(n_pairs - 1, 0))
+    val = np.sort(rng.permutation(candidates)[:n_val])
+    return np.setdiff1d(np.arange(n_pairs), val), val
 
 
 def bootstrap_indices(n: int, k: int, rng: np.random.Generator) -> np.ndarray:

@@ -135,8 +135,14 @@ class TrainConfig:
 
     @classmethod
     def finetune(cls, **overrides: Any) -> TrainConfig:
-        """Defaults for head-only fine-tuning of a finished model: lr 1e-5, 20 epochs."""
+        """Defaults for training on from a finished model: its head only at lr 1e-5 for 20 epochs.
+
+        ``head_only=False`` trains every layer on from the start model (continual training, as a
+        closed loop retrains on its growing labels) at a fresh run's lr, for 20 epochs.
+        """
         values: dict[str, Any] = {"head_only": True, "lr": 1e-5, "max_epochs": 20}
+        if overrides.get("head_only") is False:
+            del values["lr"]
         values.update(overrides)
         return cls(**values)
 
@@ -205,6 +211,7 @@ def train_reward_model(
     on_epoch: Callable[[int, dict[str, Any]], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     epoch_eval: Callable[[Ensemble], dict[str, Any]] | None = None,
+    val_from: np.ndarray | None = None,
 ) -> TrainResult:
     """Train an ensemble of reward models on preference pairs; see the module docstring.
 
@@ -223,6 +230,10 @@ def train_reward_model(
             (not yet restored) ensemble, base included; its metrics join that epoch's
             history entry. Its time is excluded from time/elapsed_s and elapsed_s and
             reported as time/epoch_eval_s.
+        val_from: pair indices the validation pairs are drawn from (default: every pair), as many
+            as ``val_fraction`` asks and at most all of them. A model that goes on from
+            ``init_from`` should hold out only pairs the start model never saw, or its held-out
+            figures describe pairs it has learnt.
 
     Returns:
         TrainResult with the restored ensemble, history and best states.
@@ -239,6 +250,7 @@ def train_reward_model(
             on_epoch=on_epoch,
             should_stop=should_stop,
             epoch_eval=epoch_eval,
+            val_from=val_from,
         )
     finally:
         torch.set_num_threads(previous_threads)
@@ -253,6 +265,7 @@ def _train(
     on_epoch: Callable[[int, dict[str, Any]], None] | None,
     should_stop: Callable[[], bool] | None,
     epoch_eval: Callable[[Ensemble], dict[str, Any]] | None,
+    val_from: np.ndarray | None,
 ) -> TrainResult:
     t_start = time.perf_counter()
     excluded_s = 0.0  # time spent in epoch_eval
@@ -266,7 +279,7 @@ def _train(
     # --- data: split by pair, bootstrap weights per member ------------------------------
     if base_model is None and isinstance(init_from, Ensemble):
         base_model = init_from.base
-    train_idx, val_idx = split_pairs(data.num_pairs, config.val_fraction, rng)
+    train_idx, val_idx = split_pairs(data.num_pairs, config.val_fraction, rng, candidates=val_from)
     data = data.to(device)
     va_a, va_b, va_mu = data.idx_a[val_idx], data.idx_b[val_idx], data.mu_a[val_idx]
     seg_len = data.segment_length

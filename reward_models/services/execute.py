@@ -26,7 +26,13 @@ from annotation.media.clips import clip_frames
 from annotation.models import Clip, Segment
 from config.celery import TASK_PROJECT_RESCORE
 from reward_models.models import RewardModelRun
-from reward_models.selectors import project_agreement, project_segments, segment_arrays, training_preferences
+from reward_models.selectors import (
+    preference_pairs_since,
+    project_agreement,
+    project_segments,
+    segment_arrays,
+    training_preferences,
+)
 from reward_models.services.bundles import bundle_load, bundle_store
 
 if TYPE_CHECKING:
@@ -87,6 +93,8 @@ def _execute(run: RewardModelRun, progress: _RunProgress) -> str:
         return progress.finish(Status.CANCELLED)
     progress.beat()
     metrics = _evaluate(result, config, prepared.data)
+    if run.init_from_id:
+        metrics["data/val_unseen"] = prepared.val_from is not None
     normalization, traces = _normalize_and_trace(result, prepared)
     progress.beat()
     fields = _write_bundle(
@@ -203,6 +211,13 @@ class _Prepared:
     """The frozen encoder of a frozen-encoder vision run."""
     base_bundle: RewardBundle | None
     start_bundle: RewardBundle | None
+    val_from: np.ndarray | None = None
+    """A run that goes on from another: the pairs its start run never saw, which alone are held out."""
+
+
+#: A run that goes on from another holds out only the pairs its start run never saw, when there
+#: are at least this many; with fewer it holds out from every pair and says so (data/val_unseen).
+MIN_UNSEEN_VAL_PAIRS = 10
 
 
 def _build_data(run: RewardModelRun) -> _Prepared:
@@ -227,7 +242,20 @@ def _build_data(run: RewardModelRun) -> _Prepared:
         true_returns=true_returns if labeled and labeled <= true_returns.keys() else None,
         successes=successes if labeled and labeled <= successes.keys() else None,
     )
-    return _Prepared(data, inputs, segments, true_returns, encoder, base_bundle, start_bundle)
+    val_from = _unseen_by_start(run, data) if run.init_from_id else None
+    return _Prepared(data, inputs, segments, true_returns, encoder, base_bundle, start_bundle, val_from)
+
+
+def _unseen_by_start(run: RewardModelRun, data: PreferenceData) -> np.ndarray | None:
+    """Indices of the pairs aggregated after the start run began (it read its labels then); None when too few.
+
+    The start model was trained on (refit on) every pair it read, so holding those out again would
+    report how well it remembers them, not how it does on new ones.
+    """
+    new = preference_pairs_since(project=run.project, since=run.init_from.started_at or run.init_from.created_at)
+    ids, a, b = data.segment_ids, data.idx_a.tolist(), data.idx_b.tolist()
+    unseen = [i for i in range(data.num_pairs) if (ids[a[i]], ids[b[i]]) in new]
+    return np.asarray(unseen, dtype=np.int64) if len(unseen) >= MIN_UNSEEN_VAL_PAIRS else None
 
 
 def _model_inputs(
@@ -301,6 +329,7 @@ def _train(run: RewardModelRun, prepared: _Prepared, progress: _RunProgress) -> 
         init_from=prepared.start_bundle.model if prepared.start_bundle else None,
         on_epoch=progress.on_epoch,
         should_stop=progress.should_stop,
+        val_from=prepared.val_from,
     )
     # Evaluation, normalisation and the bundle run on the CPU, where the data and the exporters are.
     result.model.cpu()

@@ -1,4 +1,9 @@
-"""Retraining beat: projects with retrain_every new preferences since their last run get a run like their last."""
+"""Retraining beat: projects with retrain_every new preferences since their last run get a run like their last.
+
+A last run that went on from another with every layer training (``head_only`` false: continual
+training) is followed by one that goes on from it; a head-only fine-tune is followed by a fresh
+run with its settings, as before.
+"""
 
 import logging
 
@@ -34,15 +39,23 @@ def projects_due_for_retraining() -> list[tuple[Project, RewardModelRun]]:
     return due
 
 
+def _continues(run: RewardModelRun) -> bool:
+    """Whether the run trained every layer on from another: its successor then goes on from it, as it did."""
+    return run.init_from_id is not None and run.hyperparameters.get("head_only") is False
+
+
 def retrain_due_projects() -> int:
     """Start a run like the last successful one for every project that is due; returns how many started."""
     started = 0
     for project, last in projects_due_for_retraining():
+        go_on = _continues(last)
+        hyperparameters = {k: v for k, v in last.hyperparameters.items() if go_on or k != "head_only"}
         try:
             run_start(
                 project=project, architecture=last.architecture, ensemble_size=last.ensemble_size,
-                hyperparameters=last.hyperparameters, label_filter=last.label_filter, voters=last.voters, encoder_mode=last.encoder_mode,
+                hyperparameters=hyperparameters, label_filter=last.label_filter, voters=last.voters, encoder_mode=last.encoder_mode,
                 pretrained_weights=last.pretrained_weights, base_run=last.base_run,
+                init_from=last if go_on else None,
             )  # fmt: skip
             started += 1
             logger.info("retraining %s like run %s", project, last.pk)

@@ -39,7 +39,7 @@ def boolean(value: Any) -> bool:
 
 #: Hyperparameters a run may override, with their types.
 TUNABLE = {"lr": float, "batch_size": int, "max_epochs": int, "patience": int, "val_fraction": float,
-           "noise": float, "weight_decay": float, "seed": int, "refit": boolean}  # fmt: skip
+           "noise": float, "weight_decay": float, "seed": int, "refit": boolean, "head_only": boolean}  # fmt: skip
 
 #: Bounds of the numeric hyperparameters: a test, and how the refusal states it.
 RANGES = {
@@ -127,6 +127,12 @@ def run_start(
                 f"This run reuses the encoder of run {other.pk} ({name}); leave the ImageNet weights empty.",
                 field="pretrained_weights",
             )
+    if "head_only" in params and init_from is None:
+        raise ClipwiseError(
+            "head_only says how a run goes on from another (init_from): only its head (true, the default) or "
+            "every layer (false). Choose the run to start from, or leave head_only out.",
+            field="hyperparameters",
+        )
     if init_from is not None:
         ensemble_size = init_from.ensemble_size  # a fine-tune keeps the start model's members
     usable = usable_preference_count(project=project, label_filter=label_filter, voters=voters, vision=vision)

@@ -281,6 +281,29 @@ def test_a_failed_retraining_waits_for_new_preferences_and_off_means_off():
     assert untrained and retrain_due_projects() == 0
 
 
+def test_retraining_goes_on_from_a_run_that_trained_on_from_its_predecessor():
+    project = _retrain_project(20)
+    first = _finished_run(project, n_preferences=10)
+    continued = _finished_run(
+        project,
+        n_preferences=20,
+        ensemble_size=2,
+        init_from=first,
+        hyperparameters={"head_only": False, "max_epochs": 5},
+    )
+    make_oracle_preferences(project, 5, seed=5)
+    assert retrain_due_projects() == 1
+    run = RewardModelRun.objects.filter(project=project, status="queued").get()
+    assert run.init_from == continued and run.hyperparameters == {"head_only": False, "max_epochs": 5}
+    RewardModelRun.objects.filter(pk=run.pk).delete()
+
+    # A head-only fine-tune is followed by a fresh run with its other settings, as before.
+    RewardModelRun.objects.filter(pk=continued.pk).update(hyperparameters={"head_only": True, "seed": 4})
+    assert retrain_due_projects() == 1
+    run = RewardModelRun.objects.filter(project=project, status="queued").get()
+    assert run.init_from is None and run.hyperparameters == {"seed": 4}
+
+
 def test_the_beat_checks_for_retraining_every_few_minutes():
     from config.celery import app
 

@@ -1,4 +1,5 @@
-"""Runs that start from finished runs, through run_start and the train worker: head-only fine-tuning and composite rewards."""
+"""Runs that start from finished runs, through run_start and the train worker: head-only fine-tuning, training on
+from a run (every layer), and composite rewards."""
 
 import numpy as np
 import pytest
@@ -31,13 +32,18 @@ def _tensors(run: RewardModelRun) -> dict[str, torch.Tensor]:
         return load_file(str(directory / "model.safetensors"))
 
 
-def test_fine_tune_changes_only_the_heads_and_a_composite_adds_its_frozen_base(celery_worker):
-    project = make_project(name="Composite")
+def _started(name: str, n_preferences: int) -> tuple:
+    """A project of random and gait rollouts with oracle preferences, and a finished two-member run on them."""
+    project = make_project(name=name)
     for seed in range(2):
         trajectory_rollout(project=project, policy="random", steps=150, seed=seed)
         trajectory_rollout(project=project, policy="gait", steps=150, seed=seed)
-    make_oracle_preferences(project, 80)
-    start = _done(run_start(project=project, ensemble_size=2, hyperparameters={"max_epochs": 12, "seed": 1}))
+    make_oracle_preferences(project, n_preferences)
+    return project, _done(run_start(project=project, ensemble_size=2, hyperparameters={"max_epochs": 12, "seed": 1}))
+
+
+def test_fine_tune_changes_only_the_heads_and_a_composite_adds_its_frozen_base(celery_worker):
+    project, start = _started("Composite", 80)
 
     # Head-only fine-tune of the start model: a larger lr so that the heads visibly move.
     tuned = _done(run_start(project=project, init_from=start, hyperparameters={"lr": 1e-3, "max_epochs": 5, "seed": 2}))
@@ -79,6 +85,31 @@ def test_fine_tune_changes_only_the_heads_and_a_composite_adds_its_frozen_base(c
         session = onnxruntime.InferenceSession(str(directory / bundle.config["files"]["onnx"]))
     onnx = session.run(None, {"obs": obs.numpy(), "action": act.numpy()})[0]
     np.testing.assert_allclose(onnx, expected, rtol=1e-3, atol=1e-3)
+
+
+def test_training_on_from_a_run_trains_every_layer_and_holds_out_only_pairs_labelled_after_it(celery_worker):
+    from annotation.models import Preference
+
+    project, start = _started("Continual", 60)
+    assert start.metrics["eval/accuracy"] >= 0.75
+    # 30 pairs labelled after it, every one against the true return: the start model gets them wrong.
+    new = make_oracle_preferences(project, 30, seed=5)
+    for pref in Preference.objects.filter(pair__in=new):
+        pref.mu_a, pref.outcome = 1.0 - pref.mu_a, "b" if pref.outcome == "a" else "a"
+        pref.save(update_fields=["mu_a", "outcome"])
+
+    go_on = _done(run_start(project=project, init_from=start, hyperparameters={"head_only": False, "seed": 2}))
+    assert go_on.max_epochs == 20 and go_on.ensemble_size == 2
+    assert go_on.metrics["data/val_unseen"] is True and go_on.metrics["data/val_pairs"] == 18
+    # Held out only among the new pairs, so the figure tells how the model does on them: badly. Drawn
+    # from every pair it would be mostly pairs the start model learnt, and high.
+    assert go_on.metrics["eval/accuracy"] < 0.5
+    before, after = _tensors(start), _tensors(go_on)
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert any(".head." not in k for k in changed), f"only {sorted(changed)} changed"
+
+    with pytest.raises(ClipwiseError, match="Choose the run to start from, or leave head_only out"):
+        run_start(project=project, hyperparameters={"head_only": False})
 
 
 @pytest.mark.django_db

@@ -168,6 +168,26 @@ def test_refusals_on_the_start_form_are_shown_to_the_pm():
 
 
 @pytest.mark.django_db
+def test_a_pm_trains_on_from_a_finished_run_with_every_layer():
+    project = _project(n_preferences=12)
+    pm = _pm()
+    refused = pm.post(f"/projects/{project.pk}/runs/", {"architecture": "mlp", "head_only": "false"}, follow=True)
+    assert "Choose the run to start from, or leave head_only out" in _messages(refused)
+    start = RewardModelRun.objects.create(project=project, status="succeeded", bundle_path="bundles/x", ensemble_size=2)
+    form = pm.get(f"/projects/{project.pk}/runs/").content.decode()
+    assert "every layer (continual training" in form and f'<option value="{start.pk}">run {start.pk}' in form
+    response = pm.post(
+        f"/projects/{project.pk}/runs/", {"architecture": "mlp", "init_from": str(start.pk), "head_only": "false"}
+    )
+    run = RewardModelRun.objects.exclude(pk=start.pk).get(project=project)
+    assert response.status_code == 302 and run.init_from == start and run.hyperparameters == {"head_only": False}
+    assert run.ensemble_size == 2 and run.max_epochs == 20
+    assert f"trained on from run {start.pk}" in pm.get(f"/projects/{project.pk}/runs/").content.decode()
+    page = pm.get(f"/runs/{run.pk}/").content.decode()
+    assert "every layer trained on from" in page and "head fine-tuned" not in page
+
+
+@pytest.mark.django_db
 def test_the_start_form_suggests_a_noise_setting_from_the_labels_and_the_run_keeps_it():
     """Annotators right 85% of the time: the form says how often the labels are wrong and what noise matches."""
     qp = build_quality_project(seed=2, n_pairs=60, accuracies=(0.85, 0.85, 0.85, 0.85))

@@ -68,6 +68,17 @@ def test_split_is_seeded_disjoint_and_twenty_percent() -> None:
     assert not np.array_equal(va, split_pairs(100, 0.2, np.random.default_rng(8))[1])
 
 
+def test_split_holds_out_only_the_candidates_and_at_most_all_of_them() -> None:
+    new = np.arange(70, 100)  # the pairs a start model never saw
+    tr, va = split_pairs(100, 0.2, np.random.default_rng(7), candidates=new)
+    assert len(va) == 20 and set(va) <= set(new)
+    assert not set(tr) & set(va) and set(tr) | set(va) == set(range(100))
+    tr, va = split_pairs(100, 0.2, np.random.default_rng(7), candidates=np.arange(90, 100))
+    assert list(va) == list(range(90, 100)) and len(tr) == 90  # fewer candidates than asked: all of them
+    with pytest.raises(ValueError, match="below 100"):
+        split_pairs(100, 0.2, np.random.default_rng(7), candidates=np.array([5, 100]))
+
+
 def test_bootstrap_weights_are_resample_counts_per_member() -> None:
     w = bootstrap_weights(50, 3, np.random.default_rng(0))
     assert w.shape == (3, 50)

@@ -153,6 +153,21 @@ def test_head_only_finetune_changes_only_the_head(make_linear_data) -> None:
     assert {k for k in source_state if ".head." in k} >= changed
 
 
+def test_training_on_from_a_model_trains_every_layer_and_holds_out_only_the_new_pairs(make_linear_data) -> None:
+    data = make_linear_data(n_pairs=200, n_segments=100)
+    source = train_reward_model(_fast(max_epochs=3), data.subset(np.arange(150))).model
+    source_state = {k: v.clone() for k, v in source.state_dict().items()}
+    assert TrainConfig.finetune(head_only=False).lr == TrainConfig().lr  # a fresh run's lr, not the head's 1e-5
+    cfg = TrainConfig.finetune(head_only=False, model=SMALL, max_epochs=5, patience=100, lr=1e-3)
+    new = np.arange(150, data.num_pairs)  # the pairs the source never saw
+    result = train_reward_model(cfg, data, init_from=source, val_from=new)
+    assert set(result.val_idx) <= set(new) and len(result.val_idx) == round(0.2 * data.num_pairs)
+    assert all(torch.equal(source_state[k], v) for k, v in source.state_dict().items())  # source untouched
+    changed = {k for k, v in result.model.state_dict().items() if not torch.equal(v, source_state[k])}
+    assert any(".head." not in k for k in changed), changed  # not only the head
+    assert result.metrics["selection/val/accuracy"] > 0.8
+
+
 def test_embeddings_data_trains_vision_heads() -> None:
     g = torch.Generator().manual_seed(0)
     emb = torch.randn(40, 4, 512, generator=g)
