@@ -276,9 +276,14 @@ class Teacher(threading.Thread):
             complete = warming and self.labels >= self.warm_target
             due = prefs - last_run_at >= every or ((exhausted or complete) and prefs > last_run_at)
             if prefs >= 20 and due and not busy:
-                run_start(
-                    project=project, ensemble_size=3, hyperparameters={"max_epochs": 60, "patience": 10, "seed": 0}
-                )
+                start = None
+                if self.args.continual and not self.offline:
+                    start = RewardModelRun.objects.filter(project=project, status="succeeded").order_by("-pk").first()
+                if start is None:  # a fresh ensemble: up to 60 epochs and a refit
+                    params = {"max_epochs": 60, "patience": 10, "seed": 0}
+                else:  # every layer trains on from the newest model, as the paper's reward model trains on
+                    params = {"head_only": False, "max_epochs": 20, "patience": 5, "seed": 0}
+                run_start(project=project, ensemble_size=3, hyperparameters=params, init_from=start)
                 last_run_at = prefs
             time.sleep(2.0)
 
@@ -351,7 +356,7 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
     runs = [
         {"run": r.pk, "labels": r.n_preferences, "accuracy": r.metrics.get("eval/accuracy"),
          "seconds": (r.finished_at - r.started_at).total_seconds() if r.started_at and r.finished_at else 0.0,
-         "on_policy_accuracy": _on_policy_accuracy(r)}
+         "on_policy_accuracy": _on_policy_accuracy(r), "init_from": r.init_from_id}
         for r in RewardModelRun.objects.filter(project_id=project_id, status="succeeded").order_by("pk")
     ]  # fmt: skip
     return {"curve": recorder.points, "labels": teacher_thread.labels, "rl_s": rl_s, "runs": runs,
@@ -456,6 +461,9 @@ def main() -> None:
     parser.add_argument("--max-label-lag", type=int, default=200,
                         help="online arms: hold PPO while the newest finished run has more than this many labels"
                              " fewer than were given (0: never hold; the processes then race the machine's load)")  # fmt: skip
+    parser.add_argument("--continual", action="store_true",
+                        help="online arms: each run after the first trains every layer on from the newest finished"
+                             " model (init_from, head_only false, at most 20 epochs) instead of a fresh ensemble")  # fmt: skip
     parser.add_argument("--episode-steps", type=int, default=1000)
     parser.add_argument("--segment-seconds", type=float, default=None,
                         help="learned-reward arms: the project's segment length (default: the project's, 1.5 s)")  # fmt: skip
