@@ -32,7 +32,8 @@ class BundleFollower:
         project_id: whose runs to follow.
         cache_dir: bundles are unpacked into cache_dir/run-<id> (kept, reused across restarts).
         every_s: least seconds between two API calls of ``check``/``update``.
-        usable_only: only runs the server marks usable (held-out accuracy above 75%).
+        usable_only: only runs the server marks usable (held-out accuracy above 75%, or no worse
+                than the usable run they went on from on the new held-out pairs).
         clock: seconds source (time.monotonic), replaceable for tests.
     """
 

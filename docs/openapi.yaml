@@ -2680,7 +2680,8 @@ components:
             ...).
         usable:
           type: boolean
-          description: Held-out accuracy above 75%.
+          description: Held-out accuracy above 75%, or, for a run from a usable run
+            (init_from), no worse than that run on the new held-out pairs.
         n_preferences:
           type: integer
         label_counts:

@@ -51,7 +51,10 @@ class RunSerializer(serializers.Serializer):
         child=serializers.DictField(), help_text="Per-epoch metrics (train/loss, val/accuracy, ...)."
     )
     metrics = serializers.DictField(help_text="Evaluation of the finished run (eval/accuracy, eval/usable, ...).")
-    usable = serializers.BooleanField(help_text=f"Held-out accuracy above {USABLE_ACCURACY:.0%}.")
+    usable = serializers.BooleanField(
+        help_text=f"Held-out accuracy above {USABLE_ACCURACY:.0%}, or, for a run from a usable run "
+        "(init_from), no worse than that run on the new held-out pairs.",
+    )
     n_preferences = serializers.IntegerField()
     label_counts = serializers.DictField()
     error = serializers.CharField(allow_blank=True)

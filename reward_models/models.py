@@ -65,7 +65,10 @@ class RewardModelRun(models.Model):
     history = models.JSONField(default=list, blank=True, help_text="Per-epoch metrics, appended as training goes.")
     metrics = models.JSONField(default=dict, blank=True, help_text="Evaluation of the finished run.")
     traces = models.JSONField(default=list, blank=True, help_text="Reward traces of 20 segments spanning good and bad.")
-    usable = models.BooleanField(default=False, help_text="Held-out accuracy above 75%.")
+    usable = models.BooleanField(
+        default=False,
+        help_text="Held-out accuracy above 75%, or no worse than its usable start run on the new held-out pairs.",
+    )
     label_counts = models.JSONField(default=dict, blank=True)
     data_hash = models.CharField(max_length=64, blank=True)
     n_preferences = models.PositiveIntegerField(

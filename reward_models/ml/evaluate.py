@@ -181,6 +181,18 @@ def is_usable(accuracy: float) -> bool:
     return bool(np.isfinite(accuracy) and accuracy > USABLE_ACCURACY)
 
 
+def is_usable_after_start(accuracy: float, start_accuracy: float, *, start_usable: bool) -> bool:
+    """A model trained on from a usable one, held out on pairs neither saw: usable when it beats chance there and its start.
+
+    Such pairs are the newest labels; under active selection, the ones the models disagreed on, so
+    both score below a random split's accuracy and the 0.75 of ``is_usable`` says little. A model
+    no worse than its usable start on them is the better of the two on the newest behaviour.
+    """
+    if is_usable(accuracy):
+        return True
+    return bool(start_usable and np.isfinite(accuracy) and accuracy > 0.5 and accuracy >= start_accuracy)
+
+
 def pick_trace_segments(pred_returns: np.ndarray, n: int = 20) -> np.ndarray:
     """Indices of up to n segments at evenly spaced quantiles of predicted return.
 

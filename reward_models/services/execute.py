@@ -94,7 +94,7 @@ def _execute(run: RewardModelRun, progress: _RunProgress) -> str:
     progress.beat()
     metrics = _evaluate(result, config, prepared.data)
     if run.init_from_id:
-        metrics["data/val_unseen"] = prepared.val_from is not None
+        metrics.update(_against_start(run, metrics, result.val_idx, config, prepared))
     normalization, traces = _normalize_and_trace(result, prepared)
     progress.beat()
     fields = _write_bundle(
@@ -381,6 +381,31 @@ def _evaluate(result: TrainResult, config: TrainConfig, data: PreferenceData) ->
     metrics["data/pairs"] = int(data.num_pairs)
     metrics["data/val_pairs"] = int(len(result.val_idx))
     return metrics
+
+
+def _against_start(
+    run: RewardModelRun, metrics: dict[str, Any], val_idx: np.ndarray, config: TrainConfig, prepared: _Prepared
+) -> dict[str, Any]:
+    """A run from another: whether it held out only new pairs, and how its start model does on them.
+
+    The new pairs of a loop with active selection are the ones the models disagreed on, so their
+    accuracy is below a random split's (0.68-0.77 where random new pairs scored 0.87-0.95). A run
+    above chance and no worse on them than its usable start model is usable too: of the two, it is
+    the better model of the policy's newest behaviour (``eval/usable_by_start`` says so).
+    """
+    from reward_models.ml.evaluate import evaluate_model, is_usable_after_start  # torch: lazy so the web never loads it
+
+    figures: dict[str, Any] = {"data/val_unseen": prepared.val_from is not None}
+    if prepared.val_from is None or prepared.start_bundle is None or not len(val_idx):
+        return figures
+    start = evaluate_model(
+        prepared.start_bundle.model, prepared.data, pair_index=val_idx, noise=config.noise, prefix="start"
+    )["start/accuracy"]
+    figures["eval/start_accuracy"] = start
+    accuracy = metrics.get("eval/accuracy", float("nan"))
+    if not metrics.get("eval/usable") and is_usable_after_start(accuracy, start, start_usable=run.init_from.usable):
+        figures["eval/usable"] = figures["eval/usable_by_start"] = True
+    return figures
 
 
 def _normalize_and_trace(result: TrainResult, prepared: _Prepared) -> tuple[RewardNormalization, list[dict[str, Any]]]:

@@ -104,6 +104,9 @@ def test_training_on_from_a_run_trains_every_layer_and_holds_out_only_pairs_labe
     # Held out only among the new pairs, so the figure tells how the model does on them: badly. Drawn
     # from every pair it would be mostly pairs the start model learnt, and high.
     assert go_on.metrics["eval/accuracy"] < 0.5
+    # Worse than chance on them: not usable, however its start model does on them.
+    assert start.usable and not go_on.usable and "eval/usable_by_start" not in go_on.metrics
+    assert 0 <= go_on.metrics["eval/start_accuracy"] < 0.5
     before, after = _tensors(start), _tensors(go_on)
     changed = {k for k in before if not torch.equal(before[k], after[k])}
     assert any(".head." not in k for k in changed), f"only {sorted(changed)} changed"

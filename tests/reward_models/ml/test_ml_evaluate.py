@@ -12,6 +12,7 @@ from reward_models.ml.evaluate import (
     evaluate_model,
     expected_calibration_error,
     is_usable,
+    is_usable_after_start,
     pair_metrics,
     pick_trace_segments,
     return_correlations,
@@ -82,6 +83,15 @@ def test_evaluate_model_and_usable_threshold() -> None:
     assert m["eval/accuracy"] == pytest.approx(0.75) and m["eval/usable"] is False  # 0.75 is not > 0.75
     assert m["eval/return_pearson"] == pytest.approx(1.0) and m["eval/success_auroc"] == pytest.approx(1.0)
     assert is_usable(0.76) and not is_usable(float("nan"))
+
+
+def test_a_model_from_a_usable_start_is_usable_when_no_worse_than_it_on_new_pairs_and_above_chance() -> None:
+    assert is_usable_after_start(0.68, 0.61, start_usable=True)  # hard new pairs: better than its start
+    assert not is_usable_after_start(0.68, 0.70, start_usable=True)  # worse than the model it goes on from
+    assert not is_usable_after_start(0.68, 0.61, start_usable=False)  # its start was not usable either
+    assert not is_usable_after_start(0.45, 0.10, start_usable=True)  # worse than chance, whatever the start
+    assert is_usable_after_start(0.80, 0.90, start_usable=False)  # above 0.75 is usable on its own
+    assert not is_usable_after_start(float("nan"), 0.2, start_usable=True)
 
 
 def test_normalization_constants() -> None:
