@@ -497,10 +497,11 @@ def main() -> None:
                 t0 = time.monotonic()
                 r = arm_true(args, seed) if arm == "true" else arm_clipwise(args, seed, arm, service, zero)
                 r["wall_s"] = time.monotonic() - t0
-                results[f"{arm}/seed{seed}"] = r
+                name = f"{arm}-continual" if args.continual and arm in ("online", "mistake") else arm
+                results[f"{name}/seed{seed}"] = r
                 # Each arm-seed as it ends (a run stopped later keeps it): curve, runs, labels, times.
-                (out / f"{arm}-seed{seed}.json").write_text(json.dumps(r, default=float))
-                print(f"{arm} seed {seed}: final true return {_final(r['curve'], args.steps)}, "
+                (out / f"{name}-seed{seed}.json").write_text(json.dumps(r, default=float))
+                print(f"{name} seed {seed}: final true return {_final(r['curve'], args.steps)}, "
                       f"labels {r['labels']}, warm-start uploads {r.get('warm_uploads', 0)}, "
                       f"PPO held {r.get('held_s', 0):.0f} s for the reward model, {r['wall_s']:.0f} s",
                       flush=True)  # fmt: skip
