@@ -183,6 +183,7 @@ def run_detail_context(*, run: RewardModelRun) -> dict:
         "eta": duration(per_epoch * to_go) if per_epoch and not run.finished else None,
         "refit": refit,
         "refit_epochs": metrics.get("train/refit_epochs"),
+        "val_unseen": metrics.get("data/val_unseen"),
         "percent": progress.percent,
         "eval": {k.split("/", 1)[1]: metrics.get(k) for k in metrics if k.startswith("eval/")},
         "hyperparameters": [(HP_NAMES.get(k, k), v) for k, v in sorted(run.hyperparameters.items())],

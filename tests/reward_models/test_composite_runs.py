@@ -4,15 +4,17 @@ from a run (every layer), and composite rewards."""
 import numpy as np
 import pytest
 import torch
+from django.test import Client
 from safetensors.torch import load_file
 
+from annotation.access.roles import PROJECT_MANAGER
 from annotation.core.errors import ClipwiseError
 from annotation.media.trajectories import trajectory_rollout
 from reward_models.models import RewardModelRun
 from reward_models.services.bundles import bundle_load, bundle_staged
 from reward_models.services.runs import run_start
 
-from factories import make_oracle_preferences, make_project, wait_until
+from factories import make_oracle_preferences, make_project, make_user, wait_until
 
 pytestmark = [pytest.mark.django_db(transaction=True), pytest.mark.worker, pytest.mark.slow]
 
@@ -110,6 +112,11 @@ def test_training_on_from_a_run_trains_every_layer_and_holds_out_only_pairs_labe
     before, after = _tensors(start), _tensors(go_on)
     changed = {k for k in before if not torch.equal(before[k], after[k])}
     assert any(".head." not in k for k in changed), f"only {sorted(changed)} changed"
+    pm = Client()
+    pm.force_login(make_user("pm", role=PROJECT_MANAGER))
+    page = pm.get(f"/runs/{go_on.pk}/").content.decode()
+    assert f"decisive held-out pairs, all labelled after run {start.pk} began" in page
+    assert f'every layer trained on from <a href="/runs/{start.pk}/">run {start.pk}</a>' in page
 
     with pytest.raises(ClipwiseError, match="Choose the run to start from, or leave head_only out"):
         run_start(project=project, hyperparameters={"head_only": False})
