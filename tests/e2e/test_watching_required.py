@@ -15,14 +15,18 @@ pytestmark = [pytest.mark.django_db(transaction=True), pytest.mark.browser, pyte
 
 ARTIFACTS = Path(os.environ.get("TEST_ARTIFACTS", Path(__file__).resolve().parents[2] / "test-artifacts"))
 
-#: Milliseconds from the pair being on screen (watching) to the answer keys working (ready).
-TIMING_JS = """() => {
-  const root = document.querySelector('[data-pair-player]');
-  window.__watch = {};
-  const note = () => { if (!(root.dataset.state in window.__watch)) window.__watch[root.dataset.state] = performance.now(); };
-  note();
-  new MutationObserver(note).observe(root, {attributes: true, attributeFilter: ['data-state']});
-}"""
+#: Records, in the page itself, the first moment the pair player took each state: the clips start
+#: playing as it turns "watching", and it turns "ready" once both played through. Installed before the
+#: page loads, so a slow test process cannot start the timer late.
+TIMING_JS = """
+window.__watch = {};
+new MutationObserver((records) => {
+  for (const r of records) {
+    const state = r.target.dataset.state;
+    if (r.target.matches('[data-pair-player]') && !(state in window.__watch)) window.__watch[state] = performance.now();
+  }
+}).observe(document, {subtree: true, attributes: true, attributeFilter: ['data-state']});
+"""
 
 
 def test_the_answer_keys_work_only_after_both_clips_have_played_through_once(celery_worker, live_server, page):
@@ -31,9 +35,9 @@ def test_the_answer_keys_work_only_after_both_clips_have_played_through_once(cel
     make_qualified(user, project)
     login(page, live_server, "watcher", "test-pass-123")
 
+    page.add_init_script(TIMING_JS)
     page.goto(f"{live_server.url}/projects/{project.pk}/label/")
     page.wait_for_selector("[data-pair-player][data-state=watching]", timeout=30_000)
-    page.evaluate(TIMING_JS)
     assert page.inner_text("[data-stage-status]") == "Watch both clips to answer"
     assert page.locator("[data-answer]:not([disabled])").count() == 0
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
@@ -45,8 +49,8 @@ def test_the_answer_keys_work_only_after_both_clips_have_played_through_once(cel
     assert page.get_attribute("[data-pair-player]", "data-watched") == "true"
     duration_s = page.evaluate("() => document.querySelector('[data-pair-player]').pairPlayer.left.duration")
     waited = page.evaluate("() => window.__watch.ready - window.__watch.watching")
-    # The clips played through once from the moment they were on screen (less what played before the timer started).
-    assert waited >= 0.5 * duration_s * 1000, (waited, duration_s)
+    # The clips played through once from the moment they were on screen (a frame's slack for the clocks).
+    assert waited >= duration_s * 1000 - 100, (waited, duration_s)
     page.screenshot(path=str(ARTIFACTS / "label_watched.png"))
     page.keyboard.press("ArrowLeft")
     wait_until(lambda: Judgement.objects.filter(annotator=user).count() == 1, timeout=15, what="the answer stored")
