@@ -413,6 +413,13 @@ def _by_arm(results: dict, steps: int) -> dict[str, list[float | None]]:
     return mean
 
 
+def _steps_label(steps: float) -> str:
+    """30000 -> '30k', 1500000 -> '1.5M': short enough that every tenth's label fits under the chart."""
+    if steps >= 1_000_000:
+        return f"{steps / 1e6:g}M"
+    return f"{steps / 1e3:g}k" if steps >= 1000 else f"{steps:g}"
+
+
 def _plot(out: Path, results: dict, steps: int) -> str:
     """One line per arm: its seeds' mean true return per tenth of the steps."""
     xs = np.linspace(0, steps, 11)[1:]
@@ -429,10 +436,9 @@ def _plot(out: Path, results: dict, steps: int) -> str:
         palette = [charts.INK, charts.ACCENT, charts.OK, charts.WARN, charts.ERR]
         series = [charts.Series(name, ys, color=palette[i % 5], points=True)
                   for i, (name, ys) in enumerate(curves.items())]  # fmt: skip
-        known = [v for s in series for v in s.values if v is not None] or [0.0, 1.0]
-        lo, hi = min(known), max(known) + 1e-6
-        svg = charts.line_chart(series=series, x_labels=[f"{int(x):,}" for x in xs], label="True return",
-                                y_min=lo, y_max=hi, y_step=(hi - lo) / 5, y_format="{:.0f}", x_title="steps")  # fmt: skip
+        lo, hi, step = charts.nice_range([v for s in series for v in s.values], count=5)
+        svg = charts.line_chart(series=series, x_labels=[_steps_label(x) for x in xs], label="True return",
+                                y_min=lo, y_max=hi, y_step=step, y_format="{:.0f}", x_title="steps")  # fmt: skip
         (out / "curves.svg").write_text(str(svg))
         return "curves.svg"
     fig, ax = plt.subplots(figsize=(7, 4))

@@ -54,6 +54,7 @@ def _ticks(lo: float, hi: float, n: int = 5) -> list[float]:
 
 
 def _x_label_indices(count: int, most: int = 7) -> list[int]:
+    """Which of count x labels to print: all of them when they are at most ``most``, else evenly spaced ones."""
     if count <= most:
         return list(range(count))
     step = (count - 1) / (most - 1)
@@ -100,7 +101,9 @@ def line_chart(
         body.append(
             f'<text x="{left - 6}" y="{y(t) + 4:.1f}" text-anchor="end" fill="{MUTED}">{escape(_fmt(t, y_format))}</text>'
         )
-    for i in _x_label_indices(len(x_labels)):
+    # Every x label when they fit side by side (about 7 px a character), else at least 7 spread evenly.
+    widest = max((len(t) for t in x_labels), default=1)
+    for i in _x_label_indices(len(x_labels), most=max(7, int(plot_w // (7 * widest + 10)))):
         body.append(
             f'<text x="{x(i):.1f}" y="{top + plot_h + 18}" text-anchor="middle" fill="{MUTED}">{escape(x_labels[i])}</text>'
         )
@@ -305,6 +308,22 @@ def nice_step(span: float, *, count: int = 5, multiples: Sequence[float] = (1, 2
     raw = span / count
     power = 10 ** math.floor(math.log10(raw))
     return next(m * power for m in (*multiples, 10) if m * power >= raw)
+
+
+def nice_range(values: Sequence[float | None], *, count: int = 4) -> tuple[float, float, float]:
+    """(low, high, step) for a y axis over values: a nice_step grid whose end lines enclose every value.
+
+    None values are skipped; with none known the range is (0, 1) in quarters, and a flat series gets
+    a unit either side.
+    """
+    known = [v for v in values if v is not None]
+    if not known:
+        return 0.0, 1.0, 0.25
+    lo, hi = min(known), max(known)
+    if hi - lo < 1e-9:
+        lo, hi = lo - 1.0, hi + 1.0
+    step = nice_step(hi - lo, count=count)
+    return step * (lo // step), step * -((-hi) // step), step
 
 
 def _nice_ticks(value: float, n: int = 4) -> list[float]:

@@ -154,21 +154,8 @@ def _versions(project: Project) -> dict[str, Any]:
     return {"rows": rows, "chart": chart}
 
 
-def _axis(values: list[float | None]) -> tuple[float, float, float]:
-    known = [v for v in values if v is not None]
-    if not known:
-        return 0.0, 1.0, 0.25
-    lo, hi = min(known), max(known)
-    if hi - lo < 1e-9:
-        lo, hi = lo - 1.0, hi + 1.0
-    step = charts.nice_step(hi - lo, count=4)
-    lo = step * (lo // step)
-    hi = step * -((-hi) // step)
-    return lo, hi, step
-
-
 def _return_chart(label: str, x_labels: list[str], x_title: str, series: list[charts.Series]) -> Any:
-    lo, hi, step = _axis([v for s in series for v in s.values])
+    lo, hi, step = charts.nice_range([v for s in series for v in s.values])
     fmt = "{:.0f}" if step >= 1 else "{:.1f}" if step >= 0.1 else "{:.2f}"
     return charts.line_chart(
         series=series, x_labels=x_labels, label=label, y_min=lo, y_max=hi, y_step=step, y_format=fmt,
