@@ -184,6 +184,7 @@ def run_detail_context(*, run: RewardModelRun) -> dict:
         "refit": refit,
         "refit_epochs": metrics.get("train/refit_epochs"),
         "val_unseen": metrics.get("data/val_unseen"),
+        "val_pairs": metrics.get("data/val_pairs"),  # runs before it was recorded say "20%"
         "percent": progress.percent,
         "eval": {k.split("/", 1)[1]: metrics.get(k) for k in metrics if k.startswith("eval/")},
         "hyperparameters": [(HP_NAMES.get(k, k), v) for k, v in sorted(run.hyperparameters.items())],

@@ -109,6 +109,8 @@ def test_a_pm_starts_watches_and_downloads_a_run(celery_worker):
     assert refit and run.metrics["train/refit_epochs"] == len(refit) == refit[-1]["refit/epochs"]
     assert len(run.history) == run.epoch + len(refit)  # run.epoch counts the selection pass
     assert f"refit {len(refit)} on all pairs" in done and "then the model was refit on all of them" in done
+    held_out = run.metrics["data/val_pairs"]
+    assert 0 < held_out < run.n_preferences and f"pairs; {held_out} held out to pick the epochs" in done
     card = zipfile.ZipFile(io.BytesIO(_download(pm, f"/runs/{run.pk}/bundle.zip")))
     readme = card.read(f"run-{run.pk}/README.md").decode()
     assert f"for the {len(refit)} epochs that pass chose" in readme
