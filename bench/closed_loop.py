@@ -31,6 +31,9 @@ Prints and writes under bench/out/closed_loop-<time>/: true-return curves agains
 final true return of each arm as a ratio to the true-reward arm, labels used, reward-model
 accuracy on on-policy segments over time (runs.csv), wall time and the CPU split (rendering from
 the clips' render seconds, reward training from the runs' durations, RL from PPO's own time).
+Each arm-seed writes <arm>-seed<N>.json as it ends; while it runs, <arm>-seed<N>.partial.json
+holds its curve, labels and finished runs so far (rewritten every 10,000 steps), so a run stopped
+early still has its figures.
 """
 
 from __future__ import annotations
@@ -129,15 +132,32 @@ def _wait_for_reward(teacher, max_lag: int):
     return _Wait()
 
 
-def _callback(recorder: TrueReturns):
+def _callback(recorder: TrueReturns, partial: Path | None = None, extra=dict, every: int = 10_000):
+    """Records true returns; with ``partial``, also writes the curve so far there every ``every`` steps.
+
+    A run stopped before its arm ends (SIGTERM, a lost machine) keeps that file: its curve, its step
+    and whatever ``extra()`` adds (labels, finished runs). The arm's own file replaces it at the end.
+    """
     from stable_baselines3.common.callbacks import BaseCallback
 
     class _Record(BaseCallback):
         def _on_step(self) -> bool:
             recorder.step(self.num_timesteps, self.locals["infos"], self.locals["rewards"], self.locals["dones"])
+            if partial is not None and self.num_timesteps % every == 0:
+                tmp = partial.with_suffix(".tmp")
+                tmp.write_text(json.dumps({"step": self.num_timesteps, "curve": recorder.points, **extra()}))
+                tmp.replace(partial)  # whole or not at all
             return True
 
     return _Record()
+
+
+def _partial_path(args, arm: str, seed: int) -> Path:
+    return Path(args.out) / f"{_arm_name(args, arm)}-seed{seed}.partial.json"
+
+
+def _arm_name(args, arm: str) -> str:
+    return f"{arm}-continual" if args.continual and arm in ("online", "mistake") else arm
 
 
 #: Environments that end an episode when the robot falls: every arm runs them without that end, as
@@ -167,7 +187,7 @@ def arm_true(args, seed: int) -> dict:
     venv = _make_venv(args.env, seed, args.episode_steps, args.early_termination)
     recorder = TrueReturns(1)
     t0 = time.monotonic()
-    _ppo(venv, seed, args.env).learn(args.steps, callback=_callback(recorder))
+    _ppo(venv, seed, args.env).learn(args.steps, callback=_callback(recorder, _partial_path(args, "true", seed)))
     return {"curve": recorder.points, "labels": 0, "rl_s": time.monotonic() - t0, "runs": []}
 
 
@@ -315,8 +335,15 @@ def arm_clipwise(args, seed: int, arm: str, service, zero_reward) -> dict:
         service, project_id, synthetic[0], args=args, offline=arm == "offline", progress=lambda: model.num_timesteps
     )
     wait = _wait_for_reward(teacher_thread, 0 if arm == "offline" else args.max_label_lag)
+
+    def so_far() -> dict:
+        done = RewardModelRun.objects.filter(project_id=project_id, status="succeeded").order_by("pk")
+        return {"labels": teacher_thread.labels, "held_s": wait.waited_s,
+                "runs": [{"run": r.pk, "labels": r.n_preferences, "accuracy": r.metrics.get("eval/accuracy")}
+                         for r in done]}  # fmt: skip
+
     callbacks = CallbackList([
-        _callback(recorder),
+        _callback(recorder, _partial_path(args, arm, seed), so_far),
         wait,
         ClipwiseUploadCallback(client, project_id, upload_every=args.upload_every, policy_name=f"ppo-{arm}-{seed}"),
         BundleFollowerCallback(follower, venv, check_every=1000),
@@ -503,10 +530,11 @@ def main() -> None:
                 t0 = time.monotonic()
                 r = arm_true(args, seed) if arm == "true" else arm_clipwise(args, seed, arm, service, zero)
                 r["wall_s"] = time.monotonic() - t0
-                name = f"{arm}-continual" if args.continual and arm in ("online", "mistake") else arm
+                name = _arm_name(args, arm)
                 results[f"{name}/seed{seed}"] = r
                 # Each arm-seed as it ends (a run stopped later keeps it): curve, runs, labels, times.
                 (out / f"{name}-seed{seed}.json").write_text(json.dumps(r, default=float))
+                _partial_path(args, arm, seed).unlink(missing_ok=True)
                 print(f"{name} seed {seed}: final true return {_final(r['curve'], args.steps)}, "
                       f"labels {r['labels']}, warm-start uploads {r.get('warm_uploads', 0)}, "
                       f"PPO held {r.get('held_s', 0):.0f} s for the reward model, {r['wall_s']:.0f} s",
