@@ -82,7 +82,17 @@ def line_chart(
 
     Grid lines fall every ``y_step`` (default 0.1, or 0.2 for ranges wider than 0.8).
     """
-    left, right, top, bottom = 40, 16, 26, 30 + (12 if x_title else 0)
+    left, right, bottom = 40, 16, 30 + (12 if x_title else 0)
+    # The legend: a key per series (and the band), wrapped onto more rows where a row is full.
+    keys = [(s, s.name) for s in series] + ([(None, band_label.split(":")[0])] if band is not None else [])
+    legend, lx, ly = [], float(left), 12.0
+    for s, name in keys:
+        w = 34 + 6.2 * len(name)
+        if lx > left and lx + w - 10 > width - right:
+            lx, ly = float(left), ly + 16
+        legend.append((s, name, lx, ly))
+        lx += w
+    top = 14 + ly
     plot_w, plot_h = width - left - right, height - top - bottom
     count = max(len(x_labels), 1)
 
@@ -149,17 +159,19 @@ def line_chart(
                     f'<circle cx="{x(i):.1f}" cy="{y(v):.1f}" r="3.2" fill="#fff" stroke="{s.color}" stroke-width="1.8">'
                     f"<title>{escape(title)}</title></circle>"
                 )
-    lx = left
-    for s in series:
-        dash = ' stroke-dasharray="4 3"' if s.dashed else ""
-        body.append(f'<path d="M{lx} 12 h18" stroke="{s.color}" stroke-width="{s.width}"{dash}/>')
-        if s.points:
-            body.append(f'<circle cx="{lx + 9}" cy="12" r="3" fill="#fff" stroke="{s.color}" stroke-width="1.6"/>')
-        body.append(f'<text x="{lx + 24}" y="16" fill="{INK}">{escape(s.name)}</text>')
-        lx += 34 + 6.2 * len(s.name)
-    if band is not None:
-        body.append(f'<rect x="{lx}" y="7" width="18" height="10" fill="{ACCENT}" fill-opacity="0.12"/>')
-        body.append(f'<text x="{lx + 24}" y="16" fill="{INK}">{escape(band_label.split(":")[0])}</text>')
+    for s, name, lx, ly in legend:
+        if s is None:  # the band's key
+            body.append(
+                f'<rect x="{lx:.1f}" y="{ly - 5:g}" width="18" height="10" fill="{ACCENT}" fill-opacity="0.12"/>'
+            )
+        else:
+            dash = ' stroke-dasharray="4 3"' if s.dashed else ""
+            body.append(f'<path d="M{lx:.1f} {ly:g} h18" stroke="{s.color}" stroke-width="{s.width}"{dash}/>')
+            if s.points:
+                body.append(
+                    f'<circle cx="{lx + 9:.1f}" cy="{ly:g}" r="3" fill="#fff" stroke="{s.color}" stroke-width="1.6"/>'
+                )
+        body.append(f'<text x="{lx + 24:.1f}" y="{ly + 4:g}" fill="{INK}">{escape(name)}</text>')
     return _svg(width, height, label, body)
 
 

@@ -39,3 +39,22 @@ def test_short_x_labels_all_print_and_long_ones_are_thinned_evenly():
                                 label="Runs", y_min=0, y_max=10, y_step=5))  # fmt: skip
     shown = [t for t in _texts(svg) if t.startswith("run ")]
     assert len(shown) == 7 and shown[0] == long[0] and shown[-1] == long[-1]
+
+
+def test_a_legend_too_long_for_one_row_wraps_instead_of_running_off_the_chart():
+    names = [
+        "true reward (3 seeds)",
+        "online, fresh runs (3 seeds)",
+        "online, runs go on (3 seeds)",
+        "mistake (1 seed)",
+    ]
+    svg = str(charts.line_chart(series=[charts.Series(n, [1.0, 2.0]) for n in names], x_labels=["a", "b"],
+                                label="Return", y_min=0, y_max=3, y_step=1, width=560))  # fmt: skip
+    keys = {m.group(3): (float(m.group(1)), float(m.group(2)))
+            for m in re.finditer(r'<text x="([\d.]+)" y="([\d.]+)" fill="[^"]+">([^<]*)</text>', svg)}  # fmt: skip
+    assert set(names) <= set(keys)
+    assert all(keys[n][0] + 6.2 * len(n) <= 560 for n in names)  # each key ends inside the chart
+    assert len({keys[n][1] for n in names}) == 2  # on two rows
+    # The plot starts below the second row: the top grid line is under the lowest key.
+    grid_top = min(float(y) for y in re.findall(r'<line x1="40" x2="544" y1="([\d.]+)"', svg))
+    assert grid_top > max(y for _, y in keys.values())
