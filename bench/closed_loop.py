@@ -5,7 +5,8 @@
 
 Arms can run in parallel, one process each (own --out, DATABASE_URL and broker), then be merged:
 ``bench/closed_loop.py --out DIR --combine DIR_TRUE DIR_ONLINE ...`` prints and writes one table
-and picture from them.
+and picture from them. ``--tenths FILE --out DIR`` draws the picture alone from per-tenth returns
+recorded earlier (docs/figures/closed_loop_hopper_300k_lag100.json), where the runs' files are gone.
 
 Arms (the same SB3 PPO and hyperparameters in every arm of an environment: rl-zoo's settings,
 HalfCheetah's by default and Hopper's own for Hopper; ``_ppo_settings``):
@@ -141,9 +142,12 @@ def _callback(recorder: TrueReturns, partial: Path | None = None, extra=dict, ev
     from stable_baselines3.common.callbacks import BaseCallback
 
     class _Record(BaseCallback):
+        next_write = every
+
         def _on_step(self) -> bool:
             recorder.step(self.num_timesteps, self.locals["infos"], self.locals["rewards"], self.locals["dones"])
-            if partial is not None and self.num_timesteps % every == 0:
+            if partial is not None and self.num_timesteps >= self.next_write:
+                self.next_write = self.num_timesteps + every
                 tmp = partial.with_suffix(".tmp")
                 tmp.write_text(json.dumps({"step": self.num_timesteps, "curve": recorder.points, **extra()}))
                 tmp.replace(partial)  # whole or not at all
@@ -449,8 +453,28 @@ def _steps_label(steps: float) -> str:
 
 def _plot(out: Path, results: dict, steps: int) -> str:
     """One line per arm: its seeds' mean true return per tenth of the steps."""
+    return _plot_curves(out, _by_arm(results, steps), steps)
+
+
+def _tenths(path: Path, out: Path) -> None:
+    """The picture from recorded per-tenth returns: {"steps": N, "arms": {"name": [[10 values] per seed]}}.
+
+    For arms whose runs' files are gone (other sittings, a restarted machine) and whose tenths
+    bench/RESULTS.md keeps. A tenth that any seed lacks (null) is left out of that arm's line.
+    """
+    spec = json.loads(path.read_text())
+    steps, curves = int(spec["steps"]), {}
+    for name, seeds in spec["arms"].items():
+        if not seeds or any(len(s) != 10 for s in seeds):
+            raise SystemExit(f"{path}: arm {name!r} needs a list of 10 tenths per seed")
+        label = f"{name} ({len(seeds)} seed{'s' if len(seeds) > 1 else ''})"
+        curves[label] = [None if None in col else float(np.mean(col)) for col in zip(*seeds, strict=True)]
+    out.mkdir(parents=True, exist_ok=True)
+    print(out / _plot_curves(out, curves, steps))
+
+
+def _plot_curves(out: Path, curves: dict[str, list[float | None]], steps: int) -> str:
     xs = np.linspace(0, steps, 11)[1:]
-    curves = _by_arm(results, steps)
     try:
         import matplotlib
 
@@ -508,7 +532,12 @@ def main() -> None:
     parser.add_argument("--out", default=str(ROOT / "bench" / "out" / f"closed_loop-{int(time.time())}"))
     parser.add_argument("--combine", nargs="+", type=Path, metavar="DIR",
                         help="only report: merge the --out directories of arms run in parallel into --out")  # fmt: skip
+    parser.add_argument("--tenths", type=Path, metavar="FILE",
+                        help="only draw: the picture into --out from recorded per-tenth returns (see _tenths)")  # fmt: skip
     args = parser.parse_args()
+    if args.tenths:
+        _tenths(args.tenths, Path(args.out))
+        return
     if args.combine:
         combine(args.combine, Path(args.out))
         return
